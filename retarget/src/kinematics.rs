@@ -1,0 +1,136 @@
+//! Forward kinematics of every link and translational Jacobians of points on
+//! links, with respect to the independent joints (mimic columns folded in).
+//!
+//! All poses are `root_from_link`: in the frame of the URDF root link.
+//! Nothing here allocates once a [`LinkPoses`] and a Jacobian buffer exist.
+
+use nalgebra::{Matrix3xX, Vector3};
+
+use crate::error::{Error, Result};
+use crate::model::{HandModel, JointKind};
+use crate::transform::{Transform3, axis_angle};
+
+/// The pose of every link, filled by [`HandModel::forward`].
+#[derive(Clone, Debug)]
+pub struct LinkPoses {
+    /// `root_from_link[i]` for link `i` in model order.
+    pub root_from_link: Vec<Transform3>,
+}
+
+impl LinkPoses {
+    pub fn new(model: &HandModel) -> Self {
+        Self {
+            root_from_link: vec![Transform3::identity(); model.links.len()],
+        }
+    }
+
+    /// A point given in `link`'s frame, expressed in the root frame.
+    #[inline]
+    pub fn point_in_root(&self, link: usize, point_in_link: &Vector3<f64>) -> Vector3<f64> {
+        self.root_from_link[link].transform_point(point_in_link)
+    }
+}
+
+impl HandModel {
+    /// Forward kinematics of all links from the independent dofs `q`.
+    pub fn forward(&self, q: &[f64], poses: &mut LinkPoses) -> Result<()> {
+        self.check_dofs(q)?;
+        if poses.root_from_link.len() != self.links.len() {
+            return Err(Error::Dimension {
+                what: "link poses",
+                expected: self.links.len(),
+                got: poses.root_from_link.len(),
+            });
+        }
+        self.forward_unchecked(q, poses);
+        Ok(())
+    }
+
+    /// [`Self::forward`] without the size checks, for hot loops that sized
+    /// their buffers from this model.
+    #[inline]
+    pub fn forward_unchecked(&self, q: &[f64], poses: &mut LinkPoses) {
+        let out = &mut poses.root_from_link;
+        out[0] = Transform3::identity();
+        for i in 1..self.links.len() {
+            let link = &self.links[i];
+            let (Some(ji), Some(p)) = (link.parent_joint, link.parent_link) else {
+                continue;
+            };
+            let joint = &self.joints[ji];
+            let parent = out[p];
+            let at_zero = parent.compose(&joint.parent_from_joint);
+            out[i] = match (joint.kind, joint.coupling) {
+                (JointKind::Revolute | JointKind::Continuous, Some(c)) => {
+                    let angle = c.multiplier * q[c.dof] + c.offset;
+                    Transform3 {
+                        rotation: at_zero.rotation * axis_angle(&joint.axis, angle),
+                        translation: at_zero.translation,
+                    }
+                }
+                (JointKind::Prismatic, Some(c)) => {
+                    let d = c.multiplier * q[c.dof] + c.offset;
+                    Transform3 {
+                        rotation: at_zero.rotation,
+                        translation: at_zero.translation + at_zero.rotation * (joint.axis * d),
+                    }
+                }
+                _ => at_zero,
+            };
+        }
+    }
+
+    /// Translational Jacobian (3 × dofs, root frame) of a point fixed in
+    /// `link` (given in the link frame), at the poses from the last
+    /// [`Self::forward`]. `jac` must be 3 × `dof_count()`; it is overwritten.
+    pub fn point_jacobian(
+        &self,
+        poses: &LinkPoses,
+        link: usize,
+        point_in_link: &Vector3<f64>,
+        jac: &mut Matrix3xX<f64>,
+    ) -> Result<()> {
+        if jac.ncols() != self.dofs.len() {
+            return Err(Error::Dimension {
+                what: "Jacobian columns",
+                expected: self.dofs.len(),
+                got: jac.ncols(),
+            });
+        }
+        if link >= self.links.len() {
+            return Err(Error::Dimension {
+                what: "link index bound",
+                expected: self.links.len(),
+                got: link,
+            });
+        }
+        let p = poses.point_in_root(link, point_in_link);
+        self.point_jacobian_root(poses, link, &p, jac);
+        Ok(())
+    }
+
+    /// Like [`Self::point_jacobian`], with the point already in the root frame
+    /// and no checks.
+    #[inline]
+    pub fn point_jacobian_root(
+        &self,
+        poses: &LinkPoses,
+        link: usize,
+        point_in_root: &Vector3<f64>,
+        jac: &mut Matrix3xX<f64>,
+    ) {
+        jac.fill(0.0);
+        for &ji in &self.links[link].moving_ancestors {
+            let joint = &self.joints[ji];
+            let Some(c) = joint.coupling else { continue };
+            let frame = &poses.root_from_link[joint.child_link];
+            let axis = frame.rotation * joint.axis;
+            let col = match joint.kind {
+                JointKind::Prismatic => axis,
+                _ => axis.cross(&(point_in_root - frame.translation)),
+            };
+            let mut dst = jac.column_mut(c.dof);
+            dst += col * c.multiplier;
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! # retarget — the pure mathematics of dexstudio
+//!
+//! Hand models from URDF ([`HandModel`]: links, joints, mimic couplings
+//! resolved to independent dofs, collision primitives, inertia), forward
+//! kinematics of every link and translational Jacobians of points on links
+//! ([`kinematics`]), and the finger chains of a hand found automatically or
+//! from a TOML mapping ([`Hand`], [`FingerMapping`]). The project's own hands
+//! are embedded ([`bundled`]).
+//!
+//! No I/O besides reading the file a caller names, no threads, no GUI.
+//! Frames: every pose is `root_from_link`, in the URDF root link's frame;
+//! lengths in metres, angles in radians.
+//!
+//! Feature flags: none.
+
+pub mod bundled;
+pub mod error;
+pub mod fingers;
+pub mod kinematics;
+pub mod model;
+pub mod transform;
+
+pub use error::{Error, Location, Result};
+pub use fingers::{Finger, FingerMapping, FingerName, Hand};
+pub use kinematics::LinkPoses;
+pub use model::{HandModel, JointKind};
+pub use transform::Transform3;
