@@ -368,57 +368,6 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
         }
         parent_of[child] = Some(ji);
     }
-    let roots: Vec<usize> = (0..robot.links.len())
-        .filter(|&i| parent_of[i].is_none())
-        .collect();
-    let root = match roots.as_slice() {
-        [r] => *r,
-        [] => {
-            return Err(lines.invalid(
-                "robot",
-                &robot.name,
-                "every link has a parent: the joints form a cycle",
-            ));
-        }
-        many => {
-            let names: Vec<&str> = many.iter().map(|&i| robot.links[i].name.as_str()).collect();
-            return Err(lines.invalid(
-                "robot",
-                &robot.name,
-                format!("more than one root link (unconnected parts): {}", names.join(", ")),
-            ));
-        }
-    };
-
-    // Breadth-first order from the root: parent before child.
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
-    for (ji, j) in robot.joints.iter().enumerate() {
-        children[link_by_name[&j.parent.link]].push(ji);
-    }
-    let mut order = vec![root];
-    let mut k = 0;
-    while k < order.len() {
-        for &ji in &children[order[k]] {
-            order.push(link_by_name[&robot.joints[ji].child.link]);
-        }
-        k += 1;
-    }
-    if order.len() != robot.links.len() {
-        let lost = (0..robot.links.len())
-            .find(|i| !order.contains(i))
-            .map(|i| robot.links[i].name.clone())
-            .unwrap_or_default();
-        return Err(lines.invalid(
-            "link",
-            &lost,
-            "not reachable from the root: its joints form a cycle",
-        ));
-    }
-    let mut new_index = vec![0usize; robot.links.len()];
-    for (new, &old) in order.iter().enumerate() {
-        new_index[old] = new;
-    }
-
     // Joints.
     let mut joints = Vec::with_capacity(robot.joints.len());
     for j in &robot.joints {
@@ -481,14 +430,70 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
         joints.push(Joint {
             name: j.name.clone(),
             kind,
-            parent_link: new_index[link_by_name[&j.parent.link]],
-            child_link: new_index[link_by_name[&j.child.link]],
+            parent_link: link_by_name[&j.parent.link],
+            child_link: link_by_name[&j.child.link],
             parent_from_joint: pose_to_transform(&j.origin),
             axis,
             limits,
             coupling: None,
             mimics: j.mimic.as_ref().map(|m| m.joint.clone()),
         });
+    }
+
+    let roots: Vec<usize> = (0..robot.links.len())
+        .filter(|&i| parent_of[i].is_none())
+        .collect();
+    let root = match roots.as_slice() {
+        [r] => *r,
+        [] => {
+            return Err(lines.invalid(
+                "robot",
+                &robot.name,
+                "every link has a parent: the joints form a cycle",
+            ));
+        }
+        many => {
+            let names: Vec<&str> = many.iter().map(|&i| robot.links[i].name.as_str()).collect();
+            return Err(lines.invalid(
+                "robot",
+                &robot.name,
+                format!("more than one root link (unconnected parts): {}", names.join(", ")),
+            ));
+        }
+    };
+
+    // Breadth-first order from the root: parent before child.
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+    for (ji, j) in robot.joints.iter().enumerate() {
+        children[link_by_name[&j.parent.link]].push(ji);
+    }
+    let mut order = vec![root];
+    let mut k = 0;
+    while k < order.len() {
+        for &ji in &children[order[k]] {
+            order.push(link_by_name[&robot.joints[ji].child.link]);
+        }
+        k += 1;
+    }
+    if order.len() != robot.links.len() {
+        let lost = (0..robot.links.len())
+            .find(|i| !order.contains(i))
+            .map(|i| robot.links[i].name.clone())
+            .unwrap_or_default();
+        return Err(lines.invalid(
+            "link",
+            &lost,
+            "not reachable from the root: its joints form a cycle",
+        ));
+    }
+    let mut new_index = vec![0usize; robot.links.len()];
+    for (new, &old) in order.iter().enumerate() {
+        new_index[old] = new;
+    }
+
+    for j in &mut joints {
+        j.parent_link = new_index[j.parent_link];
+        j.child_link = new_index[j.child_link];
     }
 
     // Mimic couplings: follow each chain to an independent joint.
