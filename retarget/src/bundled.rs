@@ -34,10 +34,19 @@ macro_rules! hand {
 
 /// Every bundled hand; the first is the default.
 pub const HANDS: &[BundledHand] = &[
-    hand!("wuji", "5 fingers x 4 joints, human-sized, non-backdrivable"),
+    hand!(
+        "wuji",
+        "5 fingers x 4 joints, human-sized, non-backdrivable"
+    ),
     hand!("wuji12", "wuji with ring and pinky disabled"),
-    hand!("wuji15", "wuji with abduction locked at 0 (the unseen hand)"),
-    hand!("inspire", "5 fingers, 12 joints, 6 actuators (mimic couplings)"),
+    hand!(
+        "wuji15",
+        "wuji with abduction locked at 0 (the unseen hand)"
+    ),
+    hand!(
+        "inspire",
+        "5 fingers, 12 joints, 6 actuators (mimic couplings)"
+    ),
 ];
 
 /// The hand the app opens with.

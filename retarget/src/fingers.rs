@@ -201,7 +201,11 @@ impl FingerMapping {
 
 impl Hand {
     /// Finds the fingers of `model`, honouring `mapping` where given.
-    pub fn new(model: HandModel, mapping: Option<&FingerMapping>, mapping_source: &Path) -> Result<Self> {
+    pub fn new(
+        model: HandModel,
+        mapping: Option<&FingerMapping>,
+        mapping_source: &Path,
+    ) -> Result<Self> {
         let map_err = |reason: String| Error::Mapping {
             at: Location {
                 file: mapping_source.to_path_buf(),
@@ -217,9 +221,13 @@ impl Hand {
         let (palm_link, mut fingers) = if let Some(m) = mapped {
             let mut tips = Vec::new();
             for e in &m.fingers {
-                let tip = model
-                    .link(&e.tip_link)
-                    .ok_or_else(|| map_err(format!("{}: tip link '{}' is not in the URDF", e.name.as_str(), e.tip_link)))?;
+                let tip = model.link(&e.tip_link).ok_or_else(|| {
+                    map_err(format!(
+                        "{}: tip link '{}' is not in the URDF",
+                        e.name.as_str(),
+                        e.tip_link
+                    ))
+                })?;
                 tips.push(tip);
             }
             let palm = match m.palm_link.as_deref() {
@@ -230,13 +238,23 @@ impl Hand {
             };
             let mut fingers = Vec::new();
             for (e, &tip) in m.fingers.iter().zip(&tips) {
-                let mut f = finger_from_tip(&model, &poses, palm, tip, e.name)
-                    .ok_or_else(|| map_err(format!("{}: no moving joint between palm and '{}'", e.name.as_str(), e.tip_link)))?;
+                let mut f =
+                    finger_from_tip(&model, &poses, palm, tip, e.name).ok_or_else(|| {
+                        map_err(format!(
+                            "{}: no moving joint between palm and '{}'",
+                            e.name.as_str(),
+                            e.tip_link
+                        ))
+                    })?;
                 if let Some(name) = &e.pip_link {
-                    f.pip_link = model.link(name).ok_or_else(|| map_err(format!("pip link '{name}' is not in the URDF")))?;
+                    f.pip_link = model
+                        .link(name)
+                        .ok_or_else(|| map_err(format!("pip link '{name}' is not in the URDF")))?;
                 }
                 if let Some(name) = &e.dip_link {
-                    f.dip_link = model.link(name).ok_or_else(|| map_err(format!("dip link '{name}' is not in the URDF")))?;
+                    f.dip_link = model
+                        .link(name)
+                        .ok_or_else(|| map_err(format!("dip link '{name}' is not in the URDF")))?;
                 }
                 if let Some(t) = e.tip_in_link {
                     f.tip_in_link = t;
@@ -246,12 +264,20 @@ impl Hand {
             }
             (palm, fingers)
         } else {
-            detect(&model, &poses, mapping.and_then(|m| m.palm_link.as_deref()), &map_err)?
+            detect(
+                &model,
+                &poses,
+                mapping.and_then(|m| m.palm_link.as_deref()),
+                &map_err,
+            )?
         };
         fingers.sort_by_key(|f| f.name);
         for w in fingers.windows(2) {
             if w[0].name == w[1].name {
-                return Err(map_err(format!("finger '{}' appears twice", w[0].name.as_str())));
+                return Err(map_err(format!(
+                    "finger '{}' appears twice",
+                    w[0].name.as_str()
+                )));
             }
         }
 
@@ -264,7 +290,11 @@ impl Hand {
         };
         let scale = match mapping.and_then(|m| m.human_to_robot_scale) {
             Some(s) if s.is_finite() && s > 0.0 => s,
-            Some(s) => return Err(map_err(format!("human_to_robot_scale {s} must be positive"))),
+            Some(s) => {
+                return Err(map_err(format!(
+                    "human_to_robot_scale {s} must be positive"
+                )));
+            }
             None => estimate_scale(&model, &poses, &fingers),
         };
         Ok(Hand {
@@ -349,10 +379,10 @@ fn finger_from_tip(
     };
     let mut dofs = Vec::new();
     for &j in &joints {
-        if let Some(c) = model.joints[j].coupling {
-            if !dofs.contains(&c.dof) {
-                dofs.push(c.dof);
-            }
+        if let Some(c) = model.joints[j].coupling
+            && !dofs.contains(&c.dof)
+        {
+            dofs.push(c.dof);
         }
     }
     let (tip_in_link, tip_estimated) = if tip == dip_link {
@@ -471,10 +501,10 @@ fn detect(
             if let Some(n) = FingerName::from_hint(&model.links[l].name) {
                 return Some(n);
             }
-            if let Some(j) = model.links[l].parent_joint {
-                if let Some(n) = FingerName::from_hint(&model.joints[j].name) {
-                    return Some(n);
-                }
+            if let Some(j) = model.links[l].parent_joint
+                && let Some(n) = FingerName::from_hint(&model.joints[j].name)
+            {
+                return Some(n);
             }
             if l == base {
                 return None;
@@ -492,16 +522,16 @@ fn detect(
             if fingers.len() < 2 {
                 return None;
             }
-            (0..bases.len()).max_by(|&a, &b| {
-                nearest(&bases, a).total_cmp(&nearest(&bases, b))
-            })
+            (0..bases.len()).max_by(|&a, &b| nearest(&bases, a).total_cmp(&nearest(&bases, b)))
         });
     if let Some(t) = thumb {
         names[t] = Some(FingerName::Thumb);
     }
     let others: Vec<usize> = (0..fingers.len()).filter(|&i| Some(i) != thumb).collect();
     let other_hints: Vec<Option<FingerName>> = others.iter().map(|&i| hints[i]).collect();
-    let hints_usable = other_hints.iter().all(|h| matches!(h, Some(n) if *n != FingerName::Thumb))
+    let hints_usable = other_hints
+        .iter()
+        .all(|h| matches!(h, Some(n) if *n != FingerName::Thumb))
         && {
             let mut h: Vec<_> = other_hints.iter().flatten().collect();
             h.sort();
@@ -538,10 +568,10 @@ fn detect(
 fn fingers_tip_first_joint(model: &HandModel, base: usize) -> usize {
     let mut l = base;
     loop {
-        if let Some(j) = model.links[l].parent_joint {
-            if model.joints[j].kind.is_moving() {
-                return l;
-            }
+        if let Some(j) = model.links[l].parent_joint
+            && model.joints[j].kind.is_moving()
+        {
+            return l;
         }
         match model.links[l].child_links.first() {
             Some(&c) => l = c,
@@ -561,7 +591,11 @@ fn nearest(points: &[Vector3<f64>], i: usize) -> f64 {
 
 /// Orders the finger bases along the line through the two farthest apart,
 /// starting at the end nearer the thumb.
-fn order_along_row(bases: &[Vector3<f64>], idx: &[usize], thumb: Option<Vector3<f64>>) -> Vec<usize> {
+fn order_along_row(
+    bases: &[Vector3<f64>],
+    idx: &[usize],
+    thumb: Option<Vector3<f64>>,
+) -> Vec<usize> {
     if idx.len() < 2 {
         return idx.to_vec();
     }
@@ -588,8 +622,12 @@ fn order_along_row(bases: &[Vector3<f64>], idx: &[usize], thumb: Option<Vector3<
 }
 
 fn detect_wrist_frame(model: &HandModel, poses: &LinkPoses, fingers: &[Finger]) -> Transform3 {
-    let base = |f: &Finger| poses.root_from_link[fingers_tip_first_joint(model, f.base_link)].translation;
-    let non_thumb: Vec<&Finger> = fingers.iter().filter(|f| f.name != FingerName::Thumb).collect();
+    let base =
+        |f: &Finger| poses.root_from_link[fingers_tip_first_joint(model, f.base_link)].translation;
+    let non_thumb: Vec<&Finger> = fingers
+        .iter()
+        .filter(|f| f.name != FingerName::Thumb)
+        .collect();
     let thumb = fingers.iter().find(|f| f.name == FingerName::Thumb);
     let z_target = match non_thumb.iter().find(|f| f.name == FingerName::Middle) {
         Some(m) => base(m),

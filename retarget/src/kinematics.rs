@@ -119,7 +119,8 @@ impl HandModel {
         point_in_root: &Vector3<f64>,
         jac: &mut Matrix3xX<f64>,
     ) {
-        jac.fill(0.0);
+        let data = jac.as_mut_slice();
+        data.fill(0.0);
         for &ji in &self.links[link].moving_ancestors {
             let joint = &self.joints[ji];
             let Some(c) = joint.coupling else { continue };
@@ -128,9 +129,13 @@ impl HandModel {
             let col = match joint.kind {
                 JointKind::Prismatic => axis,
                 _ => axis.cross(&(point_in_root - frame.translation)),
-            };
-            let mut dst = jac.column_mut(c.dof);
-            dst += col * c.multiplier;
+            } * c.multiplier;
+            // Column-major 3 × n: column `dof` is data[3 dof .. 3 dof + 3].
+            if let Some(dst) = data.get_mut(3 * c.dof..3 * c.dof + 3) {
+                dst[0] += col.x;
+                dst[1] += col.y;
+                dst[2] += col.z;
+            }
         }
     }
 }

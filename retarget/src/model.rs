@@ -88,13 +88,25 @@ pub struct Dof {
 /// A collision or visual primitive in its link's frame.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
-    Box { size_m: Vector3<f64> },
-    Cylinder { radius_m: f64, length_m: f64 },
+    Box {
+        size_m: Vector3<f64>,
+    },
+    Cylinder {
+        radius_m: f64,
+        length_m: f64,
+    },
     /// Axis along z, `length_m` between the two sphere centres.
-    Capsule { radius_m: f64, length_m: f64 },
-    Sphere { radius_m: f64 },
+    Capsule {
+        radius_m: f64,
+        length_m: f64,
+    },
+    Sphere {
+        radius_m: f64,
+    },
     /// Referenced mesh; never loaded (vendor meshes are not shipped).
-    Mesh { filename: String },
+    Mesh {
+        filename: String,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -215,12 +227,18 @@ impl HandModel {
 
     /// A configuration in the middle of every dof's range.
     pub fn mid_configuration(&self) -> Vec<f64> {
-        self.dofs.iter().map(|d| 0.5 * (d.lower + d.upper)).collect()
+        self.dofs
+            .iter()
+            .map(|d| 0.5 * (d.lower + d.upper))
+            .collect()
     }
 
     /// Zero clamped into the limits: the rest pose.
     pub fn rest_configuration(&self) -> Vec<f64> {
-        self.dofs.iter().map(|d| 0.0_f64.clamp(d.lower, d.upper)).collect()
+        self.dofs
+            .iter()
+            .map(|d| 0.0_f64.clamp(d.lower, d.upper))
+            .collect()
     }
 
     pub(crate) fn check_dofs(&self, q: &[f64]) -> Result<()> {
@@ -272,7 +290,9 @@ impl LineFinder {
             let tag = node.tag_name().name();
             if let Some(name) = node.attribute("name") {
                 let line = doc.text_pos_at(node.range().start).row;
-                lines.entry((tag.to_owned(), name.to_owned())).or_insert(line);
+                lines
+                    .entry((tag.to_owned(), name.to_owned()))
+                    .or_insert(line);
                 if tag == "joint" && node.children().any(|c| c.has_tag_name("limit")) {
                     joints_with_limit.insert(name.to_owned());
                 }
@@ -286,11 +306,8 @@ impl LineFinder {
     }
 
     fn at(&self, element: Option<(&str, &str)>) -> Location {
-        let line = element.and_then(|(tag, name)| {
-            self.lines
-                .get(&(tag.to_owned(), name.to_owned()))
-                .copied()
-        });
+        let line = element
+            .and_then(|(tag, name)| self.lines.get(&(tag.to_owned(), name.to_owned())).copied());
         Location {
             file: self.source.clone(),
             line,
@@ -457,7 +474,10 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
             return Err(lines.invalid(
                 "robot",
                 &robot.name,
-                format!("more than one root link (unconnected parts): {}", names.join(", ")),
+                format!(
+                    "more than one root link (unconnected parts): {}",
+                    names.join(", ")
+                ),
             ));
         }
     };
@@ -547,7 +567,11 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
             let mult = m.multiplier.unwrap_or(1.0);
             let off = m.offset.unwrap_or(0.0);
             if !(mult.is_finite() && off.is_finite()) {
-                return Err(lines.invalid("joint", &cur.name, "mimic multiplier or offset is not finite"));
+                return Err(lines.invalid(
+                    "joint",
+                    &cur.name,
+                    "mimic multiplier or offset is not finite",
+                ));
             }
             let Some(&next) = joint_names.get(&m.joint) else {
                 return Err(lines.invalid(

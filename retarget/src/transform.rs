@@ -53,9 +53,8 @@ impl Transform3 {
     }
 
     pub fn to_isometry(&self) -> Isometry3<f64> {
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
-            self.rotation,
-        ));
+        let rot =
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.rotation));
         Isometry3::from_parts(Translation3::from(self.translation), rot)
     }
 

@@ -1,6 +1,8 @@
 //! Broken URDFs give an error that names the file, the element and the
 //! reason — never a panic.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::Path;
 
 use proptest::prelude::*;
@@ -40,7 +42,12 @@ fn malformed_xml_names_the_line() {
 fn missing_link() {
     let text = robot(&format!("{LINKS}\n{}", joint("j1", "a", "ghost", "")));
     let e = err(&text);
-    assert!(e.contains("broken.urdf:6") && e.contains("joint 'j1'") && e.contains("'ghost' does not exist"), "{e}");
+    assert!(
+        e.contains("broken.urdf:6")
+            && e.contains("joint 'j1'")
+            && e.contains("'ghost' does not exist"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -63,7 +70,10 @@ fn link_with_two_parents() {
         joint("j2", "b", "c", "")
     ));
     let e = err(&text);
-    assert!(e.contains("joint 'j2'") && e.contains("already has parent joint 'j1'"), "{e}");
+    assert!(
+        e.contains("joint 'j2'") && e.contains("already has parent joint 'j1'"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -74,7 +84,10 @@ fn mimic_loop() {
         joint("j2", "b", "c", r#"<mimic joint="j1"/>"#)
     ));
     let e = err(&text);
-    assert!(e.contains("mimic loop") && e.contains("j1 → j2 → j1"), "{e}");
+    assert!(
+        e.contains("mimic loop") && e.contains("j1 → j2 → j1"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -85,7 +98,10 @@ fn mimic_of_missing_joint() {
         joint("j2", "b", "c", "")
     ));
     let e = err(&text);
-    assert!(e.contains("joint 'j1'") && e.contains("'nope', which does not exist"), "{e}");
+    assert!(
+        e.contains("joint 'j1'") && e.contains("'nope', which does not exist"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -95,7 +111,10 @@ fn revolute_without_limits() {
 <joint name="j1" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/></joint>"#
     ));
     let e = err(&text);
-    assert!(e.contains("broken.urdf:6") && e.contains("joint 'j1'") && e.contains("no <limit>"), "{e}");
+    assert!(
+        e.contains("broken.urdf:6") && e.contains("joint 'j1'") && e.contains("no <limit>"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -134,11 +153,19 @@ fn io_error_names_the_file() {
 fn bad_mapping_files() {
     let model = bundled::find("wuji").expect("wuji").model().expect("model");
     let src = Path::new("map.toml");
-    let e = retarget::FingerMapping::from_toml_str("[[finger]]\nname = \"thumb\"\ntip = 3\n", src).expect_err("bad");
+    let e = retarget::FingerMapping::from_toml_str("[[finger]]\nname = \"thumb\"\ntip = 3\n", src)
+        .expect_err("bad");
     assert!(e.to_string().starts_with("map.toml:"), "{e}");
-    let m = retarget::FingerMapping::from_toml_str("[[finger]]\nname = \"thumb\"\ntip_link = \"nope\"\n", src).expect("ok");
+    let m = retarget::FingerMapping::from_toml_str(
+        "[[finger]]\nname = \"thumb\"\ntip_link = \"nope\"\n",
+        src,
+    )
+    .expect("ok");
     let e = Hand::new(model, Some(&m), src).expect_err("bad tip");
-    assert!(e.to_string().contains("map.toml") && e.to_string().contains("'nope'"), "{e}");
+    assert!(
+        e.to_string().contains("map.toml") && e.to_string().contains("'nope'"),
+        "{e}"
+    );
 }
 
 fn mutate(text: &str, edits: &[(usize, u8)]) -> String {
@@ -155,8 +182,14 @@ fn mutate(text: &str, edits: &[(usize, u8)]) -> String {
             1 => bytes.insert(at, b"<>\"/ =0x-9"[usize::from(kind) % 10]),
             2 => {
                 // Drop a whole line.
-                let start = bytes[..at].iter().rposition(|&b| b == b'\n').map_or(0, |p| p + 1);
-                let end = bytes[at..].iter().position(|&b| b == b'\n').map_or(bytes.len(), |p| at + p);
+                let start = bytes[..at]
+                    .iter()
+                    .rposition(|&b| b == b'\n')
+                    .map_or(0, |p| p + 1);
+                let end = bytes[at..]
+                    .iter()
+                    .position(|&b| b == b'\n')
+                    .map_or(bytes.len(), |p| at + p);
                 bytes.drain(start..end);
             }
             _ => {

@@ -1,6 +1,8 @@
 //! Forward kinematics and Jacobians against finite differences, on our own
 //! hands and on vendor files with chained mimic joints.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
 use nalgebra::{Matrix3xX, Vector3};
@@ -8,7 +10,10 @@ use proptest::prelude::*;
 use retarget::{HandModel, LinkPoses, bundled};
 
 fn models() -> Vec<HandModel> {
-    let mut out: Vec<HandModel> = bundled::HANDS.iter().map(|h| h.model().expect("bundled")).collect();
+    let mut out: Vec<HandModel> = bundled::HANDS
+        .iter()
+        .map(|h| h.model().expect("bundled"))
+        .collect();
     let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/hands");
     for rel in [
         "inspire_unitree/FTP_right_hand.urdf",
@@ -88,13 +93,22 @@ fn wrong_sizes_are_errors() {
     let mut poses = LinkPoses::new(&model);
     assert!(model.forward(&[0.0; 3], &mut poses).is_err());
     let mut jac = Matrix3xX::zeros(3);
-    model.forward(&model.rest_configuration(), &mut poses).expect("fk");
-    assert!(model.point_jacobian(&poses, 1, &Vector3::zeros(), &mut jac).is_err());
+    model
+        .forward(&model.rest_configuration(), &mut poses)
+        .expect("fk");
+    assert!(
+        model
+            .point_jacobian(&poses, 1, &Vector3::zeros(), &mut jac)
+            .is_err()
+    );
 }
 
 #[test]
 fn clamp_keeps_commands_inside_limits_even_for_nan() {
-    let model = bundled::find("inspire").expect("inspire").model().expect("model");
+    let model = bundled::find("inspire")
+        .expect("inspire")
+        .model()
+        .expect("model");
     let mut q = vec![f64::NAN, 10.0, -10.0, f64::INFINITY, f64::NEG_INFINITY, 0.3];
     model.clamp_to_limits(&mut q);
     for (v, d) in q.iter().zip(&model.dofs) {

@@ -1,6 +1,8 @@
 //! Every vendor URDF in ../shared/hands loads, and its fingers, independent
 //! dofs and chain lengths are what the hand really has.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
 use retarget::{FingerName, Hand, HandModel};
@@ -17,7 +19,10 @@ fn load(rel: &str) -> Hand {
 
 /// (finger, moving joints in its chain)
 fn chains(hand: &Hand) -> Vec<(FingerName, usize)> {
-    hand.fingers.iter().map(|f| (f.name, f.joints.len())).collect()
+    hand.fingers
+        .iter()
+        .map(|f| (f.name, f.joints.len()))
+        .collect()
 }
 
 use FingerName::*;
@@ -33,18 +38,31 @@ fn wuji_20_dof() {
             "{side}"
         );
         let thumb = hand.finger(Thumb).expect("thumb");
-        assert!(hand.model.links[thumb.tip_link].name.contains("finger1"), "{side}");
+        assert!(
+            hand.model.links[thumb.tip_link].name.contains("finger1"),
+            "{side}"
+        );
         let index = hand.finger(Index).expect("index");
-        assert!(hand.model.links[index.tip_link].name.contains("finger2"), "{side}");
+        assert!(
+            hand.model.links[index.tip_link].name.contains("finger2"),
+            "{side}"
+        );
         let pinky = hand.finger(Pinky).expect("pinky");
-        assert!(hand.model.links[pinky.tip_link].name.contains("finger5"), "{side}");
+        assert!(
+            hand.model.links[pinky.tip_link].name.contains("finger5"),
+            "{side}"
+        );
         assert!(hand.fingers.iter().all(|f| !f.tip_estimated));
     }
     // The vendor says the right hand's root is in the keypoint convention.
     let hand = load("wuji_hand/right.urdf");
     assert!((hand.wrist_from_root.rotation - nalgebra::Matrix3::identity()).norm() < 1e-9);
     // Human-sized: the scale is close to one.
-    assert!((0.8..1.25).contains(&hand.human_to_robot_scale), "{}", hand.human_to_robot_scale);
+    assert!(
+        (0.8..1.25).contains(&hand.human_to_robot_scale),
+        "{}",
+        hand.human_to_robot_scale
+    );
 }
 
 #[test]
@@ -52,7 +70,12 @@ fn inspire_ftp_chained_mimic() {
     for side in ["FTP_right_hand.urdf", "FTP_left_hand.urdf"] {
         let hand = load(&format!("inspire_unitree/{side}"));
         assert_eq!(hand.model.dof_count(), 6, "{side}");
-        let moving = hand.model.joints.iter().filter(|j| j.kind.is_moving()).count();
+        let moving = hand
+            .model
+            .joints
+            .iter()
+            .filter(|j| j.kind.is_moving())
+            .count();
         assert_eq!(moving, 12, "{side}");
         assert_eq!(
             chains(&hand),
@@ -72,7 +95,11 @@ fn inspire_ftp_chained_mimic() {
     assert!((m.dofs[c.dof].upper - (0.5_f64 / 0.8024).min(0.5864)).abs() < 1e-12);
     // The thumb's tip is the distal force-sensor frame farthest out.
     let thumb = hand.finger(Thumb).expect("thumb");
-    assert!(m.links[thumb.tip_link].name.starts_with("right_thumb_force_sensor"));
+    assert!(
+        m.links[thumb.tip_link]
+            .name
+            .starts_with("right_thumb_force_sensor")
+    );
 }
 
 #[test]
@@ -101,7 +128,10 @@ fn allegro_16_dof() {
             "{side}"
         );
         let thumb = hand.finger(Thumb).expect("thumb");
-        assert_eq!(hand.model.links[thumb.tip_link].name, "link_15.0_tip", "{side}");
+        assert_eq!(
+            hand.model.links[thumb.tip_link].name, "link_15.0_tip",
+            "{side}"
+        );
     }
 }
 
@@ -116,7 +146,10 @@ fn leap_16_dof() {
             "{side}"
         );
         let index = hand.finger(Index).expect("index");
-        assert!(hand.model.links[index.tip_link].name.contains("index"), "{side}");
+        assert!(
+            hand.model.links[index.tip_link].name.contains("index"),
+            "{side}"
+        );
     }
 }
 

@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# dexstudio's two commands (see README.md):
+#   ./x run    build and open the app on the simulated world
+#   ./x test   run the whole test suite (fmt, clippy -D warnings, every test)
+# Both install the Debian packages they need, and only those that are missing.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+# Packages each command needs at build, run or test time.
+BUILD_PKGS=(pkg-config gcc)
+# wgpu on software Vulkan (lavapipe) and X11 client libraries for the window.
+RUN_PKGS=(mesa-vulkan-drivers libvulkan1 libx11-6 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0 libgl1 libegl1)
+# Headless rendering for GUI snapshot tests; xvfb for real-window tests.
+TEST_PKGS=(mesa-vulkan-drivers libvulkan1 xvfb)
+
+ensure_packages() {
+    local missing=()
+    for p in "$@"; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+    done
+    if ((${#missing[@]})); then
+        echo "x: installing Debian packages: ${missing[*]}"
+        local sudo=()
+        [ "$(id -u)" = 0 ] || sudo=(sudo)
+        "${sudo[@]}" apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    fi
+}
+
+ensure_rust() {
+    if ! command -v cargo >/dev/null; then
+        echo "x: no cargo on PATH. Install Rust 1.95 (https://rustup.rs), then rerun." >&2
+        exit 1
+    fi
+    for c in rustfmt clippy; do
+        if ! cargo "${c/rustfmt/fmt}" --version >/dev/null 2>&1; then
+            echo "x: installing the $c component"
+            rustup component add "$c"
+        fi
+    done
+}
+
+ensure_runtime_dir() {
+    if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
+        export XDG_RUNTIME_DIR="${TMPDIR:-/tmp}/dexstudio-xdg-$(id -u)"
+        mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
+    fi
+}
+
+cmd="${1:-}"
+shift || true
+case "$cmd" in
+    run)
+        ensure_packages "${BUILD_PKGS[@]}" "${RUN_PKGS[@]}"
+        ensure_rust
+        ensure_runtime_dir
+        exec cargo run -p dexstudio --bin dexstudio -- "$@"
+        ;;
+    test)
+        ensure_packages "${BUILD_PKGS[@]}" "${TEST_PKGS[@]}"
+        ensure_rust
+        ensure_runtime_dir
+        start=$(date +%s)
+        echo "x: cargo fmt --check"
+        cargo fmt --all -- --check
+        echo "x: cargo clippy (warnings are errors)"
+        cargo clippy --workspace --all-targets --locked -- -D warnings
+        echo "x: cargo test"
+        cargo test --workspace --locked "$@"
+        echo "x: all checks passed in $(( $(date +%s) - start )) s"
+        ;;
+    *)
+        echo "usage: ./x run [dexstudio args...] | ./x test [cargo test args...]" >&2
+        exit 2
+        ;;
+esac
