@@ -689,12 +689,27 @@ fn finger_length(model: &HandModel, poses: &LinkPoses, f: &Finger) -> f64 {
     (pip - base).norm() + (dip - pip).norm() + (tip - dip).norm()
 }
 
+/// Robot wrist→tip path length at rest over the reference human's open-hand
+/// wrist→tip path length (wrist → base → PIP → DIP → tip), averaged over the
+/// non-thumb fingers: the scale that makes "robot wrist→tip vs scaled human
+/// wrist→tip" comparable.
 fn estimate_scale(model: &HandModel, poses: &LinkPoses, fingers: &[Finger]) -> f64 {
+    let human_hand = crate::motion::HumanHand::reference();
     let use_thumb = fingers.iter().all(|f| f.name == FingerName::Thumb);
     let ratios: Vec<f64> = fingers
         .iter()
         .filter(|f| use_thumb || f.name != FingerName::Thumb)
-        .map(|f| finger_length(model, poses, f) / human::chain_length_m(f.name))
+        .map(|f| {
+            let base =
+                poses.root_from_link[fingers_tip_first_joint(model, f.base_link)].translation;
+            let robot = base.norm() + finger_length(model, poses, f);
+            let pts = human_hand.finger_points(f.name, &[0.0; 4]);
+            let human = pts[0].norm()
+                + (pts[1] - pts[0]).norm()
+                + (pts[2] - pts[1]).norm()
+                + (pts[3] - pts[2]).norm();
+            robot / human
+        })
         .filter(|r| r.is_finite() && *r > 0.0)
         .collect();
     if ratios.is_empty() {

@@ -16,8 +16,11 @@
 pub mod bundled;
 pub mod error;
 pub mod fingers;
+pub mod keypoints;
 pub mod kinematics;
 pub mod model;
+pub mod motion;
+pub mod solver;
 pub mod transform;
 
 pub use error::{Error, Location, Result};
