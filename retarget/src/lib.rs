@@ -5,7 +5,10 @@
 //! kinematics of every link and translational Jacobians of points on links
 //! ([`kinematics`]), and the finger chains of a hand found automatically or
 //! from a TOML mapping ([`Hand`], [`FingerMapping`]). The project's own hands
-//! are embedded ([`bundled`]).
+//! are embedded ([`bundled`]). The keypoint layout and its converters
+//! ([`keypoints`]), a human-like glove motion generator ([`motion`]), the
+//! Huber retargeter R_h of paper Eq. 1 ([`solver`]) and its quality metrics
+//! ([`metrics`]).
 //!
 //! No I/O besides reading the file a caller names, no threads, no GUI.
 //! Frames: every pose is `root_from_link`, in the URDF root link's frame;
@@ -15,9 +18,11 @@
 
 pub mod bundled;
 pub mod error;
+pub mod filter;
 pub mod fingers;
 pub mod keypoints;
 pub mod kinematics;
+pub mod metrics;
 pub mod model;
 pub mod motion;
 pub mod solver;

@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{Matrix3, Matrix3xX, Vector3};
 
 use crate::error::{Error, Result};
+use crate::filter::{OneEuro, OneEuroConfig};
 use crate::fingers::{FingerName, Hand, human};
 use crate::keypoints::{Keypoints, Rejection, finger_keypoints, validate};
 use crate::kinematics::LinkPoses;
@@ -35,8 +36,13 @@ pub const MAX_FINGER_DOFS: usize = 8;
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RetargetConfig {
-    /// Huber threshold on a residual's norm, metres.
+    /// Huber threshold on the tip and direction residuals' norm, metres.
     pub huber_delta_m: f64,
+    /// Huber threshold on the PIP and DIP residuals, metres. Smaller than the
+    /// tip's: where a robot's phalanx proportions differ from the human's,
+    /// the inner joints cannot all match, and beyond this they pull linearly
+    /// rather than quadratically against the tip.
+    pub huber_delta_joint_m: f64,
     /// Length that turns a unit-direction error into metres.
     pub direction_length_m: f64,
     /// λ of λ‖q − q_prev‖², per rad².
@@ -48,12 +54,15 @@ pub struct RetargetConfig {
     pub time_budget_us: u64,
     /// Stop a finger when its objective falls by less than this fraction.
     pub relative_tolerance: f64,
+    /// One Euro filter on the incoming keypoints; `None` uses them raw.
+    pub filter: Option<OneEuroConfig>,
 }
 
 impl Default for RetargetConfig {
     fn default() -> Self {
         Self {
             huber_delta_m: 0.01,
+            huber_delta_joint_m: 0.004,
             direction_length_m: 0.03,
             smoothing: 1e-6,
             pinch_near_m: 0.015,
@@ -62,6 +71,7 @@ impl Default for RetargetConfig {
             max_iterations: 30,
             time_budget_us: 400,
             relative_tolerance: 1e-7,
+            filter: Some(OneEuroConfig::default()),
         }
     }
 }
@@ -115,6 +125,8 @@ pub struct Retargeter {
     jac: [Matrix3xX<f64>; 3],
     fingers: Vec<FingerWork>,
     wrist_from_root: Matrix3<f64>,
+    filter: Option<OneEuro>,
+    filtered: Keypoints,
     rejected: u64,
 }
 
@@ -220,6 +232,8 @@ impl Retargeter {
             fingers,
             wrist_from_root,
             hand,
+            filter: config.filter.map(OneEuro::new),
+            filtered: [Vector3::zeros(); crate::keypoints::N_KEYPOINTS],
             config,
             operator_scale: 1.0,
             rejected: 0,
@@ -344,7 +358,8 @@ impl Retargeter {
     ) -> f64 {
         let w = &self.fingers[fi];
         let model = &self.hand.model;
-        let delta = self.config.huber_delta_m;
+        let delta_tip = self.config.huber_delta_m;
+        let delta_joint = self.config.huber_delta_joint_m;
         let wr = self.wrist_from_root;
         let tip_root = self.poses.point_in_root(w.tip_link, &w.tip_in_link);
         let dip_root = self.poses.root_from_link[w.dip_link].translation;
@@ -381,6 +396,11 @@ impl Retargeter {
             if c <= 0.0 {
                 continue;
             }
+            let delta = if which == 1 || which == 2 {
+                delta_joint
+            } else {
+                delta_tip
+            };
             let (rho, weight) = huber(r.norm(), delta);
             f += c * rho;
             if !want_grad {
@@ -450,16 +470,31 @@ impl Retargeter {
         }
     }
 
-    /// Retargets one frame of keypoints (wrist frame, metres). On success
-    /// the new solution is in [`Self::q`]; a rejected frame holds it.
+    /// Retargets one frame of keypoints (wrist frame, metres): validates,
+    /// filters (if configured), solves. On success the new solution is in
+    /// [`Self::q`]; a rejected frame holds it and leaves the filter alone.
     pub fn solve(&mut self, keypoints: &Keypoints) -> Outcome {
+        if let Err(r) = validate(keypoints) {
+            self.rejected += 1;
+            return Outcome::Rejected(r);
+        }
+        self.filtered = *keypoints;
+        if let Some(f) = &mut self.filter {
+            f.apply(&mut self.filtered);
+        }
         let budget = Duration::from_micros(self.config.time_budget_us);
         let max_iterations = self.config.max_iterations;
-        self.solve_with(keypoints, max_iterations, budget)
+        let k = self.filtered;
+        self.solve_with(&k, max_iterations, budget)
     }
 
-    /// [`Self::solve`] with an explicit budget (a "fully converged" reference
-    /// solve uses a large one).
+    /// The keypoints the last [`Self::solve`] actually used (after the filter).
+    pub fn last_input(&self) -> &Keypoints {
+        &self.filtered
+    }
+
+    /// Solves one frame as given (no filter) with an explicit budget; a
+    /// "fully converged" reference solve uses a large one.
     pub fn solve_with(
         &mut self,
         keypoints: &Keypoints,

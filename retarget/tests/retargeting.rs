@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use retarget::keypoints::{Keypoints, Rejection};
+use retarget::metrics::{Accumulator, Summary};
 use retarget::motion::{MotionConfig, MotionGenerator};
 use retarget::solver::{Outcome, RetargetConfig, Retargeter};
 use retarget::{Hand, HandModel, bundled};
@@ -124,63 +125,74 @@ proptest! {
     }
 }
 
-/// Tip position error (mm) and tip direction error (deg) per finger.
-fn tip_errors(r: &mut Retargeter, k: &Keypoints) -> Vec<(f64, f64)> {
-    let hand = r.hand().clone();
-    let m = &hand.model;
-    let mut poses = retarget::LinkPoses::new(m);
-    m.forward(r.q(), &mut poses).unwrap();
-    let s = r.scale();
-    let w = hand.wrist_from_root.rotation;
-    hand.fingers
-        .iter()
-        .map(|f| {
-            let idx = retarget::keypoints::finger_keypoints(f.name);
-            let tip = w * poses.point_in_root(f.tip_link, &Vector3::from(f.tip_in_link));
-            let dip = w * poses.root_from_link[f.dip_link].translation;
-            let t_tip = k[idx[3]] * s;
-            let t_dir = (k[idx[3]] - k[idx[2]]).normalize();
-            let dir = (tip - dip).normalize();
-            (
-                (tip - t_tip).norm() * 1000.0,
-                dir.dot(&t_dir).clamp(-1.0, 1.0).acos().to_degrees(),
-            )
-        })
-        .collect()
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-fn quality(mut r: Retargeter, seed: u64) -> (f64, f64) {
-    let ks = frames(seed, 600);
-    let mut pos = Vec::new();
-    let mut dir = Vec::new();
-    for k in &ks {
-        assert!(matches!(r.solve(k), Outcome::Solved(_)));
-        for (p, d) in tip_errors(&mut r, k) {
-            pos.push(p);
-            dir.push(d);
-        }
+fn summary(mut r: Retargeter, seed: u64, noise_mm: f64, check: bool) -> Summary {
+    let mut g = MotionGenerator::new(MotionConfig {
+        seed,
+        noise_mm,
+        ..Default::default()
+    });
+    let mut acc = Accumulator::new(check);
+    for _ in 0..900 {
+        let k = g.next_frame();
+        assert!(matches!(acc.solve(&mut r, &k), Outcome::Solved(_)));
     }
-    (median(pos), median(dir))
+    acc.finish()
+}
+
+fn assert_quality(name: &str, s: &Summary) {
+    eprintln!(
+        "{name}: tip {:.2} mm, direction {:.2} deg, pinch gap {:.2} mm (n={}), within 1 % {:?}, solve median {:.0} us",
+        s.tip_error_mm.median,
+        s.tip_direction_error_deg.median,
+        s.pinch_gap_error_mm.median,
+        s.pinch_gap_error_mm.count,
+        s.within_1pct_of_converged,
+        s.solve_time_us.median
+    );
+    assert!(s.tip_error_mm.median <= 6.0, "{name}: {s:?}");
+    assert!(s.tip_direction_error_deg.median <= 15.0, "{name}: {s:?}");
+    assert!(
+        s.pinch_gap_error_mm.count > 20 && s.pinch_gap_error_mm.median <= 5.0,
+        "{name}: {s:?}"
+    );
+    assert_eq!(s.joint_limit_violations, 0);
+    assert!(
+        s.within_1pct_of_converged.unwrap_or(0.0) >= 0.99,
+        "{name}: {s:?}"
+    );
 }
 
 #[test]
 fn generated_motion_is_reproduced_on_wuji() {
-    let (pos, dir) = quality(bundled_retargeter("wuji"), 11);
-    eprintln!("wuji: tip error median {pos:.2} mm, direction error median {dir:.2} deg");
-    assert!(pos <= 6.0 && dir <= 15.0, "{pos} mm {dir} deg");
+    assert_quality("wuji", &summary(bundled_retargeter("wuji"), 11, 0.0, true));
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: vendor Wuji gives 6.4 mm / 13.2 deg median (target 6 mm / 15 deg)"]
 fn generated_motion_is_reproduced_on_the_vendor_wuji() {
-    let (pos, dir) = quality(vendor_retargeter("wuji_hand/right.urdf"), 12);
-    eprintln!("vendor wuji: tip error median {pos:.2} mm, direction error median {dir:.2} deg");
-    assert!(pos <= 6.0 && dir <= 15.0, "{pos} mm {dir} deg");
+    assert_quality(
+        "vendor wuji",
+        &summary(vendor_retargeter("wuji_hand/right.urdf"), 12, 0.0, true),
+    );
+}
+
+#[test]
+fn keypoint_noise_raises_jerk_at_most_twofold() {
+    for (name, make) in [
+        (
+            "wuji",
+            (|| bundled_retargeter("wuji")) as fn() -> Retargeter,
+        ),
+        ("inspire", || bundled_retargeter("inspire")),
+        ("vendor wuji", || vendor_retargeter("wuji_hand/right.urdf")),
+    ] {
+        let clean = summary(make(), 21, 0.0, false).smoothness_rad;
+        let noisy = summary(make(), 21, 3.0, false).smoothness_rad;
+        eprintln!(
+            "{name}: jerk clean {clean:.5} rad, 3 mm noise {noisy:.5} rad ({:.2}x)",
+            noisy / clean
+        );
+        assert!(noisy <= 2.0 * clean, "{name}: {noisy} vs {clean}");
+    }
 }
 
 #[test]
@@ -196,32 +208,5 @@ fn every_vendor_hand_solves() {
             assert!(matches!(r.solve(&k), Outcome::Solved(_)), "{rel}");
         }
         assert!(r.q().iter().all(|v| v.is_finite()));
-    }
-}
-
-#[test]
-#[ignore = "diagnostic"]
-fn per_finger_errors() {
-    for (name, mut r) in [
-        ("own", bundled_retargeter("wuji")),
-        ("vendor", vendor_retargeter("wuji_hand/right.urdf")),
-    ] {
-        let ks = frames(12, 600);
-        let mut per = vec![(Vec::new(), Vec::new()); 5];
-        for k in &ks {
-            r.solve(k);
-            for (i, (p, d)) in tip_errors(&mut r, k).into_iter().enumerate() {
-                per[i].0.push(p);
-                per[i].1.push(d);
-            }
-        }
-        for (i, (p, d)) in per.into_iter().enumerate() {
-            eprintln!(
-                "{name} finger {i}: {:.1} mm {:.1} deg",
-                median(p),
-                median(d)
-            );
-        }
-        eprintln!("scale {}", r.scale());
     }
 }

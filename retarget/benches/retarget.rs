@@ -1,0 +1,36 @@
+//! Retargeting cost per frame (paper Eq. 1) on generated human motion,
+//! warm-started from the previous frame as in a session. Issue 3 targets:
+//! Wuji-20 ≤ 0.2 ms median, Inspire ≤ 0.05 ms median, on one core. The
+//! reference, dex-retargeting (DexPilot), takes ≈ 7 ms (Wuji) and ≈ 2 ms
+//! (Inspire) per frame on this kind of machine.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use retarget::bundled;
+use retarget::motion::{MotionConfig, MotionGenerator};
+use retarget::solver::{RetargetConfig, Retargeter};
+use std::hint::black_box;
+
+fn solve_stream(c: &mut Criterion) {
+    let mut g = MotionGenerator::new(MotionConfig {
+        seed: 42,
+        ..Default::default()
+    });
+    let frames: Vec<_> = (0..3000).map(|_| g.next_frame()).collect();
+    for name in ["wuji", "inspire", "wuji12"] {
+        let hand = bundled::find(name).unwrap().load().unwrap();
+        let mut r = Retargeter::new(hand, RetargetConfig::default()).unwrap();
+        let mut i = 0;
+        c.bench_function(&format!("{name}/solve_frame"), |b| {
+            b.iter(|| {
+                let out = r.solve(black_box(&frames[i % frames.len()]));
+                i += 1;
+                black_box(out)
+            })
+        });
+    }
+}
+
+criterion_group!(benches, solve_stream);
+criterion_main!(benches);
