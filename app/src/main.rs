@@ -26,13 +26,29 @@ enum Command {
     Gui(gui::GuiArgs),
     /// List the bundled hands, or describe any URDF's fingers, chains and limits.
     Hands(cli::hands::HandsArgs),
+    /// Generate human-like glove keypoints (CSV) from the motion generator.
+    Motion(cli::motion::MotionArgs),
+    /// Retarget a keypoint CSV onto a hand: joint CSV plus metrics.
+    Retarget(cli::retarget::RetargetArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // `{:#}` prints the whole context chain on one line.
+            eprintln!("dexstudio: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         None => gui::run(gui::GuiArgs::default()),
         Some(Command::Gui(args)) => gui::run(args),
         Some(Command::Hands(args)) => cli::hands::run(&args, &mut std::io::stdout().lock()),
+        Some(Command::Motion(args)) => cli::motion::run(&args),
+        Some(Command::Retarget(args)) => cli::retarget::run(&args),
     }
 }

@@ -21,6 +21,23 @@ fn solve_stream(c: &mut Criterion) {
     for name in ["wuji", "inspire", "wuji12"] {
         let hand = bundled::find(name).unwrap().load().unwrap();
         let mut r = Retargeter::new(hand, RetargetConfig::default()).unwrap();
+        // Per-frame distribution over the stream (criterion reports means).
+        let mut times: Vec<f64> = frames
+            .iter()
+            .map(|k| {
+                let t = std::time::Instant::now();
+                black_box(r.solve(k));
+                t.elapsed().as_secs_f64() * 1e6
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        eprintln!(
+            "{name}: per-frame solve over {} frames: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            times.len(),
+            times[times.len() / 2],
+            times[times.len() * 99 / 100],
+            times[times.len() - 1]
+        );
         let mut i = 0;
         c.bench_function(&format!("{name}/solve_frame"), |b| {
             b.iter(|| {

@@ -210,3 +210,65 @@ fn every_vendor_hand_solves() {
         assert!(r.q().iter().all(|v| v.is_finite()));
     }
 }
+
+#[test]
+fn two_fingers_and_disabled_fingers() {
+    // A two-finger mapping on wuji: only thumb and index are retargeted,
+    // the other dofs stay where they are.
+    let b = bundled::find("wuji").unwrap();
+    let mapping = retarget::FingerMapping::from_toml_str(
+        "[[finger]]\nname = \"thumb\"\ntip_link = \"thumb_tip\"\n[[finger]]\nname = \"index\"\ntip_link = \"index_tip\"\n",
+        std::path::Path::new("two.toml"),
+    )
+    .unwrap();
+    let hand = Hand::new(
+        b.model().unwrap(),
+        Some(&mapping),
+        std::path::Path::new("two.toml"),
+    )
+    .unwrap();
+    assert_eq!(hand.fingers.len(), 2);
+    let rest = hand.model.rest_configuration();
+    let mut r = Retargeter::new(hand, RetargetConfig::default()).unwrap();
+    for k in frames(9, 90) {
+        assert!(matches!(r.solve(&k), Outcome::Solved(_)));
+    }
+    let m = &r.hand().model;
+    let moved: Vec<&str> = m
+        .dofs
+        .iter()
+        .zip(r.q().iter().zip(&rest))
+        .filter(|(_, (a, b))| a != b)
+        .map(|(d, _)| d.name.as_str())
+        .collect();
+    assert!(
+        !moved.is_empty()
+            && moved
+                .iter()
+                .all(|n| n.starts_with("thumb") || n.starts_with("index")),
+        "{moved:?}"
+    );
+    // wuji12: three fingers, twelve dofs, all solved.
+    let mut r = bundled_retargeter("wuji12");
+    assert_eq!(r.q().len(), 12);
+    for k in frames(9, 90) {
+        assert!(matches!(r.solve(&k), Outcome::Solved(_)));
+    }
+}
+
+#[test]
+fn operator_scale_from_an_open_hand() {
+    use retarget::motion::HumanHand;
+    let human = HumanHand::reference();
+    let open = human.keypoints(&human.open_pose());
+    let mut r = bundled_retargeter("wuji");
+    let s = r.calibrate_open_hand(&open).unwrap();
+    assert!((s - 1.0).abs() < 0.02, "{s}");
+    // A hand 12 % larger is scaled down to the reference.
+    let big: Keypoints = open.map(|p| p * 1.12);
+    let s = r.calibrate_open_hand(&big).unwrap();
+    assert!((s - 1.0 / 1.12).abs() < 0.02, "{s}");
+    let mut bad = open;
+    bad[6].x = f64::NAN;
+    assert_eq!(r.calibrate_open_hand(&bad), Err(Rejection::NotFinite));
+}

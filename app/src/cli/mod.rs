@@ -1,3 +1,6 @@
 //! Headless subcommands.
 
 pub mod hands;
+pub mod keypoints_csv;
+pub mod motion;
+pub mod retarget;

@@ -1,0 +1,64 @@
+//! `dexstudio motion`: human-like glove keypoints from the generator.
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use retarget::motion::{MotionConfig, MotionGenerator};
+
+use super::keypoints_csv;
+
+#[derive(Debug, Args)]
+pub struct MotionArgs {
+    /// Length of the motion, seconds.
+    #[arg(long)]
+    pub seconds: f64,
+    /// Output CSV (63 columns, header row).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// σ of Gaussian noise on every coordinate, millimetres.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise_mm: f64,
+    #[arg(long, default_value_t = 30.0)]
+    pub rate_hz: f64,
+}
+
+pub fn run(args: &MotionArgs) -> Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds must be positive");
+    }
+    if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
+        bail!("--rate-hz must be in (0, 1000]");
+    }
+    if !(args.noise_mm.is_finite() && args.noise_mm >= 0.0) {
+        bail!("--noise-mm must be zero or positive");
+    }
+    let mut g = MotionGenerator::new(MotionConfig {
+        rate_hz: args.rate_hz,
+        seed: args.seed,
+        noise_mm: args.noise_mm,
+        ..Default::default()
+    });
+    let frames = (args.seconds * args.rate_hz).round() as usize;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut out = BufWriter::new(file);
+    keypoints_csv::write_header(&mut out)?;
+    for _ in 0..frames {
+        keypoints_csv::write_frame(&mut out, &g.next_frame())?;
+    }
+    out.flush()
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "wrote {frames} frames ({:.1} s at {} Hz, seed {}, noise {} mm) to {}",
+        args.seconds,
+        args.rate_hz,
+        args.seed,
+        args.noise_mm,
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,210 @@
+//! `dexstudio retarget`: keypoint CSV → joint CSV, with quality metrics.
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use retarget::metrics::Accumulator;
+use retarget::solver::{Outcome, RetargetConfig, Retargeter};
+
+use super::keypoints_csv;
+use crate::hands::{HandSource, load};
+
+#[derive(Debug, Args)]
+pub struct RetargetArgs {
+    /// A bundled hand.
+    #[arg(long, conflicts_with = "urdf", required_unless_present = "urdf")]
+    pub hand: Option<String>,
+    /// Any URDF.
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Finger mapping for --urdf.
+    #[arg(long, requires = "urdf")]
+    pub mapping: Option<PathBuf>,
+    /// Keypoints CSV: 63 columns per row, header optional.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Joint CSV: a header of every URDF joint (mimic ones included), radians.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Metrics JSON (solve times, errors, smoothness, rejected frames).
+    #[arg(long)]
+    pub metrics: Option<PathBuf>,
+    /// Also solve every frame to convergence and report how often the
+    /// budgeted solve is within 1 % of it (doubles the run time).
+    #[arg(long)]
+    pub check_convergence: bool,
+    /// Calibrate the operator's scale from the first frame (an open hand).
+    #[arg(long)]
+    pub calibrate_open_hand: bool,
+}
+
+pub fn run(args: &RetargetArgs) -> Result<()> {
+    let source = match (&args.hand, &args.urdf) {
+        (Some(h), _) => HandSource::Bundled(h),
+        (None, Some(u)) => HandSource::Urdf {
+            urdf: u,
+            mapping: args.mapping.as_deref(),
+        },
+        (None, None) => bail!("give --hand NAME or --urdf FILE"),
+    };
+    let hand = load(&source)?;
+    let frames = keypoints_csv::read(&args.input)?;
+    if frames.is_empty() {
+        bail!("{}: no frames", args.input.display());
+    }
+    let mut r =
+        Retargeter::new(hand, RetargetConfig::default()).context("building the retargeter")?;
+    if args.calibrate_open_hand {
+        let s = r
+            .calibrate_open_hand(&frames[0])
+            .map_err(|why| anyhow::anyhow!("first frame cannot calibrate: {why}"))?;
+        eprintln!("operator scale {s:.3} (total {:.3})", r.scale());
+    }
+    let model = r.hand().model.clone();
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut out = BufWriter::new(file);
+    let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+    writeln!(out, "{}", names.join(","))?;
+    let bar = ProgressBar::new(frames.len() as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut acc = Accumulator::new(args.check_convergence);
+    let mut full = vec![0.0; model.joints.len()];
+    for k in &frames {
+        if let Outcome::Rejected(_) = acc.solve(&mut r, k) {
+            // The previous solution is held and written again.
+        }
+        model.full_joint_positions(r.q(), &mut full)?;
+        let row: Vec<String> = full.iter().map(|v| format!("{v:.6}")).collect();
+        writeln!(out, "{}", row.join(","))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    out.flush()
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let summary = acc.finish();
+    println!(
+        "{} frames → {}: solve median {:.0} µs, p99 {:.0} µs; tip error median {:.2} mm; direction {:.1}°; \
+         pinch gap {:.2} mm; {} rejected; {} limit violations",
+        summary.frames,
+        args.out.display(),
+        summary.solve_time_us.median,
+        summary.solve_time_us.p99,
+        summary.tip_error_mm.median,
+        summary.tip_direction_error_deg.median,
+        summary.pinch_gap_error_mm.median,
+        summary.rejected_frames,
+        summary.joint_limit_violations
+    );
+    if let Some(path) = &args.metrics {
+        let text = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("metrics: {}", path.display());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::motion::{MotionArgs, run as motion};
+
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dexstudio-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir.join(name)
+    }
+
+    fn args(input: PathBuf, out: PathBuf, metrics: Option<PathBuf>) -> RetargetArgs {
+        RetargetArgs {
+            hand: Some("inspire".into()),
+            urdf: None,
+            mapping: None,
+            input,
+            out,
+            metrics,
+            check_convergence: false,
+            calibrate_open_hand: true,
+        }
+    }
+
+    #[test]
+    fn motion_then_retarget_writes_joints_and_metrics() {
+        let keypoints = temp("motion.csv");
+        motion(&MotionArgs {
+            seconds: 2.0,
+            out: keypoints.clone(),
+            seed: 1,
+            noise_mm: 1.0,
+            rate_hz: 30.0,
+        })
+        .expect("motion");
+        let out = temp("q.csv");
+        let metrics = temp("m.json");
+        run(&args(keypoints, out.clone(), Some(metrics.clone()))).expect("retarget");
+        let text = std::fs::read_to_string(&out).expect("q.csv");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+        // Every URDF joint, mimic and fixed ones included.
+        assert_eq!(header.len(), 21);
+        assert!(header.contains(&"thumb_distal_joint"));
+        assert_eq!(lines.clone().count(), 60);
+        for l in lines {
+            assert!(
+                l.split(',')
+                    .all(|v| v.parse::<f64>().map(f64::is_finite).unwrap_or(false))
+            );
+        }
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(metrics).expect("m")).expect("json");
+        assert_eq!(m["frames"], 60);
+        assert_eq!(m["joint_limit_violations"], 0);
+        assert!(m["solve_time_us"]["p99"].as_f64().is_some());
+    }
+
+    #[test]
+    fn bad_rows_name_the_line_and_nan_frames_are_counted() {
+        let keypoints = temp("bad.csv");
+        motion(&MotionArgs {
+            seconds: 0.2,
+            out: keypoints.clone(),
+            seed: 1,
+            noise_mm: 0.0,
+            rate_hz: 30.0,
+        })
+        .expect("motion");
+        let mut text = std::fs::read_to_string(&keypoints).expect("read");
+        // A NaN frame: rejected and counted, the previous solution held.
+        let row = text.lines().nth(2).expect("row").to_owned();
+        let mut cells: Vec<String> = row.split(',').map(str::to_owned).collect();
+        cells[20] = "NaN".into();
+        text.push_str(&cells.join(","));
+        text.push('\n');
+        std::fs::write(&keypoints, &text).expect("write");
+        let metrics = temp("bad.json");
+        run(&args(
+            keypoints.clone(),
+            temp("bad_q.csv"),
+            Some(metrics.clone()),
+        ))
+        .expect("retarget");
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(metrics).expect("m")).expect("json");
+        assert_eq!(m["rejected_frames"], 1);
+        // A short row is an error naming its line.
+        text.push_str("1,2,3\n");
+        std::fs::write(&keypoints, &text).expect("write");
+        let lines = text.lines().count();
+        let e = run(&args(keypoints, temp("bad_q2.csv"), None)).expect_err("short row");
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains(&format!("bad.csv:{lines}: expected 63 columns")),
+            "{msg}"
+        );
+    }
+}
