@@ -1,7 +1,26 @@
 //! # control — calibrated contact and the controllers
 //!
-//! Will hold the contact channel (G_h, fingertip force, descriptors), the
-//! compliant one-sided controller, steady grasp, handover, the task state
-//! machine, policy inference and the trainers. Empty until its issue lands.
+//! The contact channel of the paper (Eqs. 2–3: fingertip force and load
+//! descriptors from calibrated joint torque, [`contact`]), the torque
+//! predictor G_h ([`predictor`]: MLP and 2-layer LSTM over an n-step history
+//! of [q, q̇, τ̃], per motor group, weights in safetensors), the compliant
+//! one-sided controller (Eqs. 4–5, [`compliant`]), the steady-grasp regulator
+//! (Eq. 9, [`steady`]), handover (Eqs. 10–11, [`handover`]) and one tick
+//! composing them ([`tick`]). Parameters are typed and validated at load
+//! ([`params`]); defaults per hand family are in `assets/control/`.
 //!
-//! Feature flags: none yet.
+//! Pure and allocation-free per tick: every buffer is sized when a tick is
+//! built. No I/O besides parsing bytes a caller hands in, no threads.
+//!
+//! Feature flags: none.
+
+pub mod compliant;
+pub mod contact;
+pub mod error;
+pub mod handover;
+pub mod params;
+pub mod predictor;
+pub mod steady;
+pub mod tick;
+
+pub use error::{Error, Result};

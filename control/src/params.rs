@@ -1,0 +1,300 @@
+//! Typed controller parameters, loaded from TOML and validated once.
+//! Defaults per hand family live in `assets/control/` (paper Table S4 for the
+//! steady grasp and handover).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The compliant one-sided controller (paper Eqs. 4–5).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompliantParams {
+    /// |f_d|, newtons, along each fingertip's closing direction.
+    pub force_target_n: f64,
+    pub kp_rad_per_nm: f64,
+    pub ki_rad_per_nm_s: f64,
+    pub kd_rad_s_per_nm: f64,
+    pub o_max_rad: f64,
+}
+
+/// The steady-grasp regulator (paper Eq. 9 and App. "Controller parameters").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteadyGraspParams {
+    pub tau_star_nm: f64,
+    pub tau_max_nm: f64,
+    pub k_a_nm_s2_per_m: f64,
+    pub kappa_rad_per_nm: f64,
+    pub delta_q_plus_rad: f64,
+}
+
+/// Handover (paper Eqs. 10–11).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandoverParams {
+    /// K, (N² s)⁻¹.
+    pub gain_per_n2_s: f64,
+    /// F_d, N.
+    pub force_deadband_n: f64,
+    /// β*.
+    pub beta_done: f64,
+    /// T_d, s.
+    pub debounce_s: f64,
+    /// T_grace, s.
+    pub grace_s: f64,
+    /// δ: q_open = q_g − δ (q_g − q_lower).
+    pub open_fraction: f64,
+    pub admittance_mass_kg: f64,
+    pub admittance_damping_n_s_per_m: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlParams {
+    pub compliant: CompliantParams,
+    pub steady_grasp: SteadyGraspParams,
+    pub handover: HandoverParams,
+}
+
+/// Shipped defaults by hand family.
+pub const WUJI_TOML: &str = include_str!("../../assets/control/wuji.toml");
+pub const INSPIRE_TOML: &str = include_str!("../../assets/control/inspire.toml");
+
+fn check(
+    file: &str,
+    name: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    range: &'static str,
+) -> Result<()> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(Error::Parameter {
+            file: file.to_owned(),
+            name,
+            value,
+            range,
+        })
+    }
+}
+
+impl CompliantParams {
+    pub fn validate(&self, file: &str) -> Result<()> {
+        check(
+            file,
+            "compliant.force_target_n",
+            self.force_target_n,
+            0.0,
+            20.0,
+            "[0, 20] N",
+        )?;
+        check(
+            file,
+            "compliant.kp_rad_per_nm",
+            self.kp_rad_per_nm,
+            0.0,
+            50.0,
+            "[0, 50]",
+        )?;
+        check(
+            file,
+            "compliant.ki_rad_per_nm_s",
+            self.ki_rad_per_nm_s,
+            1e-6,
+            500.0,
+            "(0, 500]",
+        )?;
+        check(
+            file,
+            "compliant.kd_rad_s_per_nm",
+            self.kd_rad_s_per_nm,
+            0.0,
+            5.0,
+            "[0, 5]",
+        )?;
+        check(
+            file,
+            "compliant.o_max_rad",
+            self.o_max_rad,
+            1e-4,
+            0.8,
+            "(0, 0.8] rad",
+        )
+    }
+}
+
+impl SteadyGraspParams {
+    pub fn validate(&self, file: &str) -> Result<()> {
+        check(
+            file,
+            "steady_grasp.tau_star_nm",
+            self.tau_star_nm,
+            0.0,
+            3.0,
+            "[0, 3] N·m",
+        )?;
+        check(
+            file,
+            "steady_grasp.tau_max_nm",
+            self.tau_max_nm,
+            self.tau_star_nm.max(0.0),
+            3.0,
+            "[tau_star, 3] N·m",
+        )?;
+        check(
+            file,
+            "steady_grasp.k_a_nm_s2_per_m",
+            self.k_a_nm_s2_per_m,
+            0.0,
+            1.0,
+            "[0, 1]",
+        )?;
+        check(
+            file,
+            "steady_grasp.kappa_rad_per_nm",
+            self.kappa_rad_per_nm,
+            1e-6,
+            2.0,
+            "(0, 2]",
+        )?;
+        check(
+            file,
+            "steady_grasp.delta_q_plus_rad",
+            self.delta_q_plus_rad,
+            0.0,
+            0.5,
+            "[0, 0.5] rad",
+        )
+    }
+}
+
+impl HandoverParams {
+    pub fn validate(&self, file: &str) -> Result<()> {
+        check(
+            file,
+            "handover.gain_per_n2_s",
+            self.gain_per_n2_s,
+            1e-9,
+            10.0,
+            "(0, 10]",
+        )?;
+        check(
+            file,
+            "handover.force_deadband_n",
+            self.force_deadband_n,
+            0.0,
+            100.0,
+            "[0, 100] N",
+        )?;
+        check(
+            file,
+            "handover.beta_done",
+            self.beta_done,
+            1e-6,
+            1.0 - 1e-9,
+            "(0, 1)",
+        )?;
+        check(
+            file,
+            "handover.debounce_s",
+            self.debounce_s,
+            0.0,
+            10.0,
+            "[0, 10] s",
+        )?;
+        check(
+            file,
+            "handover.grace_s",
+            self.grace_s,
+            0.0,
+            10.0,
+            "[0, 10] s",
+        )?;
+        check(
+            file,
+            "handover.open_fraction",
+            self.open_fraction,
+            0.0,
+            1.0,
+            "[0, 1]",
+        )?;
+        check(
+            file,
+            "handover.admittance_mass_kg",
+            self.admittance_mass_kg,
+            1e-3,
+            100.0,
+            "(0, 100] kg",
+        )?;
+        check(
+            file,
+            "handover.admittance_damping_n_s_per_m",
+            self.admittance_damping_n_s_per_m,
+            1e-3,
+            1e4,
+            "(0, 1e4] N·s/m",
+        )
+    }
+}
+
+impl ControlParams {
+    /// Parses and validates; `file` names the source in errors.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Self> {
+        let p: ControlParams = toml::from_str(text).map_err(|e| Error::Parse {
+            file: file.to_owned(),
+            reason: e.to_string(),
+        })?;
+        p.compliant.validate(file)?;
+        p.steady_grasp.validate(file)?;
+        p.handover.validate(file)?;
+        Ok(p)
+    }
+
+    /// The shipped defaults for a bundled hand name (`wuji*` or `inspire`).
+    pub fn for_hand(name: &str) -> Result<Self> {
+        if name.starts_with("inspire") {
+            Self::from_toml_str(INSPIRE_TOML, "assets/control/inspire.toml")
+        } else {
+            Self::from_toml_str(WUJI_TOML, "assets/control/wuji.toml")
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_files_parse_and_carry_table_s4() {
+        for hand in ["wuji", "inspire"] {
+            let p = ControlParams::for_hand(hand).expect("defaults");
+            assert_eq!(p.steady_grasp.tau_star_nm, 0.10);
+            assert_eq!(p.steady_grasp.tau_max_nm, 0.15);
+            assert_eq!(p.steady_grasp.k_a_nm_s2_per_m, 0.05);
+            assert_eq!(p.steady_grasp.kappa_rad_per_nm, 0.05);
+            assert_eq!(p.steady_grasp.delta_q_plus_rad, 0.05);
+            assert_eq!(p.handover.gain_per_n2_s, 0.02);
+            assert_eq!(p.handover.force_deadband_n, 8.0);
+            assert_eq!(p.handover.beta_done, 0.98);
+            assert_eq!(p.handover.debounce_s, 0.25);
+            assert_eq!(p.handover.grace_s, 0.5);
+            assert_eq!(p.handover.open_fraction, 0.6);
+        }
+    }
+
+    #[test]
+    fn out_of_range_and_unknown_parameters_are_named() {
+        let bad = WUJI_TOML.replace("o_max_rad = 0.25", "o_max_rad = 2.0");
+        let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("range");
+        assert!(e.to_string().contains("compliant.o_max_rad = 2"), "{e}");
+        let bad = WUJI_TOML.replace("tau_max_nm = 0.15", "tau_max_nm = 0.05");
+        let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("range");
+        assert!(e.to_string().contains("steady_grasp.tau_max_nm"), "{e}");
+        let bad = WUJI_TOML.replace("grace_s = 0.50", "grace_s = 0.50\nsurprise = 1");
+        let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("unknown");
+        assert!(e.to_string().contains("surprise"), "{e}");
+    }
+}
