@@ -1,1 +1,42 @@
-fn main() {}
+//! One full contact + control tick (G_h → τ → f, γ → compliant controller)
+//! on one core. Issue 5 targets: `wuji` (20 dofs, 2-layer LSTM h64 n=25 for
+//! every motor group: 5 j1+j2 pair queries and 10 pooled j3/j4 queries)
+//! ≤ 1 ms; `inspire` (MLP n=7: 5 non-thumb queries and a thumb pair) ≤ 50 µs.
+//! Weights are seeded random in the Table S3 shapes (cost does not depend
+//! on their values). `predict_only` isolates G_h.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use control::params::ControlParams;
+use control::tick::{ContactTick, synthetic_predictor};
+use criterion::{Criterion, criterion_group, criterion_main};
+use retarget::bundled;
+use std::hint::black_box;
+
+fn ticks(c: &mut Criterion) {
+    for name in ["wuji", "inspire"] {
+        let hand = bundled::find(name).unwrap().load().unwrap();
+        let mut predictor = synthetic_predictor(&hand, name, 1).unwrap();
+        let mut t = ContactTick::new(hand.clone(), ControlParams::for_hand(name).unwrap(), synthetic_predictor(&hand, name, 1).unwrap()).unwrap();
+        let q = hand.model.mid_configuration();
+        let qd = vec![0.05; q.len()];
+        let proxy = vec![0.08; q.len()];
+        for _ in 0..30 {
+            t.step(&q, &qd, &proxy, &q, 0.05).unwrap();
+            predictor.push(&q, &qd, &proxy).unwrap();
+        }
+        c.bench_function(&format!("{name}/full_tick"), |b| {
+            b.iter(|| black_box(t.step(black_box(&q), &qd, &proxy, &q, 0.05).unwrap()[0]))
+        });
+        let mut tau = vec![0.0; q.len()];
+        c.bench_function(&format!("{name}/predict_only"), |b| {
+            b.iter(|| {
+                predictor.predict(&mut tau);
+                black_box(tau[0])
+            })
+        });
+    }
+}
+
+criterion_group!(benches, ticks);
+criterion_main!(benches);

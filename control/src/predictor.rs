@@ -18,7 +18,6 @@
 
 use std::collections::HashMap;
 
-use nalgebra::DMatrix;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 use crate::error::{Error, Result};
@@ -35,18 +34,97 @@ pub enum ModelKind {
 
 #[derive(Clone, Debug)]
 struct Dense {
-    /// [out × in]
-    w: DMatrix<f32>,
+    /// Column-major [out × in] (Wᵀ row-major).
+    wt: Vec<f32>,
     b: Vec<f32>,
+    n_in: usize,
+    n_out: usize,
 }
 
 #[derive(Clone, Debug)]
 struct LstmLayer {
-    /// [4H × (in + H)]: W_ih and W_hh side by side, so one product per step.
-    w: DMatrix<f32>,
+    /// Column-major [4H × (in + H)]: W_ih and W_hh side by side, so one
+    /// product per step.
+    wt: Vec<f32>,
     /// b_ih + b_hh
     b: Vec<f32>,
     n_in: usize,
+}
+
+/// y[b] = W x[b] for every batch entry. `wt` is Wᵀ, i.e. W column-major:
+/// [cols × rows], column c of W contiguous; x and y batch-major with
+/// strides `cols` and `rows`. Written as axpy sweeps (y_b += Σ W_c x_b[c],
+/// eight columns per sweep so y stays in registers) so the inner loop runs
+/// along contiguous rows and vectorises. `FMA` selects fused multiply-adds
+/// (only inside the AVX2+FMA build, where they are single instructions).
+#[inline(always)]
+fn matmul_batch<const FMA: bool>(wt: &[f32], rows: usize, cols: usize, x: &[f32], batch: usize, y: &mut [f32]) {
+    #[inline(always)]
+    fn madd<const FMA: bool>(w: f32, x: f32, acc: f32) -> f32 {
+        if FMA { w.mul_add(x, acc) } else { acc + w * x }
+    }
+    // Columns outermost: each block of eight weight columns is read once per
+    // call (from L2 for the 128 KB LSTM layers) and applied to every batch
+    // entry while it is in L1; the batch's y rows stay in L1 throughout.
+    y[..batch * rows].fill(0.0);
+    let mut c = 0;
+    while c + 8 <= cols {
+        let w = |k: usize| &wt[(c + k) * rows..(c + k + 1) * rows];
+        let (w0, w1, w2, w3, w4, w5, w6, w7) = (w(0), w(1), w(2), w(3), w(4), w(5), w(6), w(7));
+        // Two batch entries per pass share every weight load.
+        let mut b = 0;
+        while b + 2 <= batch {
+            let a = &x[b * cols + c..b * cols + c + 8];
+            let e = &x[(b + 1) * cols + c..(b + 1) * cols + c + 8];
+            let (ya, yb) = y[b * rows..(b + 2) * rows].split_at_mut(rows);
+            for (r, (u, v)) in ya.iter_mut().zip(yb.iter_mut()).enumerate() {
+                let s0 = madd::<FMA>(w1[r], a[1], w0[r] * a[0]);
+                let s1 = madd::<FMA>(w3[r], a[3], w2[r] * a[2]);
+                let s2 = madd::<FMA>(w5[r], a[5], w4[r] * a[4]);
+                let s3 = madd::<FMA>(w7[r], a[7], w6[r] * a[6]);
+                *u += (s0 + s1) + (s2 + s3);
+                let t0 = madd::<FMA>(w1[r], e[1], w0[r] * e[0]);
+                let t1 = madd::<FMA>(w3[r], e[3], w2[r] * e[2]);
+                let t2 = madd::<FMA>(w5[r], e[5], w4[r] * e[4]);
+                let t3 = madd::<FMA>(w7[r], e[7], w6[r] * e[6]);
+                *v += (t0 + t1) + (t2 + t3);
+            }
+            b += 2;
+        }
+        if b < batch {
+            let a = &x[b * cols + c..b * cols + c + 8];
+            let yb = &mut y[b * rows..(b + 1) * rows];
+            for (r, yv) in yb.iter_mut().enumerate() {
+                let s0 = madd::<FMA>(w1[r], a[1], w0[r] * a[0]);
+                let s1 = madd::<FMA>(w3[r], a[3], w2[r] * a[2]);
+                let s2 = madd::<FMA>(w5[r], a[5], w4[r] * a[4]);
+                let s3 = madd::<FMA>(w7[r], a[7], w6[r] * a[6]);
+                *yv += (s0 + s1) + (s2 + s3);
+            }
+        }
+        c += 8;
+    }
+    while c < cols {
+        let wc = &wt[c * rows..(c + 1) * rows];
+        for b in 0..batch {
+            let a = x[b * cols + c];
+            for (yv, wv) in y[b * rows..(b + 1) * rows].iter_mut().zip(wc) {
+                *yv = madd::<FMA>(*wv, a, *yv);
+            }
+        }
+        c += 1;
+    }
+}
+
+/// Row-major [rows × cols] → column-major (the transpose, row-major).
+fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = w[r * cols + c];
+        }
+    }
+    t
 }
 
 #[derive(Clone, Debug)]
@@ -105,10 +183,6 @@ fn tensor_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize], file: &str) -> 
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect())
-}
-
-fn matrix(rows: usize, cols: usize, row_major: &[f32]) -> DMatrix<f32> {
-    DMatrix::from_row_slice(rows, cols, row_major)
 }
 
 impl TorqueModel {
@@ -186,8 +260,10 @@ impl TorqueModel {
                     let w = tensor_f32(&st, &format!("mlp.{k}.weight"), &[n_out, n_in], file)?;
                     let b = tensor_f32(&st, &format!("mlp.{k}.bias"), &[n_out], file)?;
                     layers.push(Dense {
-                        w: matrix(n_out, n_in, &w),
+                        wt: transpose(&w, n_out, n_in),
                         b,
+                        n_in,
+                        n_out,
                     });
                     n_in = n_out;
                     k += 1;
@@ -223,17 +299,18 @@ impl TorqueModel {
                     )?;
                     let b_ih = tensor_f32(&st, &format!("lstm.{l}.bias_ih"), &[4 * hidden], file)?;
                     let b_hh = tensor_f32(&st, &format!("lstm.{l}.bias_hh"), &[4 * hidden], file)?;
-                    let mut w = DMatrix::zeros(4 * hidden, n_in + hidden);
+                    let k = n_in + hidden;
+                    let mut w = vec![0.0; 4 * hidden * k];
                     for r in 0..4 * hidden {
-                        for c in 0..n_in {
-                            w[(r, c)] = w_ih[r * n_in + c];
-                        }
-                        for c in 0..hidden {
-                            w[(r, n_in + c)] = w_hh[r * hidden + c];
-                        }
+                        w[r * k..r * k + n_in].copy_from_slice(&w_ih[r * n_in..(r + 1) * n_in]);
+                        w[r * k + n_in..(r + 1) * k].copy_from_slice(&w_hh[r * hidden..(r + 1) * hidden]);
                     }
                     let b = b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect();
-                    layers.push(LstmLayer { w, b, n_in });
+                    layers.push(LstmLayer {
+                        wt: transpose(&w, 4 * hidden, k),
+                        b,
+                        n_in,
+                    });
                 }
                 let hw = tensor_f32(&st, "head.weight", &[outputs, hidden], file)?;
                 let hb = tensor_f32(&st, "head.bias", &[outputs], file)?;
@@ -242,8 +319,10 @@ impl TorqueModel {
                     Network::Lstm {
                         layers,
                         head: Dense {
-                            w: matrix(outputs, hidden, &hw),
+                            wt: transpose(&hw, outputs, hidden),
                             b: hb,
+                            n_in: hidden,
+                            n_out: outputs,
                         },
                         hidden,
                     },
@@ -272,14 +351,14 @@ impl TorqueModel {
     /// Parameter count (weights and biases).
     pub fn parameters(&self) -> usize {
         match &self.network {
-            Network::Mlp(layers) => layers.iter().map(|d| d.w.len() + d.b.len()).sum(),
+            Network::Mlp(layers) => layers.iter().map(|d| d.wt.len() + d.b.len()).sum(),
             Network::Lstm { layers, head, .. } => {
                 // Two bias vectors per layer in the file format.
                 layers
                     .iter()
-                    .map(|l| l.w.len() + 2 * l.b.len())
+                    .map(|l| l.wt.len() + 2 * l.b.len())
                     .sum::<usize>()
-                    + head.w.len()
+                    + head.wt.len()
                     + head.b.len()
             }
         }
@@ -355,17 +434,20 @@ pub fn fast_sigmoid(x: f32) -> f32 {
     0.5 + 0.5 * fast_tanh(0.5 * x)
 }
 
-/// Scratch buffers for one model evaluated on a batch of `batch` queries.
+/// Scratch buffers for one model evaluated on a batch of queries; all
+/// batch-major (query b's slice is contiguous).
 #[derive(Clone, Debug)]
 struct Scratch {
-    /// Normalised inputs: [batch][history][features], flattened.
+    /// Normalised inputs: [batch][history][features].
     input: Vec<f32>,
-    /// LSTM: per layer [in + H × batch] stacked input, [4H × batch] gates,
-    /// [H × batch] cell state. MLP: activations per layer.
-    stacked: Vec<DMatrix<f32>>,
-    gates: Vec<DMatrix<f32>>,
-    cell: Vec<DMatrix<f32>>,
-    output: DMatrix<f32>,
+    /// LSTM: per layer the stacked [x; h] input [batch][in + H]; MLP: the
+    /// activations of each layer [batch][width], input first.
+    stacked: Vec<Vec<f32>>,
+    /// LSTM: per layer the gates [batch][4H] and the cell state [batch][H].
+    gates: Vec<Vec<f32>>,
+    cell: Vec<Vec<f32>>,
+    /// [batch][outputs]
+    output: Vec<f32>,
 }
 
 /// A pooled model and the joint sets it answers for.
@@ -377,7 +459,6 @@ pub struct Group {
     /// outputs are those dofs' torques.
     pub queries: Vec<Vec<usize>>,
     scratch: Scratch,
-    /// Batch width (queries padded to keep the matrix product on the fast path).
     batch: usize,
 }
 
@@ -398,34 +479,24 @@ impl Group {
                 });
             }
         }
-        let batch = queries.len().max(6);
+        let batch = queries.len();
         let n = model.history;
         let f = model.features;
-        let (stacked, gates, cell, output) = match &model.network {
+        let (stacked, gates, cell) = match &model.network {
             Network::Lstm { layers, hidden, .. } => (
-                layers
-                    .iter()
-                    .map(|l| DMatrix::zeros(l.n_in + hidden, batch))
-                    .collect(),
-                layers
-                    .iter()
-                    .map(|_| DMatrix::zeros(4 * hidden, batch))
-                    .collect(),
-                layers
-                    .iter()
-                    .map(|_| DMatrix::zeros(*hidden, batch))
-                    .collect(),
-                DMatrix::zeros(model.outputs, batch),
+                layers.iter().map(|l| vec![0.0; batch * (l.n_in + hidden)]).collect(),
+                layers.iter().map(|_| vec![0.0; batch * 4 * hidden]).collect(),
+                layers.iter().map(|_| vec![0.0; batch * hidden]).collect(),
             ),
             Network::Mlp(layers) => (
-                std::iter::once(DMatrix::zeros(n * f, batch))
-                    .chain(layers.iter().map(|d| DMatrix::zeros(d.w.nrows(), batch)))
+                std::iter::once(vec![0.0; batch * n * f])
+                    .chain(layers.iter().map(|d| vec![0.0; batch * d.n_out]))
                     .collect(),
                 Vec::new(),
                 Vec::new(),
-                DMatrix::zeros(model.outputs, batch),
             ),
         };
+        let output = vec![0.0; batch * model.outputs];
         Ok(Self {
             name: name.to_owned(),
             scratch: Scratch {
@@ -441,41 +512,58 @@ impl Group {
         })
     }
 
-    /// Runs the network on the inputs already in `scratch.input`.
+    /// Runs the network on the inputs already in `scratch.input`, on the
+    /// AVX2+FMA build when the CPU has it (detected at run time).
     fn run(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                #[allow(unsafe_code)]
+                // SAFETY: `run_fma` only needs AVX2 and FMA, just detected on
+                // this CPU; its body is safe Rust.
+                unsafe {
+                    self.run_fma()
+                };
+                return;
+            }
+        }
+        self.run_impl::<false>();
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn run_fma(&mut self) {
+        self.run_impl::<true>();
+    }
+
+    #[inline(always)]
+    fn run_impl<const FMA: bool>(&mut self) {
         let n = self.model.history;
         let f = self.model.features;
         let batch = self.batch;
+        let outputs = self.model.outputs;
         let s = &mut self.scratch;
         match &self.model.network {
             Network::Mlp(layers) => {
-                for b in 0..batch {
-                    for i in 0..n * f {
-                        s.stacked[0][(i, b)] = s.input[b * n * f + i];
-                    }
-                }
+                s.stacked[0].copy_from_slice(&s.input);
                 for (k, d) in layers.iter().enumerate() {
                     let (head, tail) = s.stacked.split_at_mut(k + 1);
                     let x = &head[k];
                     let y = &mut tail[0];
-                    y.gemm(1.0, &d.w, x, 0.0);
+                    matmul_batch::<FMA>(&d.wt, d.n_out, d.n_in, x, batch, y);
                     let last = k + 1 == layers.len();
                     for b in 0..batch {
-                        for r in 0..y.nrows() {
-                            let v = y[(r, b)] + d.b[r];
-                            y[(r, b)] = if last { v } else { v.max(0.0) };
+                        for r in 0..d.n_out {
+                            let v = y[b * d.n_out + r] + d.b[r];
+                            y[b * d.n_out + r] = if last { v } else { v.max(0.0) };
                         }
                     }
                 }
                 if let Some(last) = s.stacked.last() {
-                    s.output.copy_from(last);
+                    s.output.copy_from_slice(last);
                 }
             }
-            Network::Lstm {
-                layers,
-                head,
-                hidden,
-            } => {
+            Network::Lstm { layers, head, hidden } => {
                 let h = *hidden;
                 for st in &mut s.stacked {
                     st.fill(0.0);
@@ -485,50 +573,61 @@ impl Group {
                 }
                 for t in 0..n {
                     for (l, layer) in layers.iter().enumerate() {
-                        // Input part of the stacked [x; h] column.
+                        let k = layer.n_in + h;
+                        // The input half of the stacked [x; h] vectors.
                         if l == 0 {
                             for b in 0..batch {
-                                for i in 0..f {
-                                    s.stacked[0][(i, b)] = s.input[(b * n + t) * f + i];
-                                }
+                                let src = &s.input[(b * n + t) * f..(b * n + t + 1) * f];
+                                s.stacked[0][b * k..b * k + f].copy_from_slice(src);
                             }
                         } else {
                             let (prev, cur) = s.stacked.split_at_mut(l);
+                            let pk = layers[l - 1].n_in + h;
                             let pn = layers[l - 1].n_in;
                             for b in 0..batch {
-                                for i in 0..h {
-                                    cur[0][(i, b)] = prev[l - 1][(pn + i, b)];
-                                }
+                                let src = &prev[l - 1][b * pk + pn..(b + 1) * pk];
+                                cur[0][b * k..b * k + h].copy_from_slice(src);
                             }
                         }
                         let g = &mut s.gates[l];
-                        g.gemm(1.0, &layer.w, &s.stacked[l], 0.0);
+                        matmul_batch::<FMA>(&layer.wt, 4 * h, k, &s.stacked[l], batch, g);
                         let cell = &mut s.cell[l];
                         let st = &mut s.stacked[l];
+                        let (bi, rest) = layer.b.split_at(h);
+                        let (bf, rest) = rest.split_at(h);
+                        let (bg, bo) = rest.split_at(h);
                         for b in 0..batch {
+                            let gb = &g[b * 4 * h..(b + 1) * 4 * h];
+                            let (gi, rest) = gb.split_at(h);
+                            let (gf, rest) = rest.split_at(h);
+                            let (gg, go) = rest.split_at(h);
+                            let cb = &mut cell[b * h..(b + 1) * h];
+                            // The new h is the recurrent half of this layer's
+                            // stacked input at the next step.
+                            let hb = &mut st[b * k + layer.n_in..(b + 1) * k];
                             for i in 0..h {
-                                let ig = fast_sigmoid(g[(i, b)] + layer.b[i]);
-                                let fg = fast_sigmoid(g[(h + i, b)] + layer.b[h + i]);
-                                let gg = fast_tanh(g[(2 * h + i, b)] + layer.b[2 * h + i]);
-                                let og = fast_sigmoid(g[(3 * h + i, b)] + layer.b[3 * h + i]);
-                                let c = fg * cell[(i, b)] + ig * gg;
-                                cell[(i, b)] = c;
-                                // New h goes into this layer's stacked input
-                                // (the recurrent half) for the next step.
-                                st[(layer.n_in + i, b)] = og * fast_tanh(c);
+                                let ig = fast_sigmoid(gi[i] + bi[i]);
+                                let fg = fast_sigmoid(gf[i] + bf[i]);
+                                let cand = fast_tanh(gg[i] + bg[i]);
+                                let og = fast_sigmoid(go[i] + bo[i]);
+                                let c = fg * cb[i] + ig * cand;
+                                cb[i] = c;
+                                hb[i] = og * fast_tanh(c);
                             }
                         }
                     }
                 }
                 let last = layers.len() - 1;
+                let k = layers[last].n_in + h;
                 let n_in = layers[last].n_in;
                 for b in 0..batch {
-                    for o in 0..self.model.outputs {
+                    let hb = &s.stacked[last][b * k + n_in..(b + 1) * k];
+                    for o in 0..outputs {
                         let mut acc = head.b[o];
-                        for i in 0..h {
-                            acc += head.w[(o, i)] * s.stacked[last][(n_in + i, b)];
+                        for (i, hv) in hb.iter().enumerate() {
+                            acc += head.wt[i * outputs + o] * hv;
                         }
-                        s.output[(o, b)] = acc;
+                        s.output[b * outputs + o] = acc;
                     }
                 }
             }
@@ -643,7 +742,7 @@ impl TorquePredictor {
             g.run();
             for (b, query) in g.queries.iter().enumerate() {
                 for (o, &dof) in query.iter().enumerate() {
-                    let y = g.scratch.output[(o, b)] * g.model.out_std[o] + g.model.out_mean[o];
+                    let y = g.scratch.output[b * g.model.outputs + o] * g.model.out_std[o] + g.model.out_mean[o];
                     tau_nm[dof] = if y.is_finite() { f64::from(y) } else { 0.0 };
                 }
             }
