@@ -17,7 +17,12 @@ fn ticks(c: &mut Criterion) {
     for name in ["wuji", "inspire"] {
         let hand = bundled::find(name).unwrap().load().unwrap();
         let mut predictor = synthetic_predictor(&hand, name, 1).unwrap();
-        let mut t = ContactTick::new(hand.clone(), ControlParams::for_hand(name).unwrap(), synthetic_predictor(&hand, name, 1).unwrap()).unwrap();
+        let mut t = ContactTick::new(
+            hand.clone(),
+            ControlParams::for_hand(name).unwrap(),
+            synthetic_predictor(&hand, name, 1).unwrap(),
+        )
+        .unwrap();
         let q = hand.model.mid_configuration();
         let qd = vec![0.05; q.len()];
         let proxy = vec![0.08; q.len()];

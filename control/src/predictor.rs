@@ -58,7 +58,25 @@ struct LstmLayer {
 /// along contiguous rows and vectorises. `FMA` selects fused multiply-adds
 /// (only inside the AVX2+FMA build, where they are single instructions).
 #[inline(always)]
-fn matmul_batch<const FMA: bool>(wt: &[f32], rows: usize, cols: usize, x: &[f32], batch: usize, y: &mut [f32]) {
+fn matmul_batch<const FMA: bool>(
+    wt: &[f32],
+    rows: usize,
+    cols: usize,
+    x: &[f32],
+    batch: usize,
+    y: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if FMA && rows.is_multiple_of(16) {
+        // Only reached from `run_fma`, i.e. with AVX2 and FMA detected.
+        #[allow(unsafe_code)]
+        // SAFETY: callers with FMA = true run inside `run_fma`, which is
+        // entered only after AVX2 and FMA were detected on this CPU.
+        unsafe {
+            fma_kernel::matmul(wt, rows, cols, x, batch, y)
+        };
+        return;
+    }
     #[inline(always)]
     fn madd<const FMA: bool>(w: f32, x: f32, acc: f32) -> f32 {
         if FMA { w.mul_add(x, acc) } else { acc + w * x }
@@ -113,6 +131,72 @@ fn matmul_batch<const FMA: bool>(wt: &[f32], rows: usize, cols: usize, x: &[f32]
             }
         }
         c += 1;
+    }
+}
+
+/// A register-blocked AVX2+FMA micro-kernel: 16 rows × 4 batch entries of
+/// y held in eight registers over the whole inner dimension, so each step
+/// costs two weight loads and four broadcasts for eight fused multiply-adds.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod fma_kernel {
+    use std::arch::x86_64::{
+        __m256, _mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_setzero_ps,
+        _mm256_storeu_ps,
+    };
+
+    /// y[b] = W x[b]; `wt` column-major [cols × rows], rows a multiple of 16.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn matmul(
+        wt: &[f32],
+        rows: usize,
+        cols: usize,
+        x: &[f32],
+        batch: usize,
+        y: &mut [f32],
+    ) {
+        assert!(
+            rows.is_multiple_of(16)
+                && wt.len() >= rows * cols
+                && x.len() >= batch * cols
+                && y.len() >= batch * rows
+        );
+        let mut r0 = 0;
+        while r0 < rows {
+            let mut b0 = 0;
+            while b0 < batch {
+                let nb = (batch - b0).min(4);
+                let mut acc: [[__m256; 2]; 4] = [[_mm256_setzero_ps(); 2]; 4];
+                for c in 0..cols {
+                    let base = c * rows + r0;
+                    // SAFETY: base + 16 ≤ cols·rows ≤ wt.len() (asserted above).
+                    let (w0, w1) = unsafe {
+                        (
+                            _mm256_loadu_ps(wt.as_ptr().add(base)),
+                            _mm256_loadu_ps(wt.as_ptr().add(base + 8)),
+                        )
+                    };
+                    for j in 0..nb {
+                        let xv = _mm256_broadcast_ss(&x[(b0 + j) * cols + c]);
+                        acc[j][0] = _mm256_fmadd_ps(w0, xv, acc[j][0]);
+                        acc[j][1] = _mm256_fmadd_ps(w1, xv, acc[j][1]);
+                    }
+                }
+                for (j, a) in acc.iter().enumerate().take(nb) {
+                    let out = &mut y[(b0 + j) * rows + r0..(b0 + j) * rows + r0 + 16];
+                    // SAFETY: `out` is exactly 16 floats long.
+                    unsafe {
+                        _mm256_storeu_ps(out.as_mut_ptr(), a[0]);
+                        _mm256_storeu_ps(out.as_mut_ptr().add(8), a[1]);
+                    }
+                }
+                b0 += nb;
+            }
+            r0 += 16;
+        }
     }
 }
 
@@ -303,7 +387,8 @@ impl TorqueModel {
                     let mut w = vec![0.0; 4 * hidden * k];
                     for r in 0..4 * hidden {
                         w[r * k..r * k + n_in].copy_from_slice(&w_ih[r * n_in..(r + 1) * n_in]);
-                        w[r * k + n_in..(r + 1) * k].copy_from_slice(&w_hh[r * hidden..(r + 1) * hidden]);
+                        w[r * k + n_in..(r + 1) * k]
+                            .copy_from_slice(&w_hh[r * hidden..(r + 1) * hidden]);
                     }
                     let b = b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect();
                     layers.push(LstmLayer {
@@ -484,8 +569,14 @@ impl Group {
         let f = model.features;
         let (stacked, gates, cell) = match &model.network {
             Network::Lstm { layers, hidden, .. } => (
-                layers.iter().map(|l| vec![0.0; batch * (l.n_in + hidden)]).collect(),
-                layers.iter().map(|_| vec![0.0; batch * 4 * hidden]).collect(),
+                layers
+                    .iter()
+                    .map(|l| vec![0.0; batch * (l.n_in + hidden)])
+                    .collect(),
+                layers
+                    .iter()
+                    .map(|_| vec![0.0; batch * 4 * hidden])
+                    .collect(),
                 layers.iter().map(|_| vec![0.0; batch * hidden]).collect(),
             ),
             Network::Mlp(layers) => (
@@ -517,7 +608,9 @@ impl Group {
     fn run(&mut self) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 #[allow(unsafe_code)]
                 // SAFETY: `run_fma` only needs AVX2 and FMA, just detected on
                 // this CPU; its body is safe Rust.
@@ -563,7 +656,11 @@ impl Group {
                     s.output.copy_from_slice(last);
                 }
             }
-            Network::Lstm { layers, head, hidden } => {
+            Network::Lstm {
+                layers,
+                head,
+                hidden,
+            } => {
                 let h = *hidden;
                 for st in &mut s.stacked {
                     st.fill(0.0);
@@ -742,9 +839,45 @@ impl TorquePredictor {
             g.run();
             for (b, query) in g.queries.iter().enumerate() {
                 for (o, &dof) in query.iter().enumerate() {
-                    let y = g.scratch.output[b * g.model.outputs + o] * g.model.out_std[o] + g.model.out_mean[o];
+                    let y = g.scratch.output[b * g.model.outputs + o] * g.model.out_std[o]
+                        + g.model.out_mean[o];
                     tau_nm[dof] = if y.is_finite() { f64::from(y) } else { 0.0 };
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tick::{synthetic_lstm, synthetic_mlp};
+
+    /// The portable kernel (used on CPUs without AVX2/FMA) and the
+    /// dispatched one agree.
+    #[test]
+    fn portable_and_dispatched_kernels_agree() {
+        let mut rng = retarget::motion::Rng::new(11);
+        for (bytes, queries) in [
+            (
+                synthetic_lstm(&mut rng, 25, 3, 1, 64, 2).expect("lstm"),
+                (0..10).map(|d| vec![d]).collect::<Vec<_>>(),
+            ),
+            (
+                synthetic_mlp(&mut rng, 7, 6, 2, &[256, 128, 64]).expect("mlp"),
+                vec![vec![0, 1], vec![2, 3], vec![4, 5]],
+            ),
+        ] {
+            let model = TorqueModel::from_safetensors(&bytes, "m").expect("model");
+            let mut g = Group::new("g", model, queries).expect("group");
+            for v in g.scratch.input.iter_mut() {
+                *v = rng.normal() as f32;
+            }
+            g.run();
+            let fast = g.scratch.output.clone();
+            g.run_impl::<false>();
+            for (a, b) in fast.iter().zip(&g.scratch.output) {
+                assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
             }
         }
     }

@@ -57,14 +57,25 @@ fn identity_predictor(hand: &retarget::Hand, name: &str) -> TorquePredictor {
             .tensor("mlp.0.bias", &[joints], &vec![0.0; joints])
             .to_bytes()
             .unwrap();
-        groups.push(Group::new(g, TorqueModel::from_safetensors(&bytes, g).unwrap(), queries).unwrap());
+        groups.push(
+            Group::new(
+                g,
+                TorqueModel::from_safetensors(&bytes, g).unwrap(),
+                queries,
+            )
+            .unwrap(),
+        );
     }
     TorquePredictor::new(groups, hand.model.dof_count()).unwrap()
 }
 
 fn tick(name: &str, identity: bool) -> ContactTick {
     let hand = bundled::find(name).unwrap().load().unwrap();
-    let predictor = if identity { identity_predictor(&hand, name) } else { synthetic_predictor(&hand, name, 1).unwrap() };
+    let predictor = if identity {
+        identity_predictor(&hand, name)
+    } else {
+        synthetic_predictor(&hand, name, 1).unwrap()
+    };
     ContactTick::new(hand, ControlParams::for_hand(name).unwrap(), predictor).unwrap()
 }
 
@@ -91,7 +102,12 @@ fn tip_force_comes_back_through_the_whole_tick() {
     let out = t.output();
     for s in &out.fingers {
         assert!(!s.tip.rank_deficient);
-        assert!((s.tip.force_n - force).norm() < 1e-3, "{:?}: {}", s.name, s.tip.force_n);
+        assert!(
+            (s.tip.force_n - force).norm() < 1e-3,
+            "{:?}: {}",
+            s.name,
+            s.tip.force_n
+        );
         assert!(s.descriptors.rho >= 1.0 - 1e-3);
     }
     assert!(out.tau_des_nm.iter().all(|v| v.is_finite() && *v >= 0.0));
@@ -107,11 +123,17 @@ fn bad_input_holds_the_last_safe_command() {
     let mut bad_q = q.clone();
     bad_q[2] = f64::NAN;
     let other_ref = m.rest_configuration();
-    assert_eq!(t.step(&bad_q, &zeros, &zeros, &other_ref, 0.05).unwrap(), good.as_slice());
+    assert_eq!(
+        t.step(&bad_q, &zeros, &zeros, &other_ref, 0.05).unwrap(),
+        good.as_slice()
+    );
     assert!(t.output().fault.q && t.output().fault.any());
     let mut bad_proxy = zeros.clone();
     bad_proxy[0] = f64::INFINITY;
-    assert_eq!(t.step(&q, &zeros, &bad_proxy, &other_ref, 0.05).unwrap(), good.as_slice());
+    assert_eq!(
+        t.step(&q, &zeros, &bad_proxy, &other_ref, 0.05).unwrap(),
+        good.as_slice()
+    );
     assert!(t.output().fault.effort_proxy);
     // Recovers on the next good sample.
     t.step(&q, &zeros, &zeros, &q, 0.05).unwrap();
@@ -150,7 +172,11 @@ fn a_tick_allocates_nothing() {
             t.step(&q, &qd, &proxy, &q, 0.05).unwrap();
         }
         COUNTING.store(false, Ordering::Relaxed);
-        assert_eq!(ALLOCS.load(Ordering::Relaxed), 0, "{name}: the tick allocated");
+        assert_eq!(
+            ALLOCS.load(Ordering::Relaxed),
+            0,
+            "{name}: the tick allocated"
+        );
     }
 }
 
