@@ -30,6 +30,18 @@ enum Command {
     Motion(cli::motion::MotionArgs),
     /// Retarget a keypoint CSV onto a hand: joint CSV plus metrics.
     Retarget(cli::retarget::RetargetArgs),
+    /// Train the models the pipeline needs.
+    #[command(subcommand)]
+    Train(TrainCommand),
+    /// The hand-pose latent.
+    #[command(subcommand)]
+    Latent(cli::latent::LatentCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum TrainCommand {
+    /// The 63 → d → 63 hand-pose autoencoder, with a PCA-d baseline report.
+    Latent(cli::latent::TrainLatentArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -50,5 +62,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Hands(args)) => cli::hands::run(&args, &mut std::io::stdout().lock()),
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
+        Some(Command::Train(TrainCommand::Latent(args))) => cli::latent::run_train(&args),
+        Some(Command::Latent(cli::latent::LatentCommand::Eval(args))) => {
+            cli::latent::run_eval(&args)
+        }
     }
 }

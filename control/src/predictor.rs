@@ -504,15 +504,7 @@ impl ModelWriter {
     }
 }
 
-/// tanh, rational approximation (|error| < 2e-4, clamped beyond ±4.97).
-#[inline]
-pub fn fast_tanh(x: f32) -> f32 {
-    let x = x.clamp(-4.97, 4.97);
-    let x2 = x * x;
-    let p = x * (135_135.0 + x2 * (17_325.0 + x2 * (378.0 + x2)));
-    let q = 135_135.0 + x2 * (62_370.0 + x2 * (3_150.0 + x2 * 28.0));
-    (p / q).clamp(-1.0, 1.0)
-}
+pub use retarget::latent::fast_tanh;
 
 #[inline]
 pub fn fast_sigmoid(x: f32) -> f32 {

@@ -14,7 +14,8 @@
 //! Frames: every pose is `root_from_link`, in the URDF root link's frame;
 //! lengths in metres, angles in radians.
 //!
-//! Feature flags: none.
+//! Feature flags: `train` — the latent autoencoder trainer
+//! ([`latent_train`], candle on the CPU); inference needs nothing extra.
 
 pub mod bundled;
 pub mod error;
@@ -22,6 +23,9 @@ pub mod filter;
 pub mod fingers;
 pub mod keypoints;
 pub mod kinematics;
+pub mod latent;
+#[cfg(feature = "train")]
+pub mod latent_train;
 pub mod metrics;
 pub mod model;
 pub mod motion;

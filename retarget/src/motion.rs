@@ -97,25 +97,23 @@ impl HumanHand {
         }
     }
 
-    /// A seeded variation of the reference: overall size ±6 % (σ), each bone
-    /// ±3 %, base positions ±2 mm (within the wrist-frame definition).
+    /// A seeded variation of the reference, with the correlations real
+    /// hands have: overall size (σ 6 %), palm breadth (σ 4 %, spreads the
+    /// MCPs sideways) and a length factor per finger (σ 3 %, all its bones).
     pub fn sampled(rng: &mut Rng) -> Self {
         let mut h = Self::reference();
         let size = (1.0 + 0.06 * rng.normal()).clamp(0.86, 1.14);
+        let breadth = (1.0 + 0.04 * rng.normal()).clamp(0.9, 1.1);
         for f in 0..5 {
+            let length = (1.0 + 0.03 * rng.normal()).clamp(0.92, 1.08);
             for s in &mut h.segments_m[f] {
-                *s *= size * (1.0 + 0.03 * rng.normal()).clamp(0.92, 1.08);
+                *s *= size * length;
             }
             // Non-thumb MCPs stay in the x = 0 plane and the middle MCP on
             // the z axis, so the keypoints stay in the wrist frame.
-            let mut jitter = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.002;
-            if f != 0 {
-                jitter.x = 0.0;
-            }
-            if f == FingerName::Middle.index() {
-                jitter.y = 0.0;
-            }
-            h.base_in_wrist[f] = h.base_in_wrist[f] * size + jitter;
+            let b = &mut h.base_in_wrist[f];
+            *b *= size;
+            b.y *= breadth;
         }
         h
     }
@@ -288,6 +286,41 @@ pub enum Gesture {
     Idle,
 }
 
+/// Which gestures the generator favours.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MotionMix {
+    /// Every gesture equally often.
+    #[default]
+    Balanced,
+    /// Mostly power grasps, closes and idle (3× weight).
+    Grasping,
+    /// Mostly pinches and tripods (3× weight).
+    Pinching,
+}
+
+impl std::str::FromStr for MotionMix {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "balanced" => Ok(Self::Balanced),
+            "grasping" => Ok(Self::Grasping),
+            "pinching" => Ok(Self::Pinching),
+            other => Err(format!(
+                "unknown motion mix '{other}' (balanced, grasping, pinching)"
+            )),
+        }
+    }
+}
+
+fn mix_weight(mix: MotionMix, g: Gesture) -> f64 {
+    match (mix, g) {
+        (MotionMix::Balanced, _) => 1.0,
+        (MotionMix::Grasping, Gesture::PowerGrasp | Gesture::Close | Gesture::Idle) => 3.0,
+        (MotionMix::Pinching, Gesture::Pinch(_) | Gesture::Tripod) => 3.0,
+        _ => 1.0,
+    }
+}
+
 /// Settings of the generator.
 #[derive(Clone, Debug)]
 pub struct MotionConfig {
@@ -297,6 +330,10 @@ pub struct MotionConfig {
     pub noise_mm: f64,
     /// Physiological tremor amplitude, radians.
     pub tremor_rad: f64,
+    pub mix: MotionMix,
+    /// Switch to a newly sampled operator (hand size, bone lengths) every
+    /// this many seconds; `None` keeps one operator.
+    pub operator_every_s: Option<f64>,
 }
 
 impl Default for MotionConfig {
@@ -306,6 +343,8 @@ impl Default for MotionConfig {
             seed: 0,
             noise_mm: 0.0,
             tremor_rad: 0.004,
+            mix: MotionMix::Balanced,
+            operator_every_s: None,
         }
     }
 }
@@ -362,23 +401,48 @@ impl MotionGenerator {
 
     fn pick_next(&mut self) {
         self.from = self.to;
-        let i = (self.rng.uniform() * self.library.len() as f64) as usize % self.library.len();
+        let total: f64 = self
+            .library
+            .iter()
+            .map(|(g, _)| mix_weight(self.config.mix, *g))
+            .sum();
+        let mut pick = self.rng.uniform() * total;
+        let mut i = 0;
+        for (k, (g, _)) in self.library.iter().enumerate() {
+            pick -= mix_weight(self.config.mix, *g);
+            i = k;
+            if pick <= 0.0 {
+                break;
+            }
+        }
         let (gesture, mut pose) = self.library[i];
-        // Human variation around the library pose; pinches keep their contact.
-        let spread = if matches!(gesture, Gesture::Pinch(_) | Gesture::Tripod) {
-            0.03
+        // Human variation around the library pose, along synergies as real
+        // hands vary (joints move together, not independently): a common
+        // curl of every finger, a smaller curl per finger, a common spread,
+        // and the thumb's opposition and flexion. Pinches keep their contact.
+        let k = if matches!(gesture, Gesture::Pinch(_) | Gesture::Tripod) {
+            0.25
         } else {
-            0.12
+            1.0
         };
+        let common_curl = 0.12 * k * self.rng.normal();
+        let spread = 0.05 * k * self.rng.normal();
         for (f, a) in pose.iter_mut().enumerate() {
             let range = if f == 0 { THUMB_RANGE } else { FINGER_RANGE };
-            for j in 0..4 {
-                let s = if j == 1 { spread * 0.4 } else { spread };
-                a[j] = (a[j] + s * self.rng.normal()).clamp(range[j].0, range[j].1);
-            }
-            if f != 0 {
+            if f == 0 {
+                a[0] += 0.08 * k * self.rng.normal();
+                a[2] += 0.6 * common_curl + 0.05 * k * self.rng.normal();
+                a[3] += 0.6 * common_curl;
+            } else {
+                let curl = common_curl + 0.04 * k * self.rng.normal();
+                a[0] += curl;
+                a[1] += spread * (2.5 - f as f64) / 1.5;
+                a[2] += curl;
                 // Synergy: the DIP follows the PIP.
-                a[3] = (0.67 * a[2] + 0.05 * self.rng.normal()).clamp(range[3].0, range[3].1);
+                a[3] = 0.67 * a[2] + 0.02 * self.rng.normal();
+            }
+            for j in 0..4 {
+                a[j] = a[j].clamp(range[j].0, range[j].1);
             }
         }
         self.to = pose;
@@ -422,6 +486,13 @@ impl MotionGenerator {
         }
         self.frame += 1;
         self.t_s += 1.0 / self.config.rate_hz;
+        if let Some(every) = self.config.operator_every_s {
+            let per = (every * self.config.rate_hz).round().max(1.0) as u64;
+            if self.frame.is_multiple_of(per) {
+                self.hand = HumanHand::sampled(&mut self.rng);
+                self.library = self.hand.pose_library(&mut self.rng);
+            }
+        }
         if self.t_s > self.move_s + self.hold_s {
             self.pick_next();
         }

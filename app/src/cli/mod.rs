@@ -2,5 +2,6 @@
 
 pub mod hands;
 pub mod keypoints_csv;
+pub mod latent;
 pub mod motion;
 pub mod retarget;

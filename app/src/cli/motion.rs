@@ -24,6 +24,12 @@ pub struct MotionArgs {
     pub noise_mm: f64,
     #[arg(long, default_value_t = 30.0)]
     pub rate_hz: f64,
+    /// Gesture mix: balanced, grasping or pinching.
+    #[arg(long, default_value = "balanced")]
+    pub mix: retarget::motion::MotionMix,
+    /// Number of operators (sampled hands) the motion is split between.
+    #[arg(long, default_value_t = 1)]
+    pub operators: usize,
 }
 
 pub fn run(args: &MotionArgs) -> Result<()> {
@@ -33,6 +39,9 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     if !(args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 1000.0) {
         bail!("--rate-hz must be in (0, 1000]");
     }
+    if args.operators == 0 {
+        bail!("--operators must be at least 1");
+    }
     if !(args.noise_mm.is_finite() && args.noise_mm >= 0.0) {
         bail!("--noise-mm must be zero or positive");
     }
@@ -40,6 +49,8 @@ pub fn run(args: &MotionArgs) -> Result<()> {
         rate_hz: args.rate_hz,
         seed: args.seed,
         noise_mm: args.noise_mm,
+        mix: args.mix,
+        operator_every_s: (args.operators > 1).then(|| args.seconds / args.operators as f64),
         ..Default::default()
     });
     let frames = (args.seconds * args.rate_hz).round() as usize;
@@ -53,11 +64,12 @@ pub fn run(args: &MotionArgs) -> Result<()> {
     out.flush()
         .with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "wrote {frames} frames ({:.1} s at {} Hz, seed {}, noise {} mm) to {}",
+        "wrote {frames} frames ({:.1} s at {} Hz, seed {}, noise {} mm, mix {:?}) to {}",
         args.seconds,
         args.rate_hz,
         args.seed,
         args.noise_mm,
+        args.mix,
         args.out.display()
     );
     Ok(())

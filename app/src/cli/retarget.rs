@@ -142,6 +142,8 @@ mod tests {
             seed: 1,
             noise_mm: 1.0,
             rate_hz: 30.0,
+            mix: Default::default(),
+            operators: 1,
         })
         .expect("motion");
         let out = temp("q.csv");
@@ -176,6 +178,8 @@ mod tests {
             seed: 1,
             noise_mm: 0.0,
             rate_hz: 30.0,
+            mix: Default::default(),
+            operators: 1,
         })
         .expect("motion");
         let mut text = std::fs::read_to_string(&keypoints).expect("read");
