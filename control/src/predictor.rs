@@ -245,28 +245,7 @@ fn model_err(file: &str, reason: impl Into<String>) -> Error {
 }
 
 fn tensor_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize], file: &str) -> Result<Vec<f32>> {
-    let t = st
-        .tensor(name)
-        .map_err(|_| model_err(file, format!("tensor '{name}' is missing")))?;
-    if t.dtype() != Dtype::F32 {
-        return Err(model_err(
-            file,
-            format!("tensor '{name}' is {:?}, expected F32", t.dtype()),
-        ));
-    }
-    if t.shape() != shape {
-        return Err(model_err(
-            file,
-            format!(
-                "tensor '{name}' has shape {:?}, expected {shape:?}",
-                t.shape()
-            ),
-        ));
-    }
-    Ok(t.data()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect())
+    retarget::latent::tensor_f32(st, name, shape).map_err(|reason| model_err(file, reason))
 }
 
 impl TorqueModel {

@@ -140,34 +140,34 @@ pub struct LatentModel {
     buf_b: Vec<f32>,
 }
 
-fn read_f32(
-    st: &SafeTensors<'_>,
-    name: &str,
-    shape: &[usize],
-    file: &str,
-) -> Result<Vec<f32>, LatentError> {
+/// Reads an f32 tensor of exactly `shape` from a safetensors file; the
+/// error says what is wrong with it. Shared by every model loader.
+pub fn tensor_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
     let t = st
         .tensor(name)
-        .map_err(|_| err(file, format!("tensor '{name}' is missing")))?;
+        .map_err(|_| format!("tensor '{name}' is missing"))?;
     if t.dtype() != Dtype::F32 {
-        return Err(err(
-            file,
-            format!("tensor '{name}' is {:?}, expected F32", t.dtype()),
-        ));
+        return Err(format!("tensor '{name}' is {:?}, expected F32", t.dtype()));
     }
     if t.shape() != shape {
-        return Err(err(
-            file,
-            format!(
-                "tensor '{name}' has shape {:?}, expected {shape:?}",
-                t.shape()
-            ),
+        return Err(format!(
+            "tensor '{name}' has shape {:?}, expected {shape:?}",
+            t.shape()
         ));
     }
     Ok(t.data()
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect())
+}
+
+fn read_f32(
+    st: &SafeTensors<'_>,
+    name: &str,
+    shape: &[usize],
+    file: &str,
+) -> Result<Vec<f32>, LatentError> {
+    tensor_f32(st, name, shape).map_err(|reason| err(file, reason))
 }
 
 impl LatentModel {
