@@ -89,29 +89,11 @@ fn matmul_batch<const FMA: bool>(
     while c + 8 <= cols {
         let w = |k: usize| &wt[(c + k) * rows..(c + k + 1) * rows];
         let (w0, w1, w2, w3, w4, w5, w6, w7) = (w(0), w(1), w(2), w(3), w(4), w(5), w(6), w(7));
-        // Two batch entries per pass share every weight load.
-        let mut b = 0;
-        while b + 2 <= batch {
-            let a = &x[b * cols + c..b * cols + c + 8];
-            let e = &x[(b + 1) * cols + c..(b + 1) * cols + c + 8];
-            let (ya, yb) = y[b * rows..(b + 2) * rows].split_at_mut(rows);
-            for (r, (u, v)) in ya.iter_mut().zip(yb.iter_mut()).enumerate() {
-                let s0 = madd::<FMA>(w1[r], a[1], w0[r] * a[0]);
-                let s1 = madd::<FMA>(w3[r], a[3], w2[r] * a[2]);
-                let s2 = madd::<FMA>(w5[r], a[5], w4[r] * a[4]);
-                let s3 = madd::<FMA>(w7[r], a[7], w6[r] * a[6]);
-                *u += (s0 + s1) + (s2 + s3);
-                let t0 = madd::<FMA>(w1[r], e[1], w0[r] * e[0]);
-                let t1 = madd::<FMA>(w3[r], e[3], w2[r] * e[2]);
-                let t2 = madd::<FMA>(w5[r], e[5], w4[r] * e[4]);
-                let t3 = madd::<FMA>(w7[r], e[7], w6[r] * e[6]);
-                *v += (t0 + t1) + (t2 + t3);
-            }
-            b += 2;
-        }
-        if b < batch {
+        for b in 0..batch {
             let a = &x[b * cols + c..b * cols + c + 8];
             let yb = &mut y[b * rows..(b + 1) * rows];
+            // Four independent chains of two, summed as a tree: the
+            // multiply-add latency, not the loads, bounds a single chain.
             for (r, yv) in yb.iter_mut().enumerate() {
                 let s0 = madd::<FMA>(w1[r], a[1], w0[r] * a[0]);
                 let s1 = madd::<FMA>(w3[r], a[3], w2[r] * a[2]);
