@@ -35,11 +35,11 @@ impl Default for TrainConfig {
         Self {
             dim: crate::latent::DEFAULT_DIM,
             hidden: vec![256, 128],
-            max_epochs: 1200,
+            max_epochs: 2000,
             batch: 256,
             learning_rate: 1e-3,
             weight_decay: 1e-5,
-            patience: 80,
+            patience: 200,
             validation_fraction: 0.1,
             block_frames: 300,
             seed: 0,

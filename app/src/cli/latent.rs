@@ -26,7 +26,7 @@ pub struct TrainLatentArgs {
     pub dim: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, default_value_t = 1200)]
+    #[arg(long, default_value_t = 2000)]
     pub max_epochs: usize,
     /// Encoder hidden widths, comma-separated (the decoder mirrors them).
     #[arg(long, value_delimiter = ',', default_values_t = vec![256usize, 128])]
@@ -35,7 +35,7 @@ pub struct TrainLatentArgs {
     pub learning_rate: f64,
     #[arg(long, default_value_t = 1e-5)]
     pub weight_decay: f64,
-    #[arg(long, default_value_t = 80)]
+    #[arg(long, default_value_t = 200)]
     pub patience: usize,
     #[arg(long, default_value_t = 256)]
     pub batch: usize,
