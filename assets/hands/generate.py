@@ -117,8 +117,8 @@ WUJI_BASES = {
 }
 WUJI_SEG = (0.044, 0.030, 0.027)  # proximal, middle, distal (to the tip)
 THUMB_BASE = (0.012, 0.024, 0.028)
-THUMB_DIR = (0.25, 0.75, 0.6)
-THUMB_FLEX_TOWARD = (0.75, -0.6, 0.0)  # the thumb curls across the palm
+THUMB_DIR = (0.45, 0.7, 0.55)
+THUMB_FLEX_TOWARD = (0.6, -0.55, 0.45)  # the thumb curls across the palm toward the fingertips (opposition)
 THUMB_SEG = (0.042, 0.032, 0.028)  # metacarpal, proximal, distal
 EFFORT_WUJI = 0.6  # N*m, servo stall torque (assumed)
 VEL_WUJI = 6.0  # rad/s

@@ -70,7 +70,7 @@
   <joint name="thumb_joint1" type="revolute">
     <parent link="palm"/>
     <child link="thumb_link1"/>
-    <origin xyz="0.012 0.024 0.028" rpy="-0.909899 -0.174053 -0.455597"/>
+    <origin xyz="0.012 0.024 0.028" rpy="-0.92189 -0.421675 -0.872343"/>
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="1.6" effort="0.6" velocity="6"/>
   </joint>

@@ -216,6 +216,49 @@ impl ContactTick {
         // G_h: history → τ.
         self.predictor.push(q, q_dot, effort_proxy)?;
         self.predictor.predict(&mut self.out.tau_nm);
+        Ok(self.control(q, q_ref, dt_s))
+    }
+
+    /// One tick with the joint torque given (an ideal torque sensor, or the
+    /// simulator's ground truth) instead of G_h's estimate from the effort
+    /// proxy: everything downstream of τ is the same as [`Self::step`].
+    pub fn step_with_torque(
+        &mut self,
+        q: &[f64],
+        tau_nm: &[f64],
+        q_ref: &[f64],
+        dt_s: f64,
+    ) -> Result<&[f64]> {
+        let n = self.lower.len();
+        for (what, v) in [("q", q), ("tau", tau_nm), ("q_ref", q_ref)] {
+            if v.len() != n {
+                return Err(Error::Dimension {
+                    what,
+                    expected: n,
+                    got: v.len(),
+                });
+            }
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let fault = InputFault {
+            q: !finite(q),
+            q_dot: false,
+            effort_proxy: !finite(tau_nm),
+            q_ref: !finite(q_ref),
+        };
+        self.out.fault = fault;
+        if fault.any() || !(dt_s.is_finite() && dt_s > 0.0) {
+            self.out.q_cmd_rad.copy_from_slice(&self.last_safe);
+            return Ok(&self.out.q_cmd_rad);
+        }
+        self.out.tau_nm.copy_from_slice(tau_nm);
+        Ok(self.control(q, q_ref, dt_s))
+    }
+
+    /// From τ (already in `out.tau_nm`): tip forces, descriptors, τ_des and
+    /// the compliant command.
+    fn control(&mut self, q: &[f64], q_ref: &[f64], dt_s: f64) -> &[f64] {
+        let n = self.lower.len();
         // Geometry at the measured pose.
         let m = &self.hand.model;
         m.forward_unchecked(q, &mut self.poses);
@@ -263,7 +306,7 @@ impl ContactTick {
             .integrator
             .copy_from_slice(self.controller.integrator());
         self.last_safe.copy_from_slice(&self.out.q_cmd_rad);
-        Ok(&self.out.q_cmd_rad)
+        &self.out.q_cmd_rad
     }
 }
 

@@ -1,8 +1,30 @@
 //! # devices — one trait per device kind, and their backends
 //!
-//! Will hold the glove, tracker, pedal, hand, F/T, load-cell, camera and arm
-//! traits with their plain timestamped sample types, the simulated world (the
-//! embedded default) and the real drivers. Empty until the simulated-world
-//! issue lands; it exists now so the layer stack is enforced from day one.
+//! Traits ([`traits`]): [`Glove`], [`Tracker`], [`Pedal`], [`Hand`],
+//! [`WristFt`], [`LoadCell`], [`RgbdCamera`], [`Arm`] — all `Send`, with the
+//! plain timestamped sample types of [`types`]. [`JointLimitGuard`] wraps any
+//! hand so that only commands inside its joint limits reach it;
+//! [`ClutchRelay`] turns tracker poses and the clutch into arm targets.
+//!
+//! Backends: the simulated world ([`sim`], the embedded default: rapier3d
+//! objects, non-backdrivable finger servos, the effort proxy, the
+//! calibration rig, a person, a scripted operator). Replay devices live in
+//! `recorder` (they read MCAP); real drivers come behind cargo features.
 //!
 //! Feature flags: none yet.
+
+pub mod clutch;
+pub mod error;
+pub mod limits;
+pub mod sim;
+pub mod traits;
+pub mod types;
+
+pub use clutch::ClutchRelay;
+pub use error::{DeviceError, Result};
+pub use limits::JointLimitGuard;
+pub use traits::{Arm, Glove, Hand, LoadCell, Pedal, RgbdCamera, Tracker, WristFt};
+pub use types::{
+    ArmState, GloveSample, HandFamily, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame,
+    TimeNs, TrackerSample, Wrench, WrenchSample,
+};

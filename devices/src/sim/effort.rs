@@ -1,0 +1,268 @@
+//! The raw effort proxy τ̃ a hand reports: a seeded, nonlinear, hysteretic,
+//! velocity- and temperature-dependent, noisy function of the true joint
+//! torque — the thing calibration (G_h) must undo.
+//!
+//! **Wuji family** (non-backdrivable worm-gear servos, τ̃ = motor current in
+//! A). The gear self-locks: while the joint is still, the motor current
+//! relaxes toward a small holding share of the load with a time constant, and
+//! remembers the direction it last drove (a play-type hysteresis); while it
+//! moves, the current reflects the load through a direction-dependent
+//! efficiency (driving against the load vs. being helped by it), plus viscous
+//! and Coulomb friction. Copper heats with I²; the torque constant drops with
+//! temperature. The ADC quantises and adds noise. So the same torque reads
+//! differently depending on the recent history — strongly dynamic, as in the
+//! paper's ablation (the LSTM with a long history wins there).
+//!
+//! **Inspire** (linear actuators with a strain gauge, τ̃ = raw force counts).
+//! Nearly static: a mildly nonlinear gain of the instantaneous torque, a small
+//! velocity term and noise (MLP and LSTM tie).
+
+use crate::types::HandFamily;
+use retarget::motion::Rng;
+
+/// Parameters of the Wuji-family proxy (one set for every joint; each joint
+/// draws its own ±15 % variation from the seed).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WujiProxyParams {
+    /// Torque constant at 25 °C, N·m per A.
+    pub torque_constant_nm_per_a: f64,
+    /// Gear efficiency driving against the load.
+    pub efficiency_drive: f64,
+    /// Share of the load the motor feels when the load back-drives it.
+    pub efficiency_back: f64,
+    /// Share of the load the motor still carries when the gear has locked.
+    pub holding_share: f64,
+    /// Current relaxation time constant while still, s.
+    pub lock_time_constant_s: f64,
+    /// Hysteresis band (play operator width) in N·m of load.
+    pub play_nm: f64,
+    pub viscous_a_per_rad_s: f64,
+    pub coulomb_a: f64,
+    /// Thermal: K per (A²·s) heating and cooling time constant (s).
+    pub heating_k_per_a2_s: f64,
+    pub cooling_time_constant_s: f64,
+    /// Torque constant drop per K above 25 °C.
+    pub torque_constant_per_k: f64,
+    pub noise_a: f64,
+    pub quantum_a: f64,
+    /// Speed below which the joint counts as still, rad/s.
+    pub still_rad_s: f64,
+}
+
+impl Default for WujiProxyParams {
+    fn default() -> Self {
+        Self {
+            torque_constant_nm_per_a: 0.12,
+            efficiency_drive: 0.55,
+            efficiency_back: 0.30,
+            holding_share: 0.35,
+            lock_time_constant_s: 0.4,
+            play_nm: 0.03,
+            viscous_a_per_rad_s: 0.08,
+            coulomb_a: 0.06,
+            heating_k_per_a2_s: 0.6,
+            cooling_time_constant_s: 120.0,
+            torque_constant_per_k: 0.004,
+            noise_a: 0.01,
+            quantum_a: 0.002,
+            still_rad_s: 0.02,
+        }
+    }
+}
+
+/// Parameters of the Inspire proxy.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InspireProxyParams {
+    pub counts_per_nm: f64,
+    /// Quadratic stiffening of the gauge (1/N·m).
+    pub quadratic_per_nm: f64,
+    pub viscous_counts_per_rad_s: f64,
+    pub offset_counts: f64,
+    pub noise_counts: f64,
+}
+
+impl Default for InspireProxyParams {
+    fn default() -> Self {
+        Self {
+            counts_per_nm: 1500.0,
+            quadratic_per_nm: 0.4,
+            viscous_counts_per_rad_s: 6.0,
+            offset_counts: 12.0,
+            noise_counts: 2.0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct WujiJoint {
+    gain: f64,
+    current_a: f64,
+    play_nm: f64,
+    temperature_c: f64,
+}
+
+/// τ̃ for every dof of a hand, with its state.
+#[derive(Clone, Debug)]
+pub struct EffortProxy {
+    family: HandFamily,
+    wuji: WujiProxyParams,
+    inspire: InspireProxyParams,
+    joints: Vec<WujiJoint>,
+    rng: Rng,
+    noise: bool,
+}
+
+impl EffortProxy {
+    pub fn new(family: HandFamily, n_dofs: usize, seed: u64, noise: bool) -> Self {
+        let mut rng = Rng::new(seed ^ 0x5eed_e4f0_7a11_0001);
+        let joints = (0..n_dofs)
+            .map(|_| WujiJoint {
+                gain: rng.range(0.85, 1.15),
+                current_a: 0.0,
+                play_nm: 0.0,
+                temperature_c: 25.0,
+            })
+            .collect();
+        Self {
+            family,
+            wuji: WujiProxyParams::default(),
+            inspire: InspireProxyParams::default(),
+            joints,
+            rng,
+            noise,
+        }
+    }
+
+    pub fn family(&self) -> HandFamily {
+        self.family
+    }
+
+    pub fn set_wuji_params(&mut self, p: WujiProxyParams) {
+        self.wuji = p;
+    }
+
+    pub fn set_inspire_params(&mut self, p: InspireProxyParams) {
+        self.inspire = p;
+    }
+
+    /// Winding temperature of a joint (°C; Wuji family).
+    pub fn temperature_c(&self, dof: usize) -> f64 {
+        self.joints.get(dof).map_or(25.0, |j| j.temperature_c)
+    }
+
+    /// Advances the proxy by `dt_s` and writes τ̃ into `out`.
+    pub fn step(&mut self, tau_nm: &[f64], q_dot_rad_s: &[f64], dt_s: f64, out: &mut [f64]) {
+        match self.family {
+            HandFamily::Wuji => self.step_wuji(tau_nm, q_dot_rad_s, dt_s, out),
+            HandFamily::Inspire => self.step_inspire(tau_nm, q_dot_rad_s, out),
+        }
+    }
+
+    fn step_wuji(&mut self, tau_nm: &[f64], q_dot: &[f64], dt_s: f64, out: &mut [f64]) {
+        let p = self.wuji;
+        for (j, s) in self.joints.iter_mut().enumerate() {
+            let tau = tau_nm[j];
+            let v = q_dot[j];
+            // Play operator: the load the gear "remembers".
+            let lo = tau - p.play_nm;
+            let hi = tau + p.play_nm;
+            s.play_nm = s.play_nm.clamp(lo, hi);
+            let kt = p.torque_constant_nm_per_a
+                * s.gain
+                * (1.0 - p.torque_constant_per_k * (s.temperature_c - 25.0));
+            let target_a = if v.abs() > p.still_rad_s {
+                // Moving: driving against the load costs more than being helped.
+                let share = if v * tau >= 0.0 {
+                    1.0 / p.efficiency_drive
+                } else {
+                    p.efficiency_back
+                };
+                tau * share / kt + p.viscous_a_per_rad_s * v + p.coulomb_a * (v / 0.05).tanh()
+            } else {
+                // Locked: relaxes toward the holding share of the remembered load.
+                p.holding_share * s.play_nm / kt
+            };
+            let tc = if v.abs() > p.still_rad_s {
+                0.02
+            } else {
+                p.lock_time_constant_s
+            };
+            s.current_a += (target_a - s.current_a) * (dt_s / tc).min(1.0);
+            s.temperature_c += dt_s
+                * (p.heating_k_per_a2_s * s.current_a * s.current_a
+                    - (s.temperature_c - 25.0) / p.cooling_time_constant_s);
+            let mut reading = s.current_a;
+            if self.noise {
+                reading += p.noise_a * self.rng.normal();
+            }
+            out[j] = (reading / p.quantum_a).round() * p.quantum_a;
+        }
+    }
+
+    fn step_inspire(&mut self, tau_nm: &[f64], q_dot: &[f64], out: &mut [f64]) {
+        let p = self.inspire;
+        for j in 0..out.len() {
+            let tau = tau_nm[j];
+            let mut counts = p.offset_counts
+                + p.counts_per_nm * tau * (1.0 + p.quadratic_per_nm * tau.abs())
+                + p.viscous_counts_per_rad_s * q_dot[j];
+            if self.noise {
+                counts += p.noise_counts * self.rng.normal();
+            }
+            out[j] = counts.round();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wuji_reads_the_same_torque_differently_by_history() {
+        let mut e = EffortProxy::new(HandFamily::Wuji, 1, 1, false);
+        let mut out = [0.0];
+        // Loading while moving, then holding still at the same torque.
+        for _ in 0..200 {
+            e.step(&[0.3], &[1.0], 0.001, &mut out);
+        }
+        let moving = out[0];
+        for _ in 0..3000 {
+            e.step(&[0.3], &[0.0], 0.001, &mut out);
+        }
+        let held = out[0];
+        assert!(moving > 2.0 * held, "moving {moving} A vs held {held} A");
+        assert!(held > 0.0);
+    }
+
+    #[test]
+    fn inspire_is_a_static_function_of_torque() {
+        let mut e = EffortProxy::new(HandFamily::Inspire, 1, 1, false);
+        let mut a = [0.0];
+        let mut b = [0.0];
+        e.step(&[0.2], &[0.0], 0.001, &mut a);
+        for _ in 0..1000 {
+            e.step(&[-0.1], &[0.0], 0.001, &mut b);
+        }
+        e.step(&[0.2], &[0.0], 0.001, &mut b);
+        assert_eq!(a, b);
+        assert!(a[0] > 250.0);
+    }
+
+    #[test]
+    fn seeded_noise_repeats() {
+        let run = |seed| {
+            let mut e = EffortProxy::new(HandFamily::Wuji, 3, seed, true);
+            let mut out = [0.0; 3];
+            let mut acc = Vec::new();
+            for k in 0..100 {
+                let t = 0.01 * f64::from(k);
+                e.step(&[t, -t, 0.1], &[0.5, 0.0, -0.5], 0.001, &mut out);
+                acc.extend_from_slice(&out);
+            }
+            acc
+        };
+        assert_eq!(run(4), run(4));
+        assert_ne!(run(4), run(5));
+    }
+}

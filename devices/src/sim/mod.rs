@@ -1,0 +1,23 @@
+//! The simulated world, the embedded default: a hand on an arm above a
+//! table with the task objects, a calibration rig, a person to hand objects
+//! to, and a scripted operator wearing the glove and tracker.
+//!
+//! [`SimWorld`] is the physics; [`Sim`] shares it between the device handles
+//! (each implements its device trait, like a real driver) and advances it.
+
+pub mod handles;
+pub mod effort;
+pub mod objects;
+pub mod operator;
+pub mod world;
+
+pub use handles::{Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTracker, SimWristFt};
+pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
+pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
+pub use operator::{
+    GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,
+};
+pub use world::{
+    ArmParams, ContactParams, CrushEvent, HandContact, PersonPull, SimObject, SimWorld, Tether,
+    Touched, WorldConfig,
+};

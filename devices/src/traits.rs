@@ -1,0 +1,76 @@
+//! One trait per device kind. Simulated, replayed and real drivers implement
+//! the same trait, so the session loop never knows which it talks to.
+//!
+//! Reads never block: `poll`-style methods return the newest sample since the
+//! last call, or `None` when nothing new arrived (the session's watchdog
+//! measures silence from the sample times).
+
+use nalgebra::Isometry3;
+
+use crate::error::Result;
+use crate::types::{
+    ArmState, GloveSample, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame,
+    TrackerSample, WrenchSample,
+};
+
+/// A data glove: hand keypoints in the wrist frame.
+pub trait Glove: Send {
+    fn name(&self) -> &str;
+    /// The newest frame since the last poll.
+    fn poll(&mut self) -> Result<Option<GloveSample>>;
+}
+
+/// A wrist tracker: the operator's wrist pose.
+pub trait Tracker: Send {
+    fn name(&self) -> &str;
+    fn poll(&mut self) -> Result<Option<TrackerSample>>;
+}
+
+/// A pedal or any clutch button.
+pub trait Pedal: Send {
+    fn name(&self) -> &str;
+    fn poll(&mut self) -> Result<Option<PedalSample>>;
+}
+
+/// A dexterous hand: position commands in, joint state and effort proxy out.
+pub trait Hand: Send {
+    fn info(&self) -> &HandInfo;
+    /// The latest joint state into `out` (resized on the first call only).
+    fn read(&mut self, out: &mut HandState) -> Result<()>;
+    /// Commands joint positions (one per dof) and returns the command the
+    /// hand actually applies (clamped to its limits; drivers may hold the
+    /// previous command for non-finite entries).
+    fn send(&mut self, q_cmd_rad: &[f64]) -> Result<&[f64]>;
+}
+
+/// A 6-axis force/torque sensor between arm and hand.
+pub trait WristFt: Send {
+    fn name(&self) -> &str;
+    fn poll(&mut self) -> Result<Option<WrenchSample>>;
+    /// Zeroes the reading at the current load (the hand's own weight).
+    fn tare(&mut self) -> Result<()>;
+}
+
+/// A 6-axis load cell (the calibration rig's string anchor).
+pub trait LoadCell: Send {
+    fn name(&self) -> &str;
+    fn poll(&mut self) -> Result<Option<WrenchSample>>;
+}
+
+/// An RGB-D camera.
+pub trait RgbdCamera: Send {
+    fn name(&self) -> &str;
+    fn intrinsics(&self) -> Intrinsics;
+    fn poll(&mut self) -> Result<Option<RgbdFrame>>;
+}
+
+/// An arm carrying the hand: end-effector pose commands.
+pub trait Arm: Send {
+    fn name(&self) -> &str;
+    /// Sets the end-effector target; the arm moves there within its speed
+    /// limits.
+    fn command(&mut self, ee_target_in_world: &Isometry3<f64>) -> Result<()>;
+    fn read(&mut self) -> Result<ArmState>;
+    /// Holds the current pose (e-stop, clutch).
+    fn hold(&mut self) -> Result<()>;
+}

@@ -1,0 +1,241 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! The simulated world's physics: the calibration tether, non-backdrivable
+//! servos, the wrist F/T, determinism and the device handles.
+
+use devices::sim::{ObjectKind, ObjectSpec, Part, Primitive, Sim, SimWorld, WorldConfig};
+use devices::{Arm, Hand, HandState, LoadCell, WristFt};
+use nalgebra::{Isometry3, Matrix3, Matrix3xX, Rotation3, Translation3, UnitQuaternion, Vector3};
+use retarget::FingerName;
+
+fn palm_down_at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
+    let (ax, az) = (-Vector3::z(), Vector3::x());
+    let m = Matrix3::from_columns(&[ax, az.cross(&ax), az]);
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m)),
+    )
+}
+
+fn world(hand_name: &str, noise: bool) -> SimWorld {
+    let hand = retarget::bundled::find(hand_name).unwrap().load().unwrap();
+    SimWorld::new(
+        hand_name,
+        hand,
+        WorldConfig {
+            noise,
+            ..WorldConfig::default()
+        },
+    )
+    .unwrap()
+}
+
+fn flexion_dofs(w: &SimWorld, finger: FingerName) -> Vec<usize> {
+    let f = w.hand().finger(finger).unwrap();
+    f.dofs
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| !(f.dofs.len() >= 4 && *k == 1))
+        .map(|(_, &d)| d)
+        .collect()
+}
+
+#[test]
+fn tethered_fingertip_torque_is_j_transpose_of_the_load_cell_force() {
+    for hand_name in ["wuji", "inspire"] {
+        let mut w = world(hand_name, false);
+        w.teleport_arm(&palm_down_at(0.0, 0.0, 0.35));
+        let mut q = w.q_rad().to_vec();
+        let flex = flexion_dofs(&w, FingerName::Index);
+        for &d in &flex {
+            q[d] = 0.3_f64.clamp(w.info().lower_rad[d], w.info().upper_rad[d]);
+        }
+        w.teleport_hand(&q).unwrap();
+        let tether = w.tether_behind(FingerName::Index, 0.12, 0.0).unwrap();
+        w.attach_tether(tether).unwrap();
+        // Close further: the string goes taut and the servos stall on it.
+        let mut cmd = q.clone();
+        for &d in &flex {
+            cmd[d] = w.info().upper_rad[d];
+        }
+        w.command_hand(&cmd).unwrap();
+        w.advance(1.5);
+        let tension = w.tether_tension_n();
+        assert!(tension > 1.0, "{hand_name}: tension {tension} N");
+        // Independent check from the hand's kinematics at the measured q.
+        let hand = w.hand().clone();
+        let f = hand.finger(FingerName::Index).unwrap();
+        let mut poses = retarget::LinkPoses::new(&hand.model);
+        hand.model.forward(w.q_rad(), &mut poses).unwrap();
+        let tip = Vector3::from(f.tip_in_link);
+        let mut jac = Matrix3xX::zeros(hand.model.dof_count());
+        hand.model.point_jacobian(&poses, f.tip_link, &tip, &mut jac).unwrap();
+        let force_world = w.load_cell_true().force_n;
+        assert!((force_world.norm() - tension).abs() < 1e-9);
+        let force_root = w.root_in_world().rotation.inverse() * force_world;
+        let tau_check = jac.transpose() * force_root;
+        for d in 0..hand.model.dof_count() {
+            let truth = w.true_torque_nm()[d];
+            assert!(
+                (truth - tau_check[d]).abs() < 1e-9 + 1e-6 * truth.abs(),
+                "{hand_name} dof {d}: sim {truth} vs J^T F {}",
+                tau_check[d]
+            );
+        }
+        // The string stopped the finger: some servo sits at its torque limit
+        // and the finger did not reach its command.
+        let ratio = flex
+            .iter()
+            .map(|&d| w.true_torque_nm()[d].abs() / w.info().torque_limit_nm[d])
+            .fold(0.0, f64::max);
+        assert!(ratio > 0.9 && ratio < 1.2, "{hand_name}: torque ratio {ratio}");
+        assert!(flex.iter().any(|&d| w.q_rad()[d] < cmd[d] - 0.05));
+    }
+}
+
+#[test]
+fn a_blocked_finger_stops_loads_its_joints_and_is_not_pushed_back() {
+    let mut w = world("wuji", false);
+    w.teleport_arm(&palm_down_at(0.0, 0.0, 0.35));
+    let q0 = w.q_rad().to_vec();
+    // A fixed block 12 mm ahead of the index tip along its closing direction.
+    let tether = w.tether_behind(FingerName::Index, 0.1, 0.0).unwrap();
+    let tip = w.tip_in_world(FingerName::Index).unwrap();
+    let closing = (tip - tether.anchor_in_world).normalize();
+    let half = 0.015;
+    let centre = tip + closing * (0.012 + 0.0085 + half);
+    let block = ObjectSpec {
+        parts: vec![Part {
+            primitive: Primitive::Cuboid {
+                half_m: [half, half, half],
+            },
+            part_in_object: Isometry3::identity(),
+        }],
+        stiffness_n_per_m: None,
+        crush_force_n: None,
+        ..ObjectKind::Guava.spec()
+    };
+    let b = w.add_body(block, Isometry3::translation(centre.x, centre.y, centre.z));
+    w.fix_body(b);
+    let flex = flexion_dofs(&w, FingerName::Index);
+    let mut cmd = q0.clone();
+    for &d in &flex {
+        cmd[d] = 1.2;
+    }
+    w.command_hand(&cmd).unwrap();
+    w.advance(1.5);
+    let q_blocked = w.q_rad().to_vec();
+    assert!(flex.iter().all(|&d| q_blocked[d] < 1.0), "the block did not stop the finger: {q_blocked:?}");
+    let loaded = flex
+        .iter()
+        .map(|&d| w.true_torque_nm()[d] / w.info().torque_limit_nm[d])
+        .fold(0.0, f64::max);
+    assert!(loaded > 0.9, "joint load {loaded} of the limit");
+    // Push the hand toward the block: the load rises past the servo's
+    // limit, but the gear does not yield.
+    let mut pushed = w.root_in_world();
+    pushed.translation.vector += closing * 0.004;
+    w.command_arm(&pushed);
+    w.advance(0.5);
+    for &d in &flex {
+        assert!(w.q_rad()[d] >= q_blocked[d] - 1e-12, "dof {d} was pushed back");
+    }
+    let after = flex
+        .iter()
+        .map(|&d| w.true_torque_nm()[d] / w.info().torque_limit_nm[d])
+        .fold(0.0, f64::max);
+    assert!(after > loaded, "{after} vs {loaded}");
+}
+
+#[test]
+fn the_wrist_ft_reads_the_hand_weight_and_tares_it_away() {
+    let mut w = world("wuji", false);
+    w.teleport_arm(&palm_down_at(0.0, 0.0, 0.3));
+    w.advance(0.01);
+    let raw = w.wrist_wrench_raw();
+    let world_force = w.root_in_world().rotation * raw.force_n;
+    // The wuji hand's links weigh 0.35 kg (palm) + 5 fingers.
+    let mass: f64 = w
+        .hand()
+        .model
+        .links
+        .iter()
+        .filter_map(|l| l.inertial.as_ref().map(|i| i.mass_kg))
+        .sum();
+    assert!((world_force.z + mass * 9.81).abs() < 1e-6, "{world_force:?}");
+    assert!(world_force.x.abs() < 1e-9 && world_force.y.abs() < 1e-9);
+    w.tare_wrist_ft();
+    let tared = w.wrist_ft_reading();
+    assert!(tared.force_n.norm() < 1e-9);
+}
+
+#[test]
+fn same_seed_same_trajectory_and_the_seed_matters() {
+    let run = |seed: u64| {
+        let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+        let mut w = SimWorld::new(
+            "wuji",
+            hand,
+            WorldConfig {
+                seed,
+                ..WorldConfig::default()
+            },
+        )
+        .unwrap();
+        w.add_object(ObjectKind::StackedCups, 0.0, 0.0);
+        w.teleport_arm(&palm_down_at(-0.1, 0.0, 0.2));
+        let mut cmd = w.q_rad().to_vec();
+        for c in cmd.iter_mut() {
+            *c += 0.4;
+        }
+        w.command_hand(&cmd).unwrap();
+        w.command_arm(&palm_down_at(0.0, 0.0, 0.12));
+        let mut trace = Vec::new();
+        for _ in 0..40 {
+            w.advance(0.05);
+            trace.extend_from_slice(w.q_rad());
+            trace.extend_from_slice(w.effort_proxy());
+            for o in 0..3 {
+                trace.extend(w.object_pose(o).unwrap().translation.vector.iter());
+            }
+            trace.extend(w.wrist_ft_reading().force_n.iter());
+        }
+        trace
+    };
+    let a = run(3);
+    assert_eq!(a, run(3));
+    assert_ne!(a, run(4));
+}
+
+#[test]
+fn device_handles_speak_the_traits() {
+    let w = world("inspire", true);
+    let sim = Sim::new(w, None, None);
+    let mut hand = sim.hand();
+    let mut arm = sim.arm();
+    let mut ft = sim.wrist_ft();
+    let mut cell = sim.load_cell();
+    let n = hand.info().dof_count();
+    // Commands outside the limits are clamped, NaN holds the joint.
+    let mut cmd = vec![10.0; n];
+    cmd[0] = f64::NAN;
+    let applied = hand.send(&cmd).unwrap().to_vec();
+    for j in 1..n {
+        assert_eq!(applied[j], hand.info().upper_rad[j]);
+    }
+    assert!(applied[0].is_finite());
+    assert!(hand.send(&[0.0]).is_err());
+    arm.command(&palm_down_at(0.0, 0.0, 0.3)).unwrap();
+    let bad = Isometry3::translation(f64::NAN, 0.0, 0.0);
+    assert!(arm.command(&bad).is_err());
+    sim.advance(0.5);
+    let mut state = HandState::default();
+    hand.read(&mut state).unwrap();
+    assert_eq!(state.q_rad.len(), n);
+    assert_eq!(state.t_ns, 500_000_000);
+    assert!(ft.poll().unwrap().is_some());
+    assert!(ft.poll().unwrap().is_none(), "no new F/T sample within one step");
+    // No string attached: the load cell says so.
+    assert!(cell.poll().is_err());
+    let s = arm.read().unwrap();
+    assert!((s.ee_in_world.translation.vector - Vector3::new(0.0, 0.0, 0.3)).norm() < 0.2);
+}
