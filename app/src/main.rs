@@ -30,6 +30,8 @@ enum Command {
     Motion(cli::motion::MotionArgs),
     /// Retarget a keypoint CSV onto a hand: joint CSV plus metrics.
     Retarget(cli::retarget::RetargetArgs),
+    /// Run one scripted episode on the simulated world, headless.
+    Sim(cli::sim::SimArgs),
     /// Train the models the pipeline needs.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -62,6 +64,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Hands(args)) => cli::hands::run(&args, &mut std::io::stdout().lock()),
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
+        Some(Command::Sim(args)) => cli::sim::run(&args),
         Some(Command::Train(TrainCommand::Latent(args))) => cli::latent::run_train(&args),
         Some(Command::Latent(cli::latent::LatentCommand::Eval(args))) => {
             cli::latent::run_eval(&args)

@@ -161,13 +161,15 @@ proptest! {
 /// servo, the controller settles where |τ| = τ_des.
 #[test]
 fn settles_on_a_spring_contact() {
-    // Contacts within reach (the needed retreat is below o_max = 0.25 rad)
-    // and stiffnesses the default gains are stable on (k_p k < 1; stiffer
-    // contacts need lower gains — see compliant.rs).
+    // Contacts within reach (the needed retreat is below o_max) and
+    // stiffnesses from a soft object to the simulated world's finger pad
+    // (≈ 30 N·m/rad in joint space), which the default gains are stable on
+    // (k_p k < 1 and k_i k Δt < 1 — see compliant.rs).
     for (k_spring, tau_des, q_contact) in [
-        (0.5f64, 0.1f64, 0.65f64),
+        (0.5f64, 0.1f64, 0.75f64),
         (1.0, 0.15, 0.8),
         (1.2, 0.12, 0.85),
+        (30.0, 0.2, 0.9),
     ] {
         let mut c = CompliantController::new(1, params());
         let q_ref = [1.0];

@@ -56,7 +56,12 @@ impl<H: Hand> JointLimitGuard<H> {
     }
 
     /// The command `q_cmd_rad` becomes: clamped, non-finite entries held.
-    pub fn guard(info: &HandInfo, last_rad: &[f64], q_cmd_rad: &[f64], out: &mut [f64]) -> (bool, bool) {
+    pub fn guard(
+        info: &HandInfo,
+        last_rad: &[f64],
+        q_cmd_rad: &[f64],
+        out: &mut [f64],
+    ) -> (bool, bool) {
         let mut clamped = false;
         let mut non_finite = false;
         for j in 0..out.len() {
@@ -94,8 +99,12 @@ impl<H: Hand> Hand for JointLimitGuard<H> {
                 got: q_cmd_rad.len(),
             });
         }
-        let (clamped, non_finite) =
-            Self::guard(self.inner.info(), &self.last_rad, q_cmd_rad, &mut self.scratch_rad);
+        let (clamped, non_finite) = Self::guard(
+            self.inner.info(),
+            &self.last_rad,
+            q_cmd_rad,
+            &mut self.scratch_rad,
+        );
         self.clamped += u64::from(clamped);
         self.non_finite += u64::from(non_finite);
         let applied = self.inner.send(&self.scratch_rad)?;

@@ -9,8 +9,8 @@ use nalgebra::Isometry3;
 
 use crate::error::Result;
 use crate::types::{
-    ArmState, GloveSample, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame,
-    TrackerSample, WrenchSample,
+    ArmState, GloveSample, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame, TrackerSample,
+    WrenchSample,
 };
 
 /// A data glove: hand keypoints in the wrist frame.

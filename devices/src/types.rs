@@ -178,7 +178,11 @@ impl Intrinsics {
     /// The 3-D point (camera frame: x right, y down, z forward) of pixel
     /// (u, v) at depth `z_m`.
     pub fn deproject(&self, u: f64, v: f64, z_m: f64) -> Vector3<f64> {
-        Vector3::new((u - self.cx) / self.fx * z_m, (v - self.cy) / self.fy * z_m, z_m)
+        Vector3::new(
+            (u - self.cx) / self.fx * z_m,
+            (v - self.cy) / self.fy * z_m,
+            z_m,
+        )
     }
 }
 

@@ -68,7 +68,9 @@ fn tethered_fingertip_torque_is_j_transpose_of_the_load_cell_force() {
         hand.model.forward(w.q_rad(), &mut poses).unwrap();
         let tip = Vector3::from(f.tip_in_link);
         let mut jac = Matrix3xX::zeros(hand.model.dof_count());
-        hand.model.point_jacobian(&poses, f.tip_link, &tip, &mut jac).unwrap();
+        hand.model
+            .point_jacobian(&poses, f.tip_link, &tip, &mut jac)
+            .unwrap();
         let force_world = w.load_cell_true().force_n;
         assert!((force_world.norm() - tension).abs() < 1e-9);
         let force_root = w.root_in_world().rotation.inverse() * force_world;
@@ -81,13 +83,18 @@ fn tethered_fingertip_torque_is_j_transpose_of_the_load_cell_force() {
                 tau_check[d]
             );
         }
-        // The string stopped the finger: some servo sits at its torque limit
-        // and the finger did not reach its command.
-        let ratio = flex
-            .iter()
-            .map(|&d| w.true_torque_nm()[d].abs() / w.info().torque_limit_nm[d])
-            .fold(0.0, f64::max);
-        assert!(ratio > 0.9 && ratio < 1.2, "{hand_name}: torque ratio {ratio}");
+        // The string stopped the finger: every flexion servo short of its
+        // command is stalled — it pulls with at least its rated torque (a
+        // non-backdrivable joint that stalled first goes on holding more as
+        // the others pull).
+        for &d in &flex {
+            let short = w.q_rad()[d] < cmd[d] - 1e-3;
+            let ratio = w.true_torque_nm()[d].abs() / w.info().torque_limit_nm[d];
+            assert!(
+                !short || ratio > 0.9,
+                "{hand_name} dof {d}: short of command at {ratio} of its limit"
+            );
+        }
         assert!(flex.iter().any(|&d| w.q_rad()[d] < cmd[d] - 0.05));
     }
 }
@@ -124,7 +131,10 @@ fn a_blocked_finger_stops_loads_its_joints_and_is_not_pushed_back() {
     w.command_hand(&cmd).unwrap();
     w.advance(1.5);
     let q_blocked = w.q_rad().to_vec();
-    assert!(flex.iter().all(|&d| q_blocked[d] < 1.0), "the block did not stop the finger: {q_blocked:?}");
+    assert!(
+        flex.iter().all(|&d| q_blocked[d] < 1.0),
+        "the block did not stop the finger: {q_blocked:?}"
+    );
     let loaded = flex
         .iter()
         .map(|&d| w.true_torque_nm()[d] / w.info().torque_limit_nm[d])
@@ -137,7 +147,10 @@ fn a_blocked_finger_stops_loads_its_joints_and_is_not_pushed_back() {
     w.command_arm(&pushed);
     w.advance(0.5);
     for &d in &flex {
-        assert!(w.q_rad()[d] >= q_blocked[d] - 1e-12, "dof {d} was pushed back");
+        assert!(
+            w.q_rad()[d] >= q_blocked[d] - 1e-12,
+            "dof {d} was pushed back"
+        );
     }
     let after = flex
         .iter()
@@ -161,7 +174,10 @@ fn the_wrist_ft_reads_the_hand_weight_and_tares_it_away() {
         .iter()
         .filter_map(|l| l.inertial.as_ref().map(|i| i.mass_kg))
         .sum();
-    assert!((world_force.z + mass * 9.81).abs() < 1e-6, "{world_force:?}");
+    assert!(
+        (world_force.z + mass * 9.81).abs() < 1e-6,
+        "{world_force:?}"
+    );
     assert!(world_force.x.abs() < 1e-9 && world_force.y.abs() < 1e-9);
     w.tare_wrist_ft();
     let tared = w.wrist_ft_reading();
@@ -233,7 +249,10 @@ fn device_handles_speak_the_traits() {
     assert_eq!(state.q_rad.len(), n);
     assert_eq!(state.t_ns, 500_000_000);
     assert!(ft.poll().unwrap().is_some());
-    assert!(ft.poll().unwrap().is_none(), "no new F/T sample within one step");
+    assert!(
+        ft.poll().unwrap().is_none(),
+        "no new F/T sample within one step"
+    );
     // No string attached: the load cell says so.
     assert!(cell.poll().is_err());
     let s = arm.read().unwrap();

@@ -5,3 +5,4 @@ pub mod keypoints_csv;
 pub mod latent;
 pub mod motion;
 pub mod retarget;
+pub mod sim;

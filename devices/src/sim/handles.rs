@@ -8,10 +8,10 @@
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Isometry3;
 
-use super::operator::{OperatorSample, Phase, ScriptedOperator, TaskKind};
-use super::world::{PersonPull, SimWorld};
+use super::operator::{OperatorSample, ScriptedOperator};
+use super::world::SimWorld;
 use crate::error::{DeviceError, Result};
 use crate::traits::{Arm, Glove, Hand, LoadCell, Pedal, Tracker, WristFt};
 use crate::types::{
@@ -51,24 +51,14 @@ impl SimShared {
     }
 
     fn automate(&mut self) {
-        // The person takes the object half a second into the handover.
-        let Some(op) = &self.operator else { return };
-        if op.config().task != TaskKind::Handover || self.person_started {
+        if self.person_started {
             return;
         }
-        let Some(obj) = self.task_object else { return };
-        let t = self.world.time_s();
-        if let Some(start) = op.phase_start_s(Phase::Handover)
-            && t >= start + 0.5
-        {
-            let h = op.config().handover_point_m;
-            self.world.start_person_pull(PersonPull {
-                object: obj,
-                grip_in_world: Vector3::new(h[0], h[1] + 0.25, h[2]),
-                stiffness_n_per_m: 120.0,
-                damping_n_s_per_m: 4.0,
-                max_force_n: 14.0,
-            });
+        let (Some(op), Some(obj)) = (&self.operator, self.task_object) else {
+            return;
+        };
+        if let Some(pull) = op.person_pull(self.world.time_s(), obj) {
+            self.world.start_person_pull(pull);
             self.person_started = true;
         }
     }
@@ -82,11 +72,17 @@ pub struct Sim {
 
 fn lock(shared: &Mutex<SimShared>) -> MutexGuard<'_, SimShared> {
     // A panic elsewhere while holding the lock leaves the world usable.
-    shared.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    shared
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl Sim {
-    pub fn new(world: SimWorld, operator: Option<ScriptedOperator>, task_object: Option<usize>) -> Self {
+    pub fn new(
+        world: SimWorld,
+        operator: Option<ScriptedOperator>,
+        task_object: Option<usize>,
+    ) -> Self {
         Self {
             shared: Arc::new(Mutex::new(SimShared {
                 world,

@@ -5,14 +5,14 @@
 //! [`SimWorld`] is the physics; [`Sim`] shares it between the device handles
 //! (each implements its device trait, like a real driver) and advances it.
 
-pub mod handles;
 pub mod effort;
+pub mod handles;
 pub mod objects;
 pub mod operator;
 pub mod world;
 
-pub use handles::{Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTracker, SimWristFt};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
+pub use handles::{Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTracker, SimWristFt};
 pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
 pub use operator::{
     GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,

@@ -107,15 +107,26 @@ impl ObjectKind {
     /// The spec of one body. Stacked cups are three bodies: see
     /// [`ObjectKind::bodies`].
     pub fn spec(self) -> ObjectSpec {
-        let lying = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let lying =
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
         let upright = UnitQuaternion::identity();
-        let at = |x: f64, y: f64, z: f64| Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity());
-        let one = |p: Primitive| vec![Part { primitive: p, part_in_object: Isometry3::identity() }];
+        let at = |x: f64, y: f64, z: f64| {
+            Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity())
+        };
+        let one = |p: Primitive| {
+            vec![Part {
+                primitive: p,
+                part_in_object: Isometry3::identity(),
+            }]
+        };
         match self {
             // A toy mango: 11 cm × 7 cm, foam-filled plastic.
             Self::Mango => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Capsule { half_length_m: 0.02, radius_m: 0.034 }),
+                parts: one(Primitive::Capsule {
+                    half_length_m: 0.02,
+                    radius_m: 0.034,
+                }),
                 mass_kg: 0.12,
                 friction: 0.6,
                 pad_friction: 1.0,
@@ -134,7 +145,9 @@ impl ObjectKind {
                         let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
                         let offset = rot * Vector3::new(0.014, 0.0, 0.0);
                         Part {
-                            primitive: Primitive::Cuboid { half_m: [0.014, 0.006, 0.05] },
+                            primitive: Primitive::Cuboid {
+                                half_m: [0.014, 0.006, 0.05],
+                            },
                             part_in_object: Isometry3::from_parts(Translation3::from(offset), rot),
                         }
                     })
@@ -150,7 +163,7 @@ impl ObjectKind {
                     rest_height_m: 0.026,
                     rest_rotation: lying,
                     grasp_radius_m: 0.028,
-                        color_rgb: [230, 210, 60],
+                    color_rgb: [230, 210, 60],
                 }
             }
             Self::Guava => ObjectSpec {
@@ -170,8 +183,16 @@ impl ObjectKind {
             Self::IceCreamScoop => ObjectSpec {
                 kind: self,
                 parts: vec![
-                    Part { primitive: Primitive::Cuboid { half_m: [0.06, 0.01, 0.008] }, part_in_object: at(0.0, 0.0, 0.0) },
-                    Part { primitive: Primitive::Ball { radius_m: 0.022 }, part_in_object: at(0.078, 0.0, 0.014) },
+                    Part {
+                        primitive: Primitive::Cuboid {
+                            half_m: [0.06, 0.01, 0.008],
+                        },
+                        part_in_object: at(0.0, 0.0, 0.0),
+                    },
+                    Part {
+                        primitive: Primitive::Ball { radius_m: 0.022 },
+                        part_in_object: at(0.078, 0.0, 0.014),
+                    },
                 ],
                 mass_kg: 0.09,
                 friction: 0.5,
@@ -187,9 +208,24 @@ impl ObjectKind {
             Self::Tongs => ObjectSpec {
                 kind: self,
                 parts: vec![
-                    Part { primitive: Primitive::Cuboid { half_m: [0.09, 0.006, 0.008] }, part_in_object: at(0.0, 0.016, 0.0) },
-                    Part { primitive: Primitive::Cuboid { half_m: [0.09, 0.006, 0.008] }, part_in_object: at(0.0, -0.016, 0.0) },
-                    Part { primitive: Primitive::Cuboid { half_m: [0.008, 0.022, 0.008] }, part_in_object: at(-0.09, 0.0, 0.0) },
+                    Part {
+                        primitive: Primitive::Cuboid {
+                            half_m: [0.09, 0.006, 0.008],
+                        },
+                        part_in_object: at(0.0, 0.016, 0.0),
+                    },
+                    Part {
+                        primitive: Primitive::Cuboid {
+                            half_m: [0.09, 0.006, 0.008],
+                        },
+                        part_in_object: at(0.0, -0.016, 0.0),
+                    },
+                    Part {
+                        primitive: Primitive::Cuboid {
+                            half_m: [0.008, 0.022, 0.008],
+                        },
+                        part_in_object: at(-0.09, 0.0, 0.0),
+                    },
                 ],
                 mass_kg: 0.08,
                 friction: 0.45,
@@ -203,7 +239,10 @@ impl ObjectKind {
             },
             Self::Marker => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Capsule { half_length_m: 0.055, radius_m: 0.009 }),
+                parts: one(Primitive::Capsule {
+                    half_length_m: 0.055,
+                    radius_m: 0.009,
+                }),
                 mass_kg: 0.015,
                 friction: 0.45,
                 pad_friction: 0.9,
@@ -217,7 +256,10 @@ impl ObjectKind {
             // A soft-baked cookie: yields under a pinch, breaks past ~4 N.
             Self::SoftCookie => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Cylinder { half_length_m: 0.007, radius_m: 0.035 }),
+                parts: one(Primitive::Cylinder {
+                    half_length_m: 0.007,
+                    radius_m: 0.035,
+                }),
                 mass_kg: 0.03,
                 friction: 0.7,
                 pad_friction: 1.0,
@@ -231,7 +273,10 @@ impl ObjectKind {
             // A brioche bun: very soft; squashed for good past ~7 N.
             Self::BriocheBun => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Cylinder { half_length_m: 0.025, radius_m: 0.045 }),
+                parts: one(Primitive::Cylinder {
+                    half_length_m: 0.025,
+                    radius_m: 0.045,
+                }),
                 mass_kg: 0.06,
                 friction: 0.8,
                 pad_friction: 1.2,
@@ -245,7 +290,10 @@ impl ObjectKind {
             // One cup of the stack (see `bodies`): grasped at the bottom cup.
             Self::StackedCups => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Cylinder { half_length_m: 0.03, radius_m: 0.034 }),
+                parts: one(Primitive::Cylinder {
+                    half_length_m: 0.03,
+                    radius_m: 0.034,
+                }),
                 mass_kg: 0.025,
                 friction: 0.5,
                 pad_friction: 0.9,
@@ -260,7 +308,10 @@ impl ObjectKind {
             // (a gentle-grasp threshold; the quasi-static crush of a real shell is higher).
             Self::Egg => ObjectSpec {
                 kind: self,
-                parts: one(Primitive::Capsule { half_length_m: 0.007, radius_m: 0.022 }),
+                parts: one(Primitive::Capsule {
+                    half_length_m: 0.007,
+                    radius_m: 0.022,
+                }),
                 mass_kg: 0.06,
                 friction: 0.5,
                 pad_friction: 0.8,
@@ -283,7 +334,8 @@ impl ObjectKind {
         (0..n)
             .map(|i| {
                 let z = spec.rest_height_m + h * f64::from(i);
-                let pose = Isometry3::from_parts(Translation3::new(x_m, y_m, z), spec.rest_rotation);
+                let pose =
+                    Isometry3::from_parts(Translation3::new(x_m, y_m, z), spec.rest_rotation);
                 let mut s = spec.clone();
                 if i > 0 {
                     // Upper cups take a lighter shade so they can be told apart.

@@ -86,6 +86,9 @@ pub struct OperatorConfig {
     pub handover_point_m: [f64; 3],
     /// Grip depth: 1 closes to the grasp pose, above 1 squeezes toward a fist.
     pub squeeze: f64,
+    /// Share of the grip kept while transporting (1 = as grasped; below 1
+    /// the operator relaxes — a weak grip that lets the object slip).
+    pub transport_grip: f64,
     /// Press the clutch once mid-transport to reposition.
     pub clutch: bool,
     pub seed: u64,
@@ -103,6 +106,7 @@ impl Default for OperatorConfig {
             place_xy_m: [0.0, 0.18],
             handover_point_m: [0.05, 0.25, 0.25],
             squeeze: 1.0,
+            transport_grip: 1.0,
             clutch: true,
             seed: 0,
             glove_noise_mm: 0.5,
@@ -188,9 +192,22 @@ pub struct GraspAim {
     pub gesture: Gesture,
     pub roll_rad: f64,
     pub offset_in_root_m: Vector3<f64>,
+    /// How far the operator closes (1 = the gesture's pose; fragile
+    /// objects get a lighter touch). Multiplies [`OperatorConfig::squeeze`].
+    pub squeeze: f64,
     /// How high the planning trial lifted the object (m); 0 when no
     /// candidate lifted it and this is the fallback.
     pub trial_lift_m: f64,
+}
+
+/// The retargeter settings of simulated episodes: the iteration cap alone
+/// bounds a solve (no wall-clock budget), so the same seed gives the same
+/// episode however loaded the machine is.
+pub fn deterministic_retarget_config() -> RetargetConfig {
+    RetargetConfig {
+        time_budget_us: 10_000_000,
+        ..RetargetConfig::default()
+    }
 }
 
 /// The hand-root orientation for an aim: palm down (root x = −z world),
@@ -219,7 +236,7 @@ fn gesture_pose(human: &HumanHand, gesture: Gesture) -> HandPose {
 pub fn pinch_point_in_root(hand: &Hand, gesture: Gesture) -> Result<Vector3<f64>> {
     let human = HumanHand::reference();
     let pose = gesture_pose(&human, gesture);
-    let mut r = Retargeter::new(hand.clone(), RetargetConfig::default())?;
+    let mut r = Retargeter::new(hand.clone(), deterministic_retarget_config())?;
     let k = human.keypoints(&pose);
     for _ in 0..8 {
         let _ = r.solve(&k);
@@ -234,10 +251,20 @@ pub fn pinch_point_in_root(hand: &Hand, gesture: Gesture) -> Result<Vector3<f64>
         what: "scripted operator".into(),
         reason: "a grasp needs a thumb".into(),
     })?;
-    let names: &[FingerName] = if gesture == Gesture::PowerGrasp {
-        &[FingerName::Index, FingerName::Middle, FingerName::Ring, FingerName::Pinky]
-    } else {
-        &[FingerName::Index, FingerName::Middle]
+    let names: &[FingerName] = match gesture {
+        Gesture::PowerGrasp => &[
+            FingerName::Index,
+            FingerName::Middle,
+            FingerName::Ring,
+            FingerName::Pinky,
+        ],
+        Gesture::Pinch(f) => std::slice::from_ref(match f {
+            FingerName::Index => &FingerName::Index,
+            FingerName::Middle => &FingerName::Middle,
+            FingerName::Ring => &FingerName::Ring,
+            _ => &FingerName::Pinky,
+        }),
+        _ => &[FingerName::Index, FingerName::Middle],
     };
     let others: Vec<Vector3<f64>> = names.iter().copied().filter_map(tip).collect();
     if others.is_empty() {
@@ -251,19 +278,31 @@ pub fn pinch_point_in_root(hand: &Hand, gesture: Gesture) -> Result<Vector3<f64>
 }
 
 /// The candidate aims the planner tries, most promising first.
-fn candidate_aims() -> Vec<GraspAim> {
+fn candidate_aims(object: ObjectKind) -> Vec<GraspAim> {
+    let squeezes: &[f64] = if object.spec().crush_force_n.is_some() {
+        &[0.6, 0.8, 0.45]
+    } else {
+        &[1.0]
+    };
     let mut out = Vec::new();
-    for gesture in [Gesture::Tripod, Gesture::PowerGrasp] {
-        for roll_deg in [-30.0_f64, -45.0, -15.0, 0.0, 15.0] {
-            for dx in [-0.01, 0.0, -0.02] {
-                for dz in [0.015, 0.0, 0.03] {
-                    for dy in [0.0, 0.015] {
-                        out.push(GraspAim {
-                            gesture,
-                            roll_rad: roll_deg.to_radians(),
-                            offset_in_root_m: Vector3::new(dx, dy, dz),
-                            trial_lift_m: 0.0,
-                        });
+    for &squeeze in squeezes {
+        for gesture in [
+            Gesture::Tripod,
+            Gesture::Pinch(FingerName::Index),
+            Gesture::PowerGrasp,
+        ] {
+            for roll_deg in [-15.0_f64, 0.0, -30.0, 15.0] {
+                for dx in [-0.02, -0.03, -0.01, 0.0] {
+                    for dz in [0.015, 0.03, 0.0] {
+                        for dy in [0.0, 0.015] {
+                            out.push(GraspAim {
+                                gesture,
+                                roll_rad: roll_deg.to_radians(),
+                                offset_in_root_m: Vector3::new(dx, dy, dz),
+                                squeeze,
+                                trial_lift_m: 0.0,
+                            });
+                        }
                     }
                 }
             }
@@ -274,14 +313,27 @@ fn candidate_aims() -> Vec<GraspAim> {
 
 /// The hand root that puts an object resting with its centre at
 /// `centre_in_world` at the aim's grasp site.
-fn root_for(site_in_root: &Vector3<f64>, rot: &UnitQuaternion<f64>, centre_in_world: &Vector3<f64>) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(centre_in_world - rot * site_in_root), *rot)
+fn root_for(
+    site_in_root: &Vector3<f64>,
+    rot: &UnitQuaternion<f64>,
+    centre_in_world: &Vector3<f64>,
+) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::from(centre_in_world - rot * site_in_root),
+        *rot,
+    )
 }
 
 /// One planning trial: the operator's own script with this aim, up to the
 /// end of the lift, position-controlled; returns how far the object rose
-/// (0 when it was crushed).
-fn trial(hand_name: &str, hand: &Hand, object: ObjectKind, aim: &GraspAim, seed: u64) -> Result<f64> {
+/// and whether it was crushed.
+fn trial(
+    hand_name: &str,
+    hand: &Hand,
+    object: ObjectKind,
+    aim: &GraspAim,
+    seed: u64,
+) -> Result<(f64, bool)> {
     use super::world::{SimWorld, WorldConfig};
     let spec = object.spec();
     let mut world = SimWorld::new(
@@ -306,7 +358,7 @@ fn trial(hand_name: &str, hand: &Hand, object: ObjectKind, aim: &GraspAim, seed:
     let end = op
         .phase_start_s(Phase::Transport)
         .unwrap_or_else(|| op.duration_s());
-    let mut r = Retargeter::new(hand.clone(), RetargetConfig::default())?;
+    let mut r = Retargeter::new(hand.clone(), deterministic_retarget_config())?;
     let ticks_per_s = 50.0;
     while world.time_s() < end {
         let s = op.sample(world.time_s());
@@ -314,13 +366,97 @@ fn trial(hand_name: &str, hand: &Hand, object: ObjectKind, aim: &GraspAim, seed:
         world.command_hand(r.q())?;
         world.command_arm(&s.wrist_in_tracker);
         world.advance(1.0 / ticks_per_s);
-        if !world.crush_events().is_empty() {
-            return Ok(0.0);
-        }
     }
-    Ok(world
+    let lift = world
         .object_pose(obj)
-        .map_or(0.0, |p| p.translation.z - spec.rest_height_m))
+        .map_or(0.0, |p| p.translation.z - spec.rest_height_m);
+    Ok((lift, !world.crush_events().is_empty()))
+}
+
+/// The aims shipped in `assets/sim/grasp_aims.toml` (planned with
+/// `cargo run --release -p devices --example plan_grasps`), so that an
+/// operator for a bundled hand starts at once.
+const SHIPPED_AIMS: &str = include_str!("../../../assets/sim/grasp_aims.toml");
+
+#[derive(serde::Deserialize, serde::Serialize)]
+struct AimFile {
+    aim: Vec<AimRecord>,
+}
+
+#[derive(serde::Deserialize, serde::Serialize)]
+struct AimRecord {
+    hand: String,
+    object: String,
+    gesture: String,
+    roll_deg: f64,
+    offset_m: [f64; 3],
+    squeeze: f64,
+    trial_lift_m: f64,
+}
+
+fn gesture_name(g: Gesture) -> &'static str {
+    match g {
+        Gesture::Tripod => "tripod",
+        Gesture::PowerGrasp => "power",
+        Gesture::Pinch(FingerName::Index) => "pinch_index",
+        Gesture::Pinch(FingerName::Middle) => "pinch_middle",
+        Gesture::Pinch(FingerName::Ring) => "pinch_ring",
+        Gesture::Pinch(_) => "pinch_pinky",
+        Gesture::Open => "open",
+        Gesture::Close => "close",
+        Gesture::Point => "point",
+        Gesture::Idle => "idle",
+    }
+}
+
+fn gesture_from_name(name: &str) -> Option<Gesture> {
+    Some(match name {
+        "tripod" => Gesture::Tripod,
+        "power" => Gesture::PowerGrasp,
+        "pinch_index" => Gesture::Pinch(FingerName::Index),
+        "pinch_middle" => Gesture::Pinch(FingerName::Middle),
+        "pinch_ring" => Gesture::Pinch(FingerName::Ring),
+        "pinch_pinky" => Gesture::Pinch(FingerName::Pinky),
+        _ => return None,
+    })
+}
+
+fn shipped_aim(hand_name: &str, object: ObjectKind) -> Option<GraspAim> {
+    let file: AimFile = toml::from_str(SHIPPED_AIMS).ok()?;
+    let r = file
+        .aim
+        .into_iter()
+        .find(|r| r.hand == hand_name && r.object == object.name())?;
+    Some(GraspAim {
+        gesture: gesture_from_name(&r.gesture)?,
+        roll_rad: r.roll_deg.to_radians(),
+        offset_in_root_m: Vector3::from(r.offset_m),
+        squeeze: r.squeeze,
+        trial_lift_m: r.trial_lift_m,
+    })
+}
+
+/// The TOML record of planned aims (what `plan_grasps` writes).
+pub fn aims_to_toml(aims: &[(String, ObjectKind, GraspAim)]) -> String {
+    let file = AimFile {
+        aim: aims
+            .iter()
+            .map(|(h, o, a)| AimRecord {
+                hand: h.clone(),
+                object: o.name().to_string(),
+                gesture: gesture_name(a.gesture).to_string(),
+                roll_deg: (a.roll_rad.to_degrees() * 1e6).round() / 1e6,
+                offset_m: [
+                    a.offset_in_root_m.x,
+                    a.offset_in_root_m.y,
+                    a.offset_in_root_m.z,
+                ],
+                squeeze: a.squeeze,
+                trial_lift_m: (a.trial_lift_m * 1e4).round() / 1e4,
+            })
+            .collect(),
+    };
+    toml::to_string(&file).unwrap_or_default()
 }
 
 type AimCache = std::sync::Mutex<std::collections::HashMap<(String, ObjectKind), GraspAim>>;
@@ -334,8 +470,17 @@ fn aim_cache() -> &'static AimCache {
 /// object: the first candidate (in a fixed order) with which three seeded
 /// operators all lift the object by at least 4.5 cm without crushing it,
 /// else the one whose worst trial lifted highest.
-/// Deterministic; cached per hand name and object for the process.
+/// Deterministic; cached per hand name and object for the process. Bundled
+/// hands use the shipped aims unless `replan`.
 pub fn plan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
+    if let Some(a) = shipped_aim(hand_name, object) {
+        return Ok(a);
+    }
+    replan_grasp(hand_name, hand, object)
+}
+
+/// [`plan_grasp`] without the shipped table: searches the candidates.
+pub fn replan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
     let key = (hand_name.to_string(), object);
     if let Some(a) = aim_cache()
         .lock()
@@ -345,14 +490,20 @@ pub fn plan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<Gr
         return Ok(*a);
     }
     // Operators of different hand sizes and habits (seeded): an aim counts
-    // only when it works for each of them.
+    // only when it works for each of them. Without such an aim the operator
+    // takes the one whose worst trial lifted highest, crushed or not: the
+    // right place to hold the object, to be squeezed with care.
     const TRIAL_SEEDS: [u64; 3] = [101, 102, 103];
+    const LIFTED_M: f64 = 0.045;
     let mut best: Option<GraspAim> = None;
-    for mut aim in candidate_aims() {
+    for mut aim in candidate_aims(object) {
         let mut worst = f64::INFINITY;
+        let mut intact = true;
         for seed in TRIAL_SEEDS {
-            worst = worst.min(trial(hand_name, hand, object, &aim, seed)?);
-            if worst < 0.045 {
+            let (lift, crushed) = trial(hand_name, hand, object, &aim, seed)?;
+            worst = worst.min(lift);
+            intact &= !crushed;
+            if worst < LIFTED_M {
                 break;
             }
         }
@@ -360,7 +511,8 @@ pub fn plan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<Gr
         if best.is_none_or(|b| aim.trial_lift_m > b.trial_lift_m) {
             best = Some(aim);
         }
-        if worst >= 0.045 {
+        if worst >= LIFTED_M && intact {
+            best = Some(aim);
             break;
         }
     }
@@ -396,8 +548,14 @@ impl ScriptedOperator {
         // Human variation in the roll of the wrist (±4°).
         let rot = grasp_rotation(aim.roll_rad + rng.range(-1.0, 1.0) * 4f64.to_radians());
         let vary = |rng: &mut Rng, s: f64| 1.0 + s * rng.range(-1.0, 1.0);
-        let jitter = |rng: &mut Rng, mm: f64| Vector3::new(rng.normal(), rng.normal(), 0.3 * rng.normal()) * mm * 1e-3;
-        let obj = Vector3::new(config.object_xy_m[0], config.object_xy_m[1], spec.rest_height_m);
+        let jitter = |rng: &mut Rng, mm: f64| {
+            Vector3::new(rng.normal(), rng.normal(), 0.3 * rng.normal()) * mm * 1e-3
+        };
+        let obj = Vector3::new(
+            config.object_xy_m[0],
+            config.object_xy_m[1],
+            spec.rest_height_m,
+        );
         let root_at = |centre: Vector3<f64>| root_for(&site, &rot, &centre);
         let grasp_pose = {
             let mut p = root_at(obj);
@@ -417,11 +575,20 @@ impl ScriptedOperator {
             p.translation.vector.z += lift_h;
             p
         };
-        let squeeze = (config.squeeze * vary(&mut rng, 0.05)).clamp(0.0, 2.0);
+        let squeeze = (aim.squeeze * config.squeeze * vary(&mut rng, 0.05)).clamp(0.0, 2.0);
         let mut segs = Vec::new();
         let mut t = 0.0;
         let mut offset = Vector3::zeros();
-        let mut push = |phase, dur: f64, from: Isometry3<f64>, to: Isometry3<f64>, g0: f64, g1: f64, o0: Vector3<f64>, o1: Vector3<f64>, clutch: bool, t: &mut f64| {
+        let mut push = |phase,
+                        dur: f64,
+                        from: Isometry3<f64>,
+                        to: Isometry3<f64>,
+                        g0: f64,
+                        g1: f64,
+                        o0: Vector3<f64>,
+                        o1: Vector3<f64>,
+                        clutch: bool,
+                        t: &mut f64| {
             segs.push(Segment {
                 phase,
                 start_s: *t,
@@ -438,52 +605,220 @@ impl ScriptedOperator {
         };
         let start = config.start_root_in_world;
         let o = offset;
-        push(Phase::Reach, 1.4 * vary(&mut rng, 0.2), start, pre, 0.0, 0.0, o, o, false, &mut t);
-        push(Phase::Approach, 0.9 * vary(&mut rng, 0.2), pre, grasp_pose, 0.0, 0.05, o, o, false, &mut t);
+        push(
+            Phase::Reach,
+            1.4 * vary(&mut rng, 0.2),
+            start,
+            pre,
+            0.0,
+            0.0,
+            o,
+            o,
+            false,
+            &mut t,
+        );
+        push(
+            Phase::Approach,
+            0.9 * vary(&mut rng, 0.2),
+            pre,
+            grasp_pose,
+            0.0,
+            0.05,
+            o,
+            o,
+            false,
+            &mut t,
+        );
         // The operator waits until the hand has arrived before closing.
-        push(Phase::Approach, 0.5 * vary(&mut rng, 0.2), grasp_pose, grasp_pose, 0.05, 0.05, o, o, false, &mut t);
-        push(Phase::Grasp, 0.9 * vary(&mut rng, 0.2), grasp_pose, grasp_pose, 0.05, squeeze, o, o, false, &mut t);
-        push(Phase::Grasp, 0.3, grasp_pose, grasp_pose, squeeze, squeeze, o, o, false, &mut t);
-        push(Phase::Lift, 1.0 * vary(&mut rng, 0.2), grasp_pose, lifted, squeeze, squeeze, o, o, false, &mut t);
+        push(
+            Phase::Approach,
+            0.5 * vary(&mut rng, 0.2),
+            grasp_pose,
+            grasp_pose,
+            0.05,
+            0.05,
+            o,
+            o,
+            false,
+            &mut t,
+        );
+        // Fragile objects are closed on slowly.
+        let close_s = if spec.crush_force_n.is_some() {
+            1.8
+        } else {
+            0.9
+        };
+        push(
+            Phase::Grasp,
+            close_s * vary(&mut rng, 0.2),
+            grasp_pose,
+            grasp_pose,
+            0.05,
+            squeeze,
+            o,
+            o,
+            false,
+            &mut t,
+        );
+        push(
+            Phase::Grasp,
+            0.3,
+            grasp_pose,
+            grasp_pose,
+            squeeze,
+            squeeze,
+            o,
+            o,
+            false,
+            &mut t,
+        );
+        push(
+            Phase::Lift,
+            1.0 * vary(&mut rng, 0.2),
+            grasp_pose,
+            lifted,
+            squeeze,
+            squeeze,
+            o,
+            o,
+            false,
+            &mut t,
+        );
         let destination = match config.task {
             TaskKind::PickPlace => {
-                let mut p = root_at(Vector3::new(config.place_xy_m[0], config.place_xy_m[1], spec.rest_height_m));
+                let mut p = root_at(Vector3::new(
+                    config.place_xy_m[0],
+                    config.place_xy_m[1],
+                    spec.rest_height_m,
+                ));
                 p.translation.vector.z += lift_h;
                 p
             }
-            TaskKind::Handover => {
-                root_at(Vector3::from(config.handover_point_m))
-            }
+            TaskKind::Handover => root_at(Vector3::from(config.handover_point_m)),
         };
         let mid = interp_iso(&lifted, &destination, 0.5);
         let transport_s = 1.6 * vary(&mut rng, 0.2);
+        let carried = squeeze * config.transport_grip.clamp(0.0, 1.0);
         if config.clutch {
-            push(Phase::Transport, 0.5 * transport_s, lifted, mid, squeeze, squeeze, o, o, false, &mut t);
+            push(
+                Phase::Transport,
+                0.5 * transport_s,
+                lifted,
+                mid,
+                squeeze,
+                carried,
+                o,
+                o,
+                false,
+                &mut t,
+            );
             // Reposition: the operator's wrist moves back toward the body
             // while the robot should hold.
-            let shift = Vector3::new(-0.08 * vary(&mut rng, 0.3), 0.02 * rng.range(-1.0, 1.0), 0.03 * rng.range(-1.0, 1.0));
+            let shift = Vector3::new(
+                -0.08 * vary(&mut rng, 0.3),
+                0.02 * rng.range(-1.0, 1.0),
+                0.03 * rng.range(-1.0, 1.0),
+            );
             offset = o + shift;
-            push(Phase::Reposition, 0.8 * vary(&mut rng, 0.2), mid, mid, squeeze, squeeze, o, offset, true, &mut t);
-            push(Phase::Transport, 0.5 * transport_s, mid, destination, squeeze, squeeze, offset, offset, false, &mut t);
+            push(
+                Phase::Reposition,
+                0.8 * vary(&mut rng, 0.2),
+                mid,
+                mid,
+                carried,
+                carried,
+                o,
+                offset,
+                true,
+                &mut t,
+            );
+            push(
+                Phase::Transport,
+                0.5 * transport_s,
+                mid,
+                destination,
+                carried,
+                carried,
+                offset,
+                offset,
+                false,
+                &mut t,
+            );
         } else {
-            push(Phase::Transport, transport_s, lifted, destination, squeeze, squeeze, o, o, false, &mut t);
+            push(
+                Phase::Transport,
+                transport_s,
+                lifted,
+                destination,
+                squeeze,
+                carried,
+                o,
+                o,
+                false,
+                &mut t,
+            );
         }
+        let squeeze = carried;
         let o = offset;
         let end = match config.task {
             TaskKind::PickPlace => {
                 let mut placed = destination;
                 placed.translation.vector.z -= lift_h - 0.003;
-                push(Phase::Place, 1.0 * vary(&mut rng, 0.2), destination, placed, squeeze, squeeze, o, o, false, &mut t);
+                push(
+                    Phase::Place,
+                    1.0 * vary(&mut rng, 0.2),
+                    destination,
+                    placed,
+                    squeeze,
+                    squeeze,
+                    o,
+                    o,
+                    false,
+                    &mut t,
+                );
                 placed
             }
             TaskKind::Handover => {
-                push(Phase::Handover, 1.8 * vary(&mut rng, 0.15), destination, destination, squeeze, squeeze, o, o, false, &mut t);
+                push(
+                    Phase::Handover,
+                    1.8 * vary(&mut rng, 0.15),
+                    destination,
+                    destination,
+                    squeeze,
+                    squeeze,
+                    o,
+                    o,
+                    false,
+                    &mut t,
+                );
                 destination
             }
         };
-        push(Phase::Release, 0.7 * vary(&mut rng, 0.2), end, end, squeeze, 0.0, o, o, false, &mut t);
+        push(
+            Phase::Release,
+            0.7 * vary(&mut rng, 0.2),
+            end,
+            end,
+            squeeze,
+            0.0,
+            o,
+            o,
+            false,
+            &mut t,
+        );
         let away = back(&end, 0.08, 0.06);
-        push(Phase::Retreat, 0.9 * vary(&mut rng, 0.2), end, away, 0.0, 0.0, o, o, false, &mut t);
+        push(
+            Phase::Retreat,
+            0.9 * vary(&mut rng, 0.2),
+            end,
+            away,
+            0.0,
+            0.0,
+            o,
+            o,
+            false,
+            &mut t,
+        );
         let tremor_hz = rng.range(8.0, 12.0);
         let tremor_phase = [0.0; 3].map(|_: f64| rng.range(0.0, std::f64::consts::TAU));
         Ok(Self {
@@ -510,9 +845,33 @@ impl ScriptedOperator {
             .map_or(0.0, |s| s.start_s + s.duration_s)
     }
 
+    /// The simulated person's pull at handover, once it is due at `t_s`:
+    /// half a second into the handover phase the person grips `object` and
+    /// draws it toward themselves (+y, 25 cm beyond the handover point).
+    pub fn person_pull(&self, t_s: f64, object: usize) -> Option<super::world::PersonPull> {
+        if self.config.task != TaskKind::Handover {
+            return None;
+        }
+        let start = self.phase_start_s(Phase::Handover)?;
+        if t_s < start + 0.5 {
+            return None;
+        }
+        let h = self.config.handover_point_m;
+        Some(super::world::PersonPull {
+            object,
+            grip_in_world: Vector3::new(h[0], h[1] + 0.25, h[2]),
+            stiffness_n_per_m: 120.0,
+            damping_n_s_per_m: 4.0,
+            max_force_n: 14.0,
+        })
+    }
+
     /// When a phase first starts, s.
     pub fn phase_start_s(&self, phase: Phase) -> Option<f64> {
-        self.segments.iter().find(|s| s.phase == phase).map(|s| s.start_s)
+        self.segments
+            .iter()
+            .find(|s| s.phase == phase)
+            .map(|s| s.start_s)
     }
 
     fn segment(&self, t_s: f64) -> Option<&Segment> {

@@ -53,7 +53,7 @@ pub struct ContactParams {
 impl Default for ContactParams {
     fn default() -> Self {
         Self {
-            pad_stiffness_n_per_m: 3000.0,
+            pad_stiffness_n_per_m: 1500.0,
             damping_ratio: 0.6,
             tangential_ratio: 0.8,
         }
@@ -153,6 +153,8 @@ pub struct CrushEvent {
     pub object: usize,
     pub kind: ObjectKind,
     pub force_n: f64,
+    /// The hand link whose contact crushed it.
+    pub link: usize,
 }
 
 /// The calibration rig's string: an inextensible tether from a fingertip to a
@@ -303,7 +305,10 @@ fn primitive_shape(p: &Primitive) -> (Pose, SharedShape) {
         Primitive::Capsule {
             half_length_m,
             radius_m,
-        } => (Pose::IDENTITY, SharedShape::capsule_z(half_length_m, radius_m)),
+        } => (
+            Pose::IDENTITY,
+            SharedShape::capsule_z(half_length_m, radius_m),
+        ),
         Primitive::Cylinder {
             half_length_m,
             radius_m,
@@ -354,7 +359,9 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
                     SharedShape::cuboid(0.5 * size_m.x, 0.5 * size_m.y, 0.5 * size_m.z),
                     Transform3::identity(),
                 ),
-                Shape::Sphere { radius_m } => (SharedShape::ball(*radius_m), Transform3::identity()),
+                Shape::Sphere { radius_m } => {
+                    (SharedShape::ball(*radius_m), Transform3::identity())
+                }
                 Shape::Capsule { radius_m, length_m } => (
                     SharedShape::capsule_z(0.5 * length_m, *radius_m),
                     Transform3::identity(),
@@ -411,8 +418,9 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
                 continue;
             }
             let dir = end / len;
-            let rot = UnitQuaternion::rotation_between(&Vector3::z(), &dir)
-                .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+            let rot = UnitQuaternion::rotation_between(&Vector3::z(), &dir).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+            });
             let link_from_shape = Transform3 {
                 rotation: *rot.to_rotation_matrix().matrix(),
                 translation: 0.5 * end,
@@ -520,12 +528,16 @@ impl SimWorld {
             for (li, link) in hand.model.links.iter().enumerate() {
                 if let Some(inertial) = &link.inertial {
                     mass += inertial.mass_kg;
-                    moment += inertial.mass_kg
-                        * p.point_in_root(li, &inertial.link_from_com.translation);
+                    moment +=
+                        inertial.mass_kg * p.point_in_root(li, &inertial.link_from_com.translation);
                 }
             }
         }
-        let hand_com_in_root = if mass > 0.0 { moment / mass } else { Vector3::zeros() };
+        let hand_com_in_root = if mass > 0.0 {
+            moment / mass
+        } else {
+            Vector3::zeros()
+        };
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::new(0.0, 0.0, -GRAVITY_M_S2);
         physics.integration_parameters.dt = config.dt_s;
@@ -538,10 +550,16 @@ impl SimWorld {
         let table_pose = Isometry3::translation(0.0, 0.0, -TABLE_HALF_M[2]);
         let table = physics.insert_body(RigidBodyBuilder::fixed().pose(pose_g(&table_pose)));
         physics.insert_collider(
-            ColliderBuilder::cuboid(TABLE_HALF_M[0], TABLE_HALF_M[1], TABLE_HALF_M[2]).friction(0.6),
+            ColliderBuilder::cuboid(TABLE_HALF_M[0], TABLE_HALF_M[1], TABLE_HALF_M[2])
+                .friction(0.6),
             Some(table),
         );
-        let proxy = EffortProxy::new(HandFamily::from_hand_name(hand_name), n, config.seed, config.noise);
+        let proxy = EffortProxy::new(
+            HandFamily::from_hand_name(hand_name),
+            n,
+            config.seed,
+            config.noise,
+        );
         let arm = ArmState {
             pose: config.root_in_world,
             target: config.root_in_world,
@@ -626,7 +644,9 @@ impl SimWorld {
         let bodies = self.objects.len() + 1;
         self.stick_m = vec![Vector3::zeros(); self.shapes.len() * bodies];
         self.workspaces = (0..self.shapes.len() * bodies).map(|_| None).collect();
-        self.manifolds = (0..self.shapes.len() * bodies).map(|_| Vec::new()).collect();
+        self.manifolds = (0..self.shapes.len() * bodies)
+            .map(|_| Vec::new())
+            .collect();
         self.objects.len() - 1
     }
 
@@ -715,7 +735,9 @@ impl SimWorld {
         self.command_hand(q_rad)?;
         self.q_rad.copy_from_slice(&self.q_cmd_rad);
         self.q_dot_rad_s.fill(0.0);
-        self.hand.model.forward_unchecked(&self.q_rad, &mut self.poses);
+        self.hand
+            .model
+            .forward_unchecked(&self.q_rad, &mut self.poses);
         Ok(())
     }
 
@@ -810,7 +832,11 @@ impl SimWorld {
         if self.hand.finger(tether.finger).is_none() {
             return Err(DeviceError::Config {
                 what: "calibration rig".into(),
-                reason: format!("hand {} has no {} finger", self.hand_name, tether.finger.as_str()),
+                reason: format!(
+                    "hand {} has no {} finger",
+                    self.hand_name,
+                    tether.finger.as_str()
+                ),
             });
         }
         if !(tether.length_m > 0.0 && tether.stiffness_n_per_m > 0.0) {
@@ -826,11 +852,19 @@ impl SimWorld {
     /// A tether for `finger` whose anchor lies `distance_m` from the tip
     /// against the finger's closing direction at the current pose, with
     /// `slack_m` of slack: closing the finger further pulls the string.
-    pub fn tether_behind(&self, finger: FingerName, distance_m: f64, slack_m: f64) -> Result<Tether> {
-        let f = self.hand.finger(finger).ok_or_else(|| DeviceError::Config {
-            what: "calibration rig".into(),
-            reason: format!("hand {} has no {} finger", self.hand_name, finger.as_str()),
-        })?;
+    pub fn tether_behind(
+        &self,
+        finger: FingerName,
+        distance_m: f64,
+        slack_m: f64,
+    ) -> Result<Tether> {
+        let f = self
+            .hand
+            .finger(finger)
+            .ok_or_else(|| DeviceError::Config {
+                what: "calibration rig".into(),
+                reason: format!("hand {} has no {} finger", self.hand_name, finger.as_str()),
+            })?;
         let tip_in_root = self
             .poses
             .point_in_root(f.tip_link, &Vector3::from(f.tip_in_link));
@@ -852,8 +886,9 @@ impl SimWorld {
             finger,
             anchor_in_world: tip - distance_m * closing_in_world,
             length_m: distance_m + slack_m,
-            stiffness_n_per_m: 20_000.0,
-            damping_n_s_per_m: 20.0,
+            // Dyneema line plus the load cell's own compliance.
+            stiffness_n_per_m: 5_000.0,
+            damping_n_s_per_m: 10.0,
         })
     }
 
@@ -884,7 +919,8 @@ impl SimWorld {
         if self.config.noise {
             let s = self.config.load_cell_noise_n;
             w.force_n += s * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
-            w.torque_nm += 0.02 * s * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
+            w.torque_nm +=
+                0.02 * s * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
         }
         w
     }
@@ -923,7 +959,8 @@ impl SimWorld {
         if self.config.noise {
             let (sf, st) = (self.config.ft_noise_n, self.config.ft_noise_nm);
             w.force_n += sf * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
-            w.torque_nm += st * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
+            w.torque_nm +=
+                st * Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal());
         }
         w
     }
@@ -947,12 +984,18 @@ impl SimWorld {
     pub fn step(&mut self) {
         let dt = self.config.dt_s;
         self.step_arm(dt);
-        self.hand.model.forward_unchecked(&self.q_rad, &mut self.poses);
+        self.hand
+            .model
+            .forward_unchecked(&self.q_rad, &mut self.poses);
         self.compute_contacts(dt);
         self.step_servos(dt);
         self.physics.step();
-        self.proxy
-            .step(&self.tau_true_nm, &self.q_dot_rad_s, dt, &mut self.effort_proxy);
+        self.proxy.step(
+            &self.tau_true_nm,
+            &self.q_dot_rad_s,
+            dt,
+            &mut self.effort_proxy,
+        );
         self.step_count += 1;
     }
 
@@ -1063,7 +1106,8 @@ impl SimWorld {
             if load > 0.0 {
                 v *= (1.0 - load / tau_max).max(0.0);
             }
-            let q_new = (self.q_rad[j] + v * dt).clamp(self.info.lower_rad[j], self.info.upper_rad[j]);
+            let q_new =
+                (self.q_rad[j] + v * dt).clamp(self.info.lower_rad[j], self.info.upper_rad[j]);
             self.q_dot_rad_s[j] = (q_new - self.q_rad[j]) / dt;
             self.q_rad[j] = q_new;
         }
@@ -1099,12 +1143,21 @@ impl SimWorld {
             for bi in 0..n_bodies {
                 let slot = si * n_bodies + bi;
                 let (body_pose, bound_c, bound_r, touched) = if bi == 0 {
-                    (self.table_pose, Vector3::zeros(), f64::INFINITY, Touched::Table)
+                    (
+                        self.table_pose,
+                        Vector3::zeros(),
+                        f64::INFINITY,
+                        Touched::Table,
+                    )
                 } else {
                     let o = &self.objects[bi - 1];
-                    let Some(b) = self.physics.bodies.get(o.body) else { continue };
+                    let Some(b) = self.physics.bodies.get(o.body) else {
+                        continue;
+                    };
                     let pose = iso_n(b.position());
-                    let c = pose.transform_point(&o.bound_center_in_object.into()).coords;
+                    let c = pose
+                        .transform_point(&o.bound_center_in_object.into())
+                        .coords;
                     (pose, c, o.bound_radius_m, Touched::Object(bi - 1))
                 };
                 let near = if bi == 0 {
@@ -1171,7 +1224,8 @@ impl SimWorld {
                 let mut patch_depth: f64 = 0.0;
                 for pi in 0..self.points.len() {
                     let (p, n, depth) = self.points[pi];
-                    let (v_rel, inv_n, _) = self.relative_velocity(bi, link, &p, &n, &root, &rot_wr, v_arm, w_arm);
+                    let (v_rel, inv_n, _) =
+                        self.relative_velocity(bi, link, &p, &n, &root, &rot_wr, v_arm, w_arm);
                     // Explicit integration of a light body: each contact's
                     // stiffness and damping stay inside the stable range for
                     // the body's effective mass at the point (a
@@ -1197,12 +1251,15 @@ impl SimWorld {
                 }
                 let p = patch_p / patch_n;
                 let n = patch_normal.normalize();
-                let (v_rel, _, inv_t) = self.relative_velocity(bi, link, &p, &n, &root, &rot_wr, v_arm, w_arm);
+                let (v_rel, _, inv_t) =
+                    self.relative_velocity(bi, link, &p, &n, &root, &rot_wr, v_arm, w_arm);
                 let v_t = v_rel - v_rel.dot(&n) * n;
                 let mut st = self.stick_m[slot];
                 st -= st.dot(&n) * n;
                 st += v_t * dt;
-                let k_t = (cp.tangential_ratio * k_surface).min(cap_k(inv_t, dt)).max(1.0);
+                let k_t = (cp.tangential_ratio * k_surface)
+                    .min(cap_k(inv_t, dt))
+                    .max(1.0);
                 let c_t = (cp.damping_ratio * 2.0 * (k_t * mass).sqrt()).min(cap_c(inv_t, dt));
                 let mut f_t = -k_t * st - c_t * v_t;
                 let limit = mu * patch_n;
@@ -1229,6 +1286,7 @@ impl SimWorld {
                             object: oi,
                             kind: o.spec.kind,
                             force_n: patch_n,
+                            link,
                         });
                     }
                 }
@@ -1258,9 +1316,12 @@ impl SimWorld {
             let dist = d.norm();
             if dist > t.length_m && dist > 1e-9 {
                 let u = d / dist;
-                self.hand
-                    .model
-                    .point_jacobian_root(&self.poses, f.tip_link, &tip_in_root, &mut self.jac);
+                self.hand.model.point_jacobian_root(
+                    &self.poses,
+                    f.tip_link,
+                    &tip_in_root,
+                    &mut self.jac,
+                );
                 let v_tip = v_arm
                     + w_arm.cross(&(tip - o_root))
                     + rot_wr * jac_times(&self.jac, &self.q_dot_rad_s);
@@ -1268,7 +1329,11 @@ impl SimWorld {
                     + t.damping_n_s_per_m * v_tip.dot(&u))
                 .max(0.0);
                 let f_env = tension * u;
-                add_jac_transpose(&self.jac, &(rot_wr.transpose() * f_env), &mut self.tau_true_nm);
+                add_jac_transpose(
+                    &self.jac,
+                    &(rot_wr.transpose() * f_env),
+                    &mut self.tau_true_nm,
+                );
                 force_on_hand -= f_env;
                 torque_on_hand += (tip - o_root).cross(&(-f_env));
                 self.tether_tension_n = tension;

@@ -1,0 +1,159 @@
+//! `dexstudio sim`: one scripted episode on the simulated world, headless.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use control::episode::{Controller, run_episode};
+use devices::sim::{ObjectKind, OperatorConfig, Phase, TaskKind, WorldConfig};
+use serde::Serialize;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Task {
+    PickPlace,
+    Handover,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerKind {
+    /// q_cmd = q_ref: no force feedback.
+    Position,
+    /// The compliant controller on the simulator's true joint torque.
+    Compliant,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// A bundled hand.
+    #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
+    pub hand: String,
+    /// mango, starfruit, guava, ice_cream_scoop, tongs, marker, soft_cookie,
+    /// brioche_bun, stacked_cups or egg.
+    #[arg(long, default_value = "mango")]
+    pub object: String,
+    #[arg(long, value_enum, default_value_t = Task::PickPlace)]
+    pub task: Task,
+    #[arg(long, value_enum, default_value_t = ControllerKind::Compliant)]
+    pub controller: ControllerKind,
+    /// Fingertip force target f_d of the compliant controller, N.
+    #[arg(long, default_value_t = 2.0)]
+    pub force_n: f64,
+    /// How hard the operator closes: 1 = the gesture, up to 2 = a fist.
+    #[arg(long, default_value_t = 1.0)]
+    pub squeeze: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Control rate, Hz (the world steps at 1 kHz).
+    #[arg(long, default_value_t = 50.0)]
+    pub rate_hz: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    hand: String,
+    object: String,
+    task: String,
+    seed: u64,
+    simulated_s: f64,
+    realtime_factor: f64,
+    lifted_m: f64,
+    carried_m: f64,
+    crushed: bool,
+    max_grip_n: f64,
+    phases: Vec<(String, f64)>,
+}
+
+pub fn run(args: &SimArgs) -> Result<()> {
+    let object = ObjectKind::from_name(&args.object).with_context(|| {
+        let names: Vec<_> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
+        format!(
+            "unknown object {:?}; one of {}",
+            args.object,
+            names.join(", ")
+        )
+    })?;
+    if !(args.rate_hz.is_finite() && args.rate_hz >= 1.0 && args.rate_hz <= 1000.0) {
+        bail!("--rate-hz must be in [1, 1000]");
+    }
+    if !(args.force_n.is_finite() && (0.0..=20.0).contains(&args.force_n)) {
+        bail!("--force-n must be in [0, 20] N");
+    }
+    if !(args.squeeze.is_finite() && (0.0..=2.0).contains(&args.squeeze)) {
+        bail!("--squeeze must be in [0, 2]");
+    }
+    let operator = OperatorConfig {
+        task: match args.task {
+            Task::PickPlace => TaskKind::PickPlace,
+            Task::Handover => TaskKind::Handover,
+        },
+        object,
+        squeeze: args.squeeze,
+        seed: args.seed,
+        ..OperatorConfig::default()
+    };
+    let controller = match args.controller {
+        ControllerKind::Position => Controller::Position,
+        ControllerKind::Compliant => Controller::Compliant {
+            force_target_n: args.force_n,
+        },
+    };
+    let world = WorldConfig {
+        seed: args.seed,
+        ..WorldConfig::default()
+    };
+    let e = run_episode(
+        &args.hand,
+        operator.clone(),
+        controller,
+        args.rate_hz,
+        world,
+    )
+    .with_context(|| format!("simulating {} with {}", object.name(), args.hand))?;
+    let rest = object.spec().rest_height_m;
+    let mut phases: Vec<(String, f64)> = Vec::new();
+    for f in &e.frames {
+        if phases.last().is_none_or(|(p, _)| p != f.phase.name()) {
+            phases.push((f.phase.name().to_string(), f.t_s));
+        }
+    }
+    let report = Report {
+        hand: args.hand.clone(),
+        object: object.name().to_string(),
+        task: operator.task.name().to_string(),
+        seed: args.seed,
+        simulated_s: e.frames.last().map_or(0.0, |f| f.t_s),
+        realtime_factor: e.realtime_factor,
+        lifted_m: (e.max_height_in(Phase::Lift) - rest).max(0.0),
+        carried_m: (e.last_height_in(Phase::Transport) - rest).max(0.0),
+        crushed: e.crushed,
+        max_grip_n: e.frames.iter().map(|f| f.grip_force_n).fold(0.0, f64::max),
+        phases,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} · {} · {} (seed {}): {:.1} s simulated at {:.0}× real time",
+            report.hand,
+            report.object,
+            report.task,
+            report.seed,
+            report.simulated_s,
+            report.realtime_factor
+        );
+        println!(
+            "  lifted {:.0} mm, carried {:.0} mm above the table, max grip {:.1} N, crushed: {}",
+            report.lifted_m * 1e3,
+            report.carried_m * 1e3,
+            report.max_grip_n,
+            if report.crushed { "yes" } else { "no" }
+        );
+        let line: Vec<String> = report
+            .phases
+            .iter()
+            .map(|(p, t)| format!("{p} {t:.1}s"))
+            .collect();
+        println!("  phases: {}", line.join(" → "));
+    }
+    Ok(())
+}
