@@ -258,3 +258,110 @@ fn device_handles_speak_the_traits() {
     let s = arm.read().unwrap();
     assert!((s.ee_in_world.translation.vector - Vector3::new(0.0, 0.0, 0.3)).norm() < 0.2);
 }
+
+#[test]
+fn stacked_cups_topple_when_pushed_unevenly() {
+    let mut w = world("wuji", false);
+    let first = w.add_object(ObjectKind::StackedCups, 0.0, 0.0);
+    let top = first + 2;
+    let top_z = w.object_pose(top).unwrap().translation.z;
+    // The side of the hand meets the top cup above its centre of mass (a
+    // one-sided load on the stack) and keeps going.
+    let z = top_z + 0.018;
+    w.teleport_arm(&palm_down_at(-0.06, -0.16, z));
+    w.advance(0.1);
+    w.command_arm(&palm_down_at(-0.06, -0.02, z));
+    w.advance(1.5);
+    let pose = w.object_pose(top).unwrap();
+    let tilt = pose
+        .rotation
+        .angle_to(&UnitQuaternion::identity())
+        .to_degrees();
+    let below = w.object_pose(first).unwrap();
+    assert!(
+        tilt > 45.0 || pose.translation.z < top_z - 0.05,
+        "the top cup stayed up: tilt {tilt}°"
+    );
+    // The bottom cup was not touched and stays where it was.
+    assert!(below.translation.vector.xy().norm() < 0.01);
+}
+
+#[test]
+fn the_scripted_operator_drives_glove_tracker_and_pedal_through_the_traits() {
+    use devices::sim::{OperatorConfig, ScriptedOperator};
+    use devices::{Glove, Pedal, Tracker};
+    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+    let mut w = SimWorld::new("wuji", hand.clone(), WorldConfig::default()).unwrap();
+    let obj = w.add_object(ObjectKind::Guava, 0.0, 0.0);
+    let op = ScriptedOperator::new(
+        "wuji",
+        &hand,
+        OperatorConfig {
+            object: ObjectKind::Guava,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let duration = op.duration_s();
+    let sim = Sim::new(w, Some(op), Some(obj));
+    let (mut glove, mut tracker, mut pedal) = (sim.glove(), sim.tracker(), sim.pedal());
+    let (mut frames, mut poses, mut pressed, mut released_after_press) = (0, 0, false, false);
+    let mut last_t = None;
+    while (sim.time_ns() as f64) * 1e-9 < duration {
+        sim.advance(0.01);
+        if let Some(g) = glove.poll().unwrap() {
+            assert_eq!(retarget::keypoints::validate(&g.keypoints_in_wrist), Ok(()));
+            assert!(
+                last_t.is_none_or(|t| g.t_ns > t),
+                "glove times must increase"
+            );
+            last_t = Some(g.t_ns);
+            frames += 1;
+        }
+        if tracker.poll().unwrap().is_some() {
+            poses += 1;
+        }
+        if let Some(p) = pedal.poll().unwrap() {
+            released_after_press |= pressed && !p.clutch;
+            pressed |= p.clutch;
+        }
+    }
+    // 60 Hz glove and 100 Hz tracker over the script.
+    let expect_glove = (duration * 60.0) as usize;
+    assert!(
+        frames + 2 >= expect_glove && frames <= expect_glove + 2,
+        "{frames} glove frames in {duration} s"
+    );
+    assert!(poses >= (duration * 95.0) as usize);
+    assert!(
+        pressed && released_after_press,
+        "the operator should clutch once"
+    );
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// Whatever is sent, the hand behind the guard only sees commands inside
+    /// its joint limits.
+    #[test]
+    fn the_joint_limit_guard_never_lets_a_command_out_of_the_limits(
+        cmds in proptest::collection::vec(proptest::collection::vec(proptest::prelude::prop_oneof![
+            -10.0f64..10.0,
+            proptest::prelude::Just(f64::NAN),
+            proptest::prelude::Just(f64::INFINITY),
+        ], 6), 1..20)
+    ) {
+        let sim = Sim::new(world("inspire", false), None, None);
+        let mut guard = devices::JointLimitGuard::new(sim.hand());
+        let info = guard.info().clone();
+        for c in &cmds {
+            let applied = guard.send(c).unwrap().to_vec();
+            let seen = sim.with_world(|w| w.q_cmd_rad().to_vec());
+            for j in 0..info.dof_count() {
+                proptest::prop_assert!(applied[j] >= info.lower_rad[j] && applied[j] <= info.upper_rad[j]);
+                proptest::prop_assert!(seen[j] >= info.lower_rad[j] && seen[j] <= info.upper_rad[j]);
+            }
+        }
+    }
+}
