@@ -287,7 +287,7 @@ mod tests {
 
     #[test]
     fn out_of_range_and_unknown_parameters_are_named() {
-        let bad = WUJI_TOML.replace("o_max_rad = 0.25", "o_max_rad = 2.0");
+        let bad = WUJI_TOML.replace("o_max_rad = 0.40", "o_max_rad = 2.0");
         let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("range");
         assert!(e.to_string().contains("compliant.o_max_rad = 2"), "{e}");
         let bad = WUJI_TOML.replace("tau_max_nm = 0.15", "tau_max_nm = 0.05");
