@@ -150,7 +150,8 @@ pub struct ArmState {
     pub target_in_world: Isometry3<f64>,
 }
 
-/// Pinhole intrinsics (pixels).
+/// Pinhole intrinsics (pixels), OpenCV convention: pixel (i, j)'s centre is
+/// at (u, v) = (i, j), u = fx x / z + cx with x right, y down, z forward.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
     pub width: u32,
@@ -170,8 +171,8 @@ impl Intrinsics {
             height,
             fx,
             fy: fx,
-            cx: 0.5 * f64::from(width),
-            cy: 0.5 * f64::from(height),
+            cx: 0.5 * (f64::from(width) - 1.0),
+            cy: 0.5 * (f64::from(height) - 1.0),
         }
     }
 

@@ -5,18 +5,22 @@
 //! [`SimWorld`] is the physics; [`Sim`] shares it between the device handles
 //! (each implements its device trait, like a real driver) and advances it.
 
+pub mod camera;
 pub mod effort;
 pub mod handles;
 pub mod objects;
 pub mod operator;
+pub mod render;
 pub mod world;
 
+pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
 pub use handles::{Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTracker, SimWristFt};
 pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
 pub use operator::{
     GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,
 };
+pub use render::{Renderer, RgbdImage, Scene, ScenePart};
 pub use world::{
     ArmParams, ContactParams, CrushEvent, HandContact, PersonPull, SimObject, SimWorld, Tether,
     Touched, WorldConfig,

@@ -197,6 +197,8 @@ struct HandShape {
     link: usize,
     shape: SharedShape,
     link_from_shape: Transform3,
+    /// The same geometry for rendering (our primitive convention).
+    render: (Primitive, Transform3),
     bound_center_in_link: Vector3<f64>,
     bound_radius_m: f64,
 }
@@ -354,6 +356,23 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
     for (li, link) in model.links.iter().enumerate() {
         let mut added = false;
         for c in &link.collisions {
+            let primitive = match &c.shape {
+                Shape::Box { size_m } => Primitive::Cuboid {
+                    half_m: [0.5 * size_m.x, 0.5 * size_m.y, 0.5 * size_m.z],
+                },
+                Shape::Sphere { radius_m } => Primitive::Ball {
+                    radius_m: *radius_m,
+                },
+                Shape::Capsule { radius_m, length_m } => Primitive::Capsule {
+                    half_length_m: 0.5 * length_m,
+                    radius_m: *radius_m,
+                },
+                Shape::Cylinder { radius_m, length_m } => Primitive::Cylinder {
+                    half_length_m: 0.5 * length_m,
+                    radius_m: *radius_m,
+                },
+                Shape::Mesh { .. } => continue,
+            };
             let (shape, extra) = match &c.shape {
                 Shape::Box { size_m } => (
                     SharedShape::cuboid(0.5 * size_m.x, 0.5 * size_m.y, 0.5 * size_m.z),
@@ -387,6 +406,7 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
                 bound_center_in_link: link_from_shape.transform_point(&center),
                 bound_radius_m: radius,
                 link_from_shape,
+                render: (primitive, c.link_from_shape),
             });
             added = true;
         }
@@ -410,6 +430,7 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
                 link_from_shape: Transform3::identity(),
                 bound_center_in_link: Vector3::zeros(),
                 bound_radius_m: R,
+                render: (Primitive::Ball { radius_m: R }, Transform3::identity()),
             });
         }
         for end in segments {
@@ -431,6 +452,13 @@ fn hand_shapes(hand: &Hand) -> Vec<HandShape> {
                 link_from_shape,
                 bound_center_in_link: 0.5 * end,
                 bound_radius_m: 0.5 * len + R,
+                render: (
+                    Primitive::Capsule {
+                        half_length_m: 0.5 * len,
+                        radius_m: R,
+                    },
+                    link_from_shape,
+                ),
             });
         }
     }
@@ -822,6 +850,76 @@ impl SimWorld {
             .poses
             .point_in_root(f.tip_link, &Vector3::from(f.tip_in_link));
         Some(self.arm.pose.transform_point(&tip_in_root.into()).coords)
+    }
+
+    /// Everything a camera sees, in the world: table, objects, the hand's
+    /// links (their collision primitives) and the arm's forearm.
+    pub fn scene(&self, out: &mut super::render::Scene) {
+        use super::render::ScenePart;
+        out.parts.clear();
+        out.parts.push(ScenePart {
+            primitive: Primitive::Cuboid {
+                half_m: TABLE_HALF_M,
+            },
+            part_in_world: self.table_pose,
+            color_rgb: [150, 115, 85],
+        });
+        for (i, o) in self.objects.iter().enumerate() {
+            let Some(pose) = self.object_pose(i) else {
+                continue;
+            };
+            let color = if o.crushed {
+                o.spec.color_rgb.map(|c| c / 2)
+            } else {
+                o.spec.color_rgb
+            };
+            for p in &o.spec.parts {
+                out.parts.push(ScenePart {
+                    primitive: p.primitive,
+                    part_in_world: pose * p.part_in_object,
+                    color_rgb: color,
+                });
+            }
+        }
+        let root = self.arm.pose;
+        for s in &self.shapes {
+            let (primitive, link_from_part) = s.render;
+            let pose = root
+                * self.poses.root_from_link[s.link]
+                    .compose(&link_from_part)
+                    .to_isometry();
+            out.parts.push(ScenePart {
+                primitive,
+                part_in_world: pose,
+                color_rgb: if s.link == self.hand.palm_link {
+                    [70, 80, 95]
+                } else {
+                    [200, 205, 215]
+                },
+            });
+        }
+        // The forearm: behind the wrist, along the hand's −z.
+        let forearm = root
+            * Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, -0.16),
+                UnitQuaternion::identity(),
+            );
+        out.parts.push(ScenePart {
+            primitive: Primitive::Capsule {
+                half_length_m: 0.13,
+                radius_m: 0.035,
+            },
+            part_in_world: forearm,
+            color_rgb: [60, 62, 68],
+        });
+    }
+
+    /// The world-frame bounding box (min, max) of an object's parts.
+    pub fn object_bounds(&self, object: usize) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let o = self.objects.get(object)?;
+        let pose = self.object_pose(object)?;
+        let aabb = o.shape.compute_aabb(&pose_g(&pose));
+        Some((vec_n(aabb.mins), vec_n(aabb.maxs)))
     }
 
     // ------------------------------------------------------------ rig

@@ -1,0 +1,668 @@
+//! Offscreen RGB-D rendering of the simulated scene with wgpu.
+//!
+//! One render pass draws every primitive of a [`Scene`] (triangulated on the
+//! CPU each frame: the scene is a few dozen primitives) into an RGBA8 colour
+//! target and an R32Float target holding the optical-frame depth z in metres
+//! (the GL backend cannot copy a depth texture, so depth is written as a
+//! colour), with a Depth32 buffer for the z-test. Both are read back to the
+//! CPU: colour as 8-bit RGB, depth as 16-bit millimetres (0 = no return).
+//!
+//! Camera convention: the optical frame has x right, y down, z forward;
+//! pinhole intrinsics in pixels with OpenCV's convention that pixel (i, j)'s
+//! centre is at (u, v) = (i, j). Runs headless on any adapter wgpu finds —
+//! Vulkan (lavapipe on a machine without a GPU) or GL.
+
+use nalgebra::{Isometry3, Matrix4, Point3, Vector3};
+
+pub use wgpu::Backends;
+
+use super::objects::Primitive;
+use crate::error::{DeviceError, Result};
+use crate::types::Intrinsics;
+
+/// One coloured primitive of the scene, in the world.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScenePart {
+    pub primitive: Primitive,
+    pub part_in_world: Isometry3<f64>,
+    pub color_rgb: [u8; 3],
+}
+
+/// What a camera sees: a list of parts.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Scene {
+    pub parts: Vec<ScenePart>,
+}
+
+/// A rendered image pair, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbdImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+    pub depth_mm: Vec<u16>,
+}
+
+const NEAR_M: f32 = 0.03;
+const FAR_M: f32 = 4.0;
+
+const SHADER: &str = r"
+struct Camera {
+    view_proj: mat4x4<f32>,
+    view: mat4x4<f32>,
+    light_dir: vec4<f32>,
+};
+@group(0) @binding(0) var<uniform> cam: Camera;
+
+struct VsIn {
+    @location(0) pos: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) color: vec3<f32>,
+};
+struct VsOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) normal: vec3<f32>,
+    @location(1) color: vec3<f32>,
+    @location(2) view_z: f32,
+};
+
+@vertex
+fn vs(v: VsIn) -> VsOut {
+    var o: VsOut;
+    o.clip = cam.view_proj * vec4<f32>(v.pos, 1.0);
+    o.view_z = (cam.view * vec4<f32>(v.pos, 1.0)).z;
+    o.normal = v.normal;
+    o.color = v.color;
+    return o;
+}
+
+struct FsOut {
+    @location(0) color: vec4<f32>,
+    @location(1) depth: f32,
+};
+
+@fragment
+fn fs(i: VsOut) -> FsOut {
+    let n = normalize(i.normal);
+    let lambert = abs(dot(n, -cam.light_dir.xyz));
+    var o: FsOut;
+    o.color = vec4<f32>(i.color * (0.35 + 0.65 * lambert), 1.0);
+    o.depth = i.view_z;
+    return o;
+}
+";
+
+/// A headless wgpu renderer for one image size.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::RenderPipeline,
+    uniform: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    color: wgpu::Texture,
+    depth_color: wgpu::Texture,
+    depth: wgpu::Texture,
+    readback: wgpu::Buffer,
+    vertices: Option<wgpu::Buffer>,
+    vertex_capacity: u64,
+    width: u32,
+    height: u32,
+    row_bytes: u32,
+    adapter_name: String,
+    scratch: Vec<f32>,
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Renderer")
+            .field("adapter", &self.adapter_name)
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .finish_non_exhaustive()
+    }
+}
+
+fn unavailable(reason: impl Into<String>) -> DeviceError {
+    DeviceError::Unavailable {
+        device: "sim camera renderer".into(),
+        reason: reason.into(),
+    }
+}
+
+impl Renderer {
+    /// A renderer on the first adapter of Vulkan or GL (software ones
+    /// included). A clear error when there is none.
+    pub fn new(width: u32, height: u32) -> Result<Self> {
+        Self::with_backends(width, height, wgpu::Backends::VULKAN | wgpu::Backends::GL)
+    }
+
+    /// As [`Self::new`] with the backends to try.
+    pub fn with_backends(width: u32, height: u32, backends: wgpu::Backends) -> Result<Self> {
+        if width == 0 || height == 0 || width > 4096 || height > 4096 {
+            return Err(DeviceError::Config {
+                what: "sim camera".into(),
+                reason: format!("image size {width} × {height} must be within 1..=4096"),
+            });
+        }
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::LowPower,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            ..wgpu::RequestAdapterOptions::default()
+        }))
+        .map_err(|e| {
+            unavailable(format!(
+                "no graphics adapter ({e}); install mesa-vulkan-drivers for software Vulkan"
+            ))
+        })?;
+        let adapter_name = adapter.get_info().name;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("sim camera"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits::downlevel_defaults(),
+            ..wgpu::DeviceDescriptor::default()
+        }))
+        .map_err(|e| unavailable(format!("{adapter_name}: {e}")))?;
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("sim camera shader"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let layout_entry = wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("camera"),
+            entries: &[layout_entry],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("sim camera"),
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
+        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3];
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("sim camera"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: 36,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &attributes,
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..wgpu::PrimitiveState::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: wgpu::StencilState::default(),
+                bias: wgpu::DepthBiasState::default(),
+            }),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                targets: &[
+                    Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::Rgba8Unorm,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    }),
+                    Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::R32Float,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    }),
+                ],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("camera uniform"),
+            size: 144,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("camera"),
+            layout: &bgl,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: uniform.as_entire_binding(),
+            }],
+        });
+        let target = |format, usage, label| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let color = target(wgpu::TextureFormat::Rgba8Unorm, copy, "colour");
+        let depth_color = target(wgpu::TextureFormat::R32Float, copy, "depth as colour");
+        let depth = target(
+            wgpu::TextureFormat::Depth32Float,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+            "z-buffer",
+        );
+        let row_bytes = (width * 4).div_ceil(256) * 256;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: 2 * u64::from(row_bytes) * u64::from(height),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(Self {
+            device,
+            queue,
+            pipeline,
+            uniform,
+            bind_group,
+            color,
+            depth_color,
+            depth,
+            readback,
+            vertices: None,
+            vertex_capacity: 0,
+            width,
+            height,
+            row_bytes,
+            adapter_name,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The adapter in use (e.g. "llvmpipe (LLVM 15.0.6, 256 bits)").
+    pub fn adapter_name(&self) -> &str {
+        &self.adapter_name
+    }
+
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Renders `scene` from a camera whose optical frame is
+    /// `camera_in_world`.
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        intrinsics: &Intrinsics,
+        camera_in_world: &Isometry3<f64>,
+    ) -> Result<RgbdImage> {
+        if intrinsics.width != self.width || intrinsics.height != self.height {
+            return Err(DeviceError::Config {
+                what: "sim camera".into(),
+                reason: format!(
+                    "intrinsics are {} × {}, the renderer {} × {}",
+                    intrinsics.width, intrinsics.height, self.width, self.height
+                ),
+            });
+        }
+        self.scratch.clear();
+        for part in &scene.parts {
+            triangulate(part, &mut self.scratch);
+        }
+        let bytes: &[u8] = bytemuck::cast_slice(&self.scratch);
+        let needed = (bytes.len() as u64).max(36);
+        if self.vertices.is_none() || self.vertex_capacity < needed {
+            let cap = needed.next_power_of_two();
+            self.vertices = Some(self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("scene vertices"),
+                size: cap,
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+            self.vertex_capacity = cap;
+        }
+        let Some(vertices) = &self.vertices else {
+            return Err(unavailable("vertex buffer"));
+        };
+        if !bytes.is_empty() {
+            self.queue.write_buffer(vertices, 0, bytes);
+        }
+        let view: Matrix4<f64> = camera_in_world.inverse().to_homogeneous();
+        let proj = projection(intrinsics);
+        let view_proj = proj * view.cast::<f32>();
+        let light = camera_in_world.rotation * Vector3::new(0.3, 0.6, 1.0).normalize();
+        let mut uniform = [0f32; 36];
+        uniform[..16].copy_from_slice(view_proj.as_slice());
+        uniform[16..32].copy_from_slice(view.cast::<f32>().as_slice());
+        uniform[32..35].copy_from_slice(&[light.x as f32, light.y as f32, light.z as f32]);
+        self.queue
+            .write_buffer(&self.uniform, 0, bytemuck::cast_slice(&uniform));
+        let color_view = self
+            .color
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let depth_color_view = self
+            .depth_color
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let depth_view = self
+            .depth
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("scene"),
+                color_attachments: &[
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &color_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(wgpu::Color {
+                                r: 0.55,
+                                g: 0.60,
+                                b: 0.66,
+                                a: 1.0,
+                            }),
+                            store: wgpu::StoreOp::Store,
+                        },
+                    }),
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &depth_color_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                            store: wgpu::StoreOp::Store,
+                        },
+                    }),
+                ],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_group, &[]);
+            pass.set_vertex_buffer(0, vertices.slice(..));
+            pass.draw(0..(self.scratch.len() / 9) as u32, 0..1);
+        }
+        let plane = u64::from(self.row_bytes) * u64::from(self.height);
+        for (i, tex) in [&self.color, &self.depth_color].into_iter().enumerate() {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &self.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: i as u64 * plane,
+                        bytes_per_row: Some(self.row_bytes),
+                        rows_per_image: Some(self.height),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: self.width,
+                    height: self.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        self.queue.submit([encoder.finish()]);
+        let slice = self.readback.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| unavailable(format!("device lost: {e}")))?;
+        rx.recv()
+            .map_err(|_| unavailable("readback never completed"))?
+            .map_err(|e| unavailable(format!("readback: {e}")))?;
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut rgb = vec![0u8; w * h * 3];
+        let mut depth_mm = vec![0u16; w * h];
+        {
+            let data = slice
+                .get_mapped_range()
+                .map_err(|e| unavailable(format!("readback: {e}")))?;
+            let row = self.row_bytes as usize;
+            for y in 0..h {
+                let src = &data[y * row..y * row + 4 * w];
+                for x in 0..w {
+                    rgb[3 * (y * w + x)..3 * (y * w + x) + 3]
+                        .copy_from_slice(&src[4 * x..4 * x + 3]);
+                }
+                let off = plane as usize + y * row;
+                for x in 0..w {
+                    let b = &data[off + 4 * x..off + 4 * x + 4];
+                    let z = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                    depth_mm[y * w + x] = if z > 0.0 {
+                        (f64::from(z) * 1000.0).round().clamp(1.0, 65535.0) as u16
+                    } else {
+                        0
+                    };
+                }
+            }
+        }
+        self.readback.unmap();
+        Ok(RgbdImage {
+            width: self.width,
+            height: self.height,
+            rgb,
+            depth_mm,
+        })
+    }
+}
+
+/// Clip coordinates from the optical frame for a pinhole camera (wgpu: NDC
+/// y up, z in [0, 1]; pixel (i, j)'s centre at (u, v) = (i, j)).
+fn projection(k: &Intrinsics) -> Matrix4<f32> {
+    let (w, h) = (k.width as f32, k.height as f32);
+    let (fx, fy) = (k.fx as f32, k.fy as f32);
+    let (cx, cy) = (k.cx as f32 + 0.5, k.cy as f32 + 0.5);
+    let (n, f) = (NEAR_M, FAR_M);
+    Matrix4::new(
+        2.0 * fx / w,
+        0.0,
+        2.0 * cx / w - 1.0,
+        0.0,
+        0.0,
+        -2.0 * fy / h,
+        1.0 - 2.0 * cy / h,
+        0.0,
+        0.0,
+        0.0,
+        f / (f - n),
+        -f * n / (f - n),
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    )
+}
+
+fn push_vertex(
+    out: &mut Vec<f32>,
+    iso: &Isometry3<f64>,
+    p: Vector3<f64>,
+    n: Vector3<f64>,
+    c: [f32; 3],
+) {
+    let pw = iso.transform_point(&Point3::from(p));
+    let nw = iso.rotation * n;
+    out.extend_from_slice(&[
+        pw.x as f32,
+        pw.y as f32,
+        pw.z as f32,
+        nw.x as f32,
+        nw.y as f32,
+        nw.z as f32,
+        c[0],
+        c[1],
+        c[2],
+    ]);
+}
+
+/// Appends the triangles of one part (position, normal, colour per vertex).
+fn triangulate(part: &ScenePart, out: &mut Vec<f32>) {
+    let c = part.color_rgb.map(|v| f32::from(v) / 255.0);
+    let iso = &part.part_in_world;
+    let mut tri = |a: (Vector3<f64>, Vector3<f64>),
+                   b: (Vector3<f64>, Vector3<f64>),
+                   d: (Vector3<f64>, Vector3<f64>)| {
+        push_vertex(out, iso, a.0, a.1, c);
+        push_vertex(out, iso, b.0, b.1, c);
+        push_vertex(out, iso, d.0, d.1, c);
+    };
+    const SEG: usize = 16;
+    const RINGS: usize = 8;
+    match part.primitive {
+        Primitive::Cuboid { half_m } => {
+            let h = Vector3::from(half_m);
+            for axis in 0..3 {
+                for sign in [-1.0, 1.0] {
+                    let mut n = Vector3::zeros();
+                    n[axis] = sign;
+                    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+                    let corner = |su: f64, sv: f64| {
+                        let mut p = Vector3::zeros();
+                        p[axis] = sign * h[axis];
+                        p[u] = su * h[u];
+                        p[v] = sv * h[v];
+                        (p, n)
+                    };
+                    tri(corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0));
+                    tri(corner(-1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0));
+                }
+            }
+        }
+        Primitive::Ball { radius_m } => {
+            sphere_band(&mut tri, radius_m, 0.0, 0.0, RINGS * 2, SEG, true, true)
+        }
+        Primitive::Capsule {
+            half_length_m,
+            radius_m,
+        } => {
+            sphere_band(
+                &mut tri,
+                radius_m,
+                half_length_m,
+                -half_length_m,
+                RINGS * 2,
+                SEG,
+                true,
+                true,
+            );
+            cylinder_side(&mut tri, radius_m, half_length_m, SEG);
+        }
+        Primitive::Cylinder {
+            half_length_m,
+            radius_m,
+        } => {
+            cylinder_side(&mut tri, radius_m, half_length_m, SEG);
+            for sign in [-1.0, 1.0] {
+                let n = Vector3::new(0.0, 0.0, sign);
+                for i in 0..SEG {
+                    let a0 = i as f64 * std::f64::consts::TAU / SEG as f64;
+                    let a1 = (i + 1) as f64 * std::f64::consts::TAU / SEG as f64;
+                    let z = sign * half_length_m;
+                    tri(
+                        (Vector3::new(0.0, 0.0, z), n),
+                        (Vector3::new(radius_m * a0.cos(), radius_m * a0.sin(), z), n),
+                        (Vector3::new(radius_m * a1.cos(), radius_m * a1.sin(), z), n),
+                    );
+                }
+            }
+        }
+    }
+}
+
+type Vert = (Vector3<f64>, Vector3<f64>);
+
+/// A UV sphere split at the equator: the upper half centred at `z_top`, the
+/// lower at `z_bottom` (equal for a ball, apart for a capsule).
+#[allow(clippy::too_many_arguments)]
+fn sphere_band(
+    tri: &mut impl FnMut(Vert, Vert, Vert),
+    r: f64,
+    z_top: f64,
+    z_bottom: f64,
+    rings: usize,
+    seg: usize,
+    top: bool,
+    bottom: bool,
+) {
+    let point = |ring: usize, s: usize, centre: f64| -> Vert {
+        let theta = std::f64::consts::PI * ring as f64 / rings as f64;
+        let phi = std::f64::consts::TAU * s as f64 / seg as f64;
+        let n = Vector3::new(
+            theta.sin() * phi.cos(),
+            theta.sin() * phi.sin(),
+            theta.cos(),
+        );
+        (n * r + Vector3::new(0.0, 0.0, centre), n)
+    };
+    for ring in 0..rings {
+        let upper = ring < rings / 2;
+        if (upper && !top) || (!upper && !bottom) {
+            continue;
+        }
+        let centre = if upper { z_top } else { z_bottom };
+        for s in 0..seg {
+            let a = point(ring, s, centre);
+            let b = point(ring, s + 1, centre);
+            let c = point(ring + 1, s + 1, centre);
+            let d = point(ring + 1, s, centre);
+            tri(a, b, c);
+            tri(a, c, d);
+        }
+    }
+}
+
+fn cylinder_side(tri: &mut impl FnMut(Vert, Vert, Vert), r: f64, half: f64, seg: usize) {
+    for i in 0..seg {
+        let a0 = i as f64 * std::f64::consts::TAU / seg as f64;
+        let a1 = (i + 1) as f64 * std::f64::consts::TAU / seg as f64;
+        let n0 = Vector3::new(a0.cos(), a0.sin(), 0.0);
+        let n1 = Vector3::new(a1.cos(), a1.sin(), 0.0);
+        let p = |n: Vector3<f64>, z: f64| (n * r + Vector3::new(0.0, 0.0, z), n);
+        tri(p(n0, -half), p(n1, -half), p(n1, half));
+        tri(p(n0, -half), p(n1, half), p(n0, half));
+    }
+}
