@@ -157,3 +157,35 @@ pub fn run(args: &SimArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(object: &str) -> SimArgs {
+        SimArgs {
+            hand: "inspire".into(),
+            object: object.into(),
+            task: Task::PickPlace,
+            controller: ControllerKind::Compliant,
+            force_n: 2.0,
+            squeeze: 1.0,
+            seed: 0,
+            rate_hz: 50.0,
+            json: true,
+        }
+    }
+
+    #[test]
+    fn runs_an_episode_and_names_bad_input() {
+        run(&args("guava")).unwrap();
+        let e = run(&args("pineapple")).unwrap_err().to_string();
+        assert!(e.contains("pineapple") && e.contains("stacked_cups"), "{e}");
+        let mut a = args("egg");
+        a.rate_hz = 0.0;
+        assert!(run(&a).unwrap_err().to_string().contains("--rate-hz"));
+        let mut a = args("egg");
+        a.hand = "nohand".into();
+        assert!(format!("{:#}", run(&a).unwrap_err()).contains("nohand"));
+    }
+}
