@@ -8,7 +8,8 @@
 //!
 //! Backends: the simulated world ([`sim`], the embedded default: rapier3d
 //! objects, non-backdrivable finger servos, the effort proxy, the
-//! calibration rig, a person, a scripted operator). Replay devices live in
+//! calibration rig, a person, a scripted operator, and wgpu-rendered RGB-D
+//! cameras on their own threads). Replay devices live in
 //! `recorder` (they read MCAP); real drivers come behind cargo features.
 //!
 //! Feature flags: none yet.
