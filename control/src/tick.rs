@@ -186,31 +186,19 @@ impl ContactTick {
         q_ref: &[f64],
         dt_s: f64,
     ) -> Result<&[f64]> {
-        let n = self.lower.len();
-        for (what, v) in [
+        self.check_dims(&[
             ("q", q),
             ("q_dot", q_dot),
             ("effort proxy", effort_proxy),
             ("q_ref", q_ref),
-        ] {
-            if v.len() != n {
-                return Err(Error::Dimension {
-                    what,
-                    expected: n,
-                    got: v.len(),
-                });
-            }
-        }
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        ])?;
         let fault = InputFault {
             q: !finite(q),
             q_dot: !finite(q_dot),
             effort_proxy: !finite(effort_proxy),
             q_ref: !finite(q_ref),
         };
-        self.out.fault = fault;
-        if fault.any() || !(dt_s.is_finite() && dt_s > 0.0) {
-            self.out.q_cmd_rad.copy_from_slice(&self.last_safe);
+        if self.hold_on_fault(fault, dt_s) {
             return Ok(&self.out.q_cmd_rad);
         }
         // G_h: history → τ.
@@ -229,8 +217,23 @@ impl ContactTick {
         q_ref: &[f64],
         dt_s: f64,
     ) -> Result<&[f64]> {
+        self.check_dims(&[("q", q), ("tau", tau_nm), ("q_ref", q_ref)])?;
+        let fault = InputFault {
+            q: !finite(q),
+            q_dot: false,
+            effort_proxy: !finite(tau_nm),
+            q_ref: !finite(q_ref),
+        };
+        if self.hold_on_fault(fault, dt_s) {
+            return Ok(&self.out.q_cmd_rad);
+        }
+        self.out.tau_nm.copy_from_slice(tau_nm);
+        Ok(self.control(q, q_ref, dt_s))
+    }
+
+    fn check_dims(&self, inputs: &[(&'static str, &[f64])]) -> Result<()> {
         let n = self.lower.len();
-        for (what, v) in [("q", q), ("tau", tau_nm), ("q_ref", q_ref)] {
+        for &(what, v) in inputs {
             if v.len() != n {
                 return Err(Error::Dimension {
                     what,
@@ -239,20 +242,18 @@ impl ContactTick {
                 });
             }
         }
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        let fault = InputFault {
-            q: !finite(q),
-            q_dot: false,
-            effort_proxy: !finite(tau_nm),
-            q_ref: !finite(q_ref),
-        };
+        Ok(())
+    }
+
+    /// Records the input faults; on a fault or a bad Δt the command is the
+    /// last safe one and the tick must stop there (returns true).
+    fn hold_on_fault(&mut self, fault: InputFault, dt_s: f64) -> bool {
         self.out.fault = fault;
         if fault.any() || !(dt_s.is_finite() && dt_s > 0.0) {
             self.out.q_cmd_rad.copy_from_slice(&self.last_safe);
-            return Ok(&self.out.q_cmd_rad);
+            return true;
         }
-        self.out.tau_nm.copy_from_slice(tau_nm);
-        Ok(self.control(q, q_ref, dt_s))
+        false
     }
 
     /// From τ (already in `out.tau_nm`): tip forces, descriptors, τ_des and
@@ -308,6 +309,10 @@ impl ContactTick {
         self.last_safe.copy_from_slice(&self.out.q_cmd_rad);
         &self.out.q_cmd_rad
     }
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
 }
 
 /// Motor groups of a hand (paper Table S3): group name and its queries

@@ -140,6 +140,20 @@ fn bad_input_holds_the_last_safe_command() {
     assert!(!t.output().fault.any());
     // Wrong sizes are errors, not panics.
     assert!(t.step(&q[..2], &zeros, &zeros, &q, 0.05).is_err());
+    // The same with a given torque (ideal sensor / simulator ground truth).
+    let good = t.step_with_torque(&q, &zeros, &q, 0.05).unwrap().to_vec();
+    let mut bad_tau = zeros.clone();
+    bad_tau[1] = f64::NAN;
+    assert_eq!(
+        t.step_with_torque(&q, &bad_tau, &other_ref, 0.05).unwrap(),
+        good.as_slice()
+    );
+    assert!(t.output().fault.effort_proxy);
+    assert!(t.step_with_torque(&q, &zeros[..1], &q, 0.05).is_err());
+    assert_eq!(
+        t.step_with_torque(&q, &zeros, &q, f64::NAN).unwrap(),
+        good.as_slice()
+    );
 }
 
 #[test]
