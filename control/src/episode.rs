@@ -48,6 +48,11 @@ pub struct Episode {
     /// The hand link that crushed it, by name.
     pub crushed_by: Option<String>,
     pub realtime_factor: f64,
+    /// Wall time of one 1 ms physics step: median, 99th percentile and
+    /// worst (the worst includes the OS preempting the thread), µs.
+    pub step_median_us: f64,
+    pub step_p99_us: f64,
+    pub step_max_us: f64,
 }
 
 impl Episode {
@@ -119,6 +124,7 @@ pub fn run_episode(
     let end_s = op.duration_s() + 0.5;
     let mut q_ref = world.q_rad().to_vec();
     let mut person = false;
+    let mut step_us: Vec<f64> = Vec::with_capacity((end_s * 1000.0) as usize + 16);
     while world.time_s() < end_s {
         if !person && let Some(pull) = op.person_pull(world.time_s(), obj) {
             world.start_person_pull(pull);
@@ -139,7 +145,9 @@ pub fn run_episode(
         let target = relay.update(&s.wrist_in_tracker, s.clutch);
         world.command_arm(&target);
         for _ in 0..steps_per_tick {
+            let t0 = std::time::Instant::now();
             world.step();
+            step_us.push(t0.elapsed().as_secs_f64() * 1e6);
         }
         let p = world
             .object_pose(obj)
@@ -166,6 +174,7 @@ pub fn run_episode(
         });
     }
     let wall = start.elapsed().as_secs_f64();
+    step_us.sort_by(f64::total_cmp);
     Ok(Episode {
         frames,
         crushed: world.crush_events().iter().any(|c| c.object == obj),
@@ -175,6 +184,12 @@ pub fn run_episode(
             .find(|c| c.object == obj)
             .map(|c| hand.model.links[c.link].name.clone()),
         realtime_factor: world.time_s() / wall.max(1e-9),
+        step_median_us: step_us.get(step_us.len() / 2).copied().unwrap_or(0.0),
+        step_p99_us: step_us
+            .get(step_us.len() * 99 / 100)
+            .copied()
+            .unwrap_or(0.0),
+        step_max_us: step_us.last().copied().unwrap_or(0.0),
     })
 }
 

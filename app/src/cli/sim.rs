@@ -56,6 +56,9 @@ struct Report {
     seed: u64,
     simulated_s: f64,
     realtime_factor: f64,
+    step_median_us: f64,
+    step_p99_us: f64,
+    step_max_us: f64,
     lifted_m: f64,
     carried_m: f64,
     crushed: bool,
@@ -123,6 +126,9 @@ pub fn run(args: &SimArgs) -> Result<()> {
         seed: args.seed,
         simulated_s: e.frames.last().map_or(0.0, |f| f.t_s),
         realtime_factor: e.realtime_factor,
+        step_median_us: e.step_median_us,
+        step_p99_us: e.step_p99_us,
+        step_max_us: e.step_max_us,
         lifted_m: (e.max_height_in(Phase::Lift) - rest).max(0.0),
         carried_m: (e.last_height_in(Phase::Transport) - rest).max(0.0),
         crushed: e.crushed,
@@ -140,6 +146,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
             report.seed,
             report.simulated_s,
             report.realtime_factor
+        );
+        println!(
+            "  physics step (1 ms simulated): median {:.1} µs, p99 {:.1} µs, worst {:.1} µs",
+            report.step_median_us, report.step_p99_us, report.step_max_us
         );
         println!(
             "  lifted {:.0} mm, carried {:.0} mm above the table, max grip {:.1} N, crushed: {}",
