@@ -572,9 +572,7 @@ fn triangulate(part: &ScenePart, out: &mut Vec<f32>) {
                 }
             }
         }
-        Primitive::Ball { radius_m } => {
-            sphere_band(&mut tri, radius_m, 0.0, 0.0, RINGS * 2, SEG, true, true)
-        }
+        Primitive::Ball { radius_m } => sphere_band(&mut tri, radius_m, 0.0, 0.0, RINGS * 2, SEG),
         Primitive::Capsule {
             half_length_m,
             radius_m,
@@ -586,8 +584,6 @@ fn triangulate(part: &ScenePart, out: &mut Vec<f32>) {
                 -half_length_m,
                 RINGS * 2,
                 SEG,
-                true,
-                true,
             );
             cylinder_side(&mut tri, radius_m, half_length_m, SEG);
         }
@@ -617,7 +613,6 @@ type Vert = (Vector3<f64>, Vector3<f64>);
 
 /// A UV sphere split at the equator: the upper half centred at `z_top`, the
 /// lower at `z_bottom` (equal for a ball, apart for a capsule).
-#[allow(clippy::too_many_arguments)]
 fn sphere_band(
     tri: &mut impl FnMut(Vert, Vert, Vert),
     r: f64,
@@ -625,8 +620,6 @@ fn sphere_band(
     z_bottom: f64,
     rings: usize,
     seg: usize,
-    top: bool,
-    bottom: bool,
 ) {
     let point = |ring: usize, s: usize, centre: f64| -> Vert {
         let theta = std::f64::consts::PI * ring as f64 / rings as f64;
@@ -639,11 +632,7 @@ fn sphere_band(
         (n * r + Vector3::new(0.0, 0.0, centre), n)
     };
     for ring in 0..rings {
-        let upper = ring < rings / 2;
-        if (upper && !top) || (!upper && !bottom) {
-            continue;
-        }
-        let centre = if upper { z_top } else { z_bottom };
+        let centre = if ring < rings / 2 { z_top } else { z_bottom };
         for s in 0..seg {
             let a = point(ring, s, centre);
             let b = point(ring, s + 1, centre);

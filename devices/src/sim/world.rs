@@ -502,30 +502,6 @@ fn add_jac_transpose(jac: &Matrix3xX<f64>, f: &Vector3<f64>, tau: &mut [f64]) {
     }
 }
 
-/// The lowest world z any collision shape of the hand reaches when its root
-/// sits at the origin with `rotation` and its dofs at `q_rad`.
-pub fn hand_lowest_z(hand: &Hand, rotation: &UnitQuaternion<f64>, q_rad: &[f64]) -> f64 {
-    let mut poses = LinkPoses::new(&hand.model);
-    hand.model.forward_unchecked(q_rad, &mut poses);
-    let root = Transform3 {
-        rotation: *rotation.to_rotation_matrix().matrix(),
-        translation: Vector3::zeros(),
-    };
-    hand_shapes(hand)
-        .iter()
-        .map(|s| {
-            let pose = root
-                .compose(&poses.root_from_link[s.link])
-                .compose(&s.link_from_shape);
-            s.shape.compute_aabb(&pose_g(&pose.to_isometry())).mins.z
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
-fn transform_from_iso(iso: &Isometry3<f64>) -> Transform3 {
-    Transform3::from_isometry(iso)
-}
-
 impl SimWorld {
     /// A world with `hand` (named `hand_name`, which picks the effort-proxy
     /// family) on the arm and no object.
@@ -1099,7 +1075,6 @@ impl SimWorld {
 
     /// Velocity of the body relative to the hand at `p` (world), and the
     /// body's inverse effective mass along `n` and (bounded) across it.
-    #[allow(clippy::too_many_arguments)]
     fn relative_velocity(
         &mut self,
         bi: usize,
@@ -1111,13 +1086,7 @@ impl SimWorld {
         v_arm: Vector3<f64>,
         w_arm: Vector3<f64>,
     ) -> (Vector3<f64>, f64, f64) {
-        let p_in_root = root.inverse_transform_point(&(*p).into()).coords;
-        self.hand
-            .model
-            .point_jacobian_root(&self.poses, link, &p_in_root, &mut self.jac);
-        let v_hand = v_arm
-            + w_arm.cross(&(p - root.translation.vector))
-            + rot_wr * jac_times(&self.jac, &self.q_dot_rad_s);
+        let v_hand = self.hand_point_velocity(link, p, root, rot_wr, v_arm, w_arm);
         if bi == 0 {
             return (-v_hand, 0.0, 0.0);
         }
@@ -1134,22 +1103,30 @@ impl SimWorld {
         (vec_n(b.velocity_at_point(vec_g(p))) - v_hand, inv_n, inv_t)
     }
 
-    /// Applies `f` (the force the hand exerts) at `p` to the body and adds
-    /// Jᵀ f to the true joint torque. Uses the Jacobian of the last
-    /// [`Self::relative_velocity`] call at the same point.
-    fn apply(
+    /// Velocity (world) of the point `p` fixed in hand link `link`: arm plus
+    /// fingers. Leaves the point's Jacobian in `self.jac`.
+    fn hand_point_velocity(
         &mut self,
-        bi: usize,
         link: usize,
         p: &Vector3<f64>,
-        f: &Vector3<f64>,
         root: &Isometry3<f64>,
         rot_wr: &Matrix3<f64>,
-    ) {
+        v_arm: Vector3<f64>,
+        w_arm: Vector3<f64>,
+    ) -> Vector3<f64> {
         let p_in_root = root.inverse_transform_point(&(*p).into()).coords;
         self.hand
             .model
             .point_jacobian_root(&self.poses, link, &p_in_root, &mut self.jac);
+        v_arm
+            + w_arm.cross(&(p - root.translation.vector))
+            + rot_wr * jac_times(&self.jac, &self.q_dot_rad_s)
+    }
+
+    /// Applies `f` (the force the hand exerts) at `p` to the body and adds
+    /// Jᵀ f to the true joint torque, with the Jacobian the last
+    /// [`Self::relative_velocity`] call left for the same point.
+    fn apply(&mut self, bi: usize, p: &Vector3<f64>, f: &Vector3<f64>, rot_wr: &Matrix3<f64>) {
         add_jac_transpose(&self.jac, &(rot_wr.transpose() * f), &mut self.tau_true_nm);
         if bi > 0
             && let Some(b) = self.physics.bodies.get_mut(self.objects[bi - 1].body)
@@ -1223,7 +1200,7 @@ impl SimWorld {
             }
         }
         let root = self.arm.pose;
-        let world_from_root = transform_from_iso(&root);
+        let world_from_root = Transform3::from_isometry(&root);
         let (v_arm, w_arm) = (self.arm.v_m_s, self.arm.w_rad_s);
         let o_root = root.translation.vector;
         let rot_wr = root.rotation.to_rotation_matrix().into_inner();
@@ -1335,7 +1312,7 @@ impl SimWorld {
                         continue;
                     }
                     let f_body = f_n * n;
-                    self.apply(bi, link, &p, &f_body, &root, &rot_wr);
+                    self.apply(bi, &p, &f_body, &rot_wr);
                     force_on_hand -= f_body;
                     torque_on_hand += (p - o_root).cross(&(-f_body));
                     patch_n += f_n;
@@ -1367,7 +1344,7 @@ impl SimWorld {
                     st = -(f_t + c_t * v_t) / k_t;
                 }
                 self.stick_m[slot] = st;
-                self.apply(bi, link, &p, &f_t, &root, &rot_wr);
+                self.apply(bi, &p, &f_t, &rot_wr);
                 force_on_hand -= f_t;
                 torque_on_hand += (p - o_root).cross(&(-f_t));
                 // Crush: the patch's normal force past the threshold.
@@ -1406,23 +1383,16 @@ impl SimWorld {
         if let Some(t) = self.tether
             && let Some(f) = self.hand.finger(t.finger)
         {
+            let tip_link = f.tip_link;
             let tip_in_root = self
                 .poses
-                .point_in_root(f.tip_link, &Vector3::from(f.tip_in_link));
+                .point_in_root(tip_link, &Vector3::from(f.tip_in_link));
             let tip = root.transform_point(&tip_in_root.into()).coords;
             let d = tip - t.anchor_in_world;
             let dist = d.norm();
             if dist > t.length_m && dist > 1e-9 {
                 let u = d / dist;
-                self.hand.model.point_jacobian_root(
-                    &self.poses,
-                    f.tip_link,
-                    &tip_in_root,
-                    &mut self.jac,
-                );
-                let v_tip = v_arm
-                    + w_arm.cross(&(tip - o_root))
-                    + rot_wr * jac_times(&self.jac, &self.q_dot_rad_s);
+                let v_tip = self.hand_point_velocity(tip_link, &tip, &root, &rot_wr, v_arm, w_arm);
                 let tension = (t.stiffness_n_per_m * (dist - t.length_m)
                     + t.damping_n_s_per_m * v_tip.dot(&u))
                 .max(0.0);
