@@ -1,6 +1,40 @@
 //! # recorder — the MCAP dataset
 //!
-//! Will hold the schemas, the writer thread, the reader, replay devices, the
-//! episode catalog and annotations. Empty until its issue lands.
+//! One MCAP file per episode (`../shared/DESIGN.md` §5): zstd chunks, indexes,
+//! summary and CRCs; protobuf on every channel with the schemas embedded
+//! (ours in `proto/`, Foxglove's well-known ones for images, calibration,
+//! transforms and events); episode metadata and annotations as metadata
+//! records.
 //!
-//! Feature flags: none yet.
+//! - [`schema`]: topics, schemas and the generated `dexstudio.v1` types.
+//! - [`record`]: the fixed-size records a control tick hands over without
+//!   allocating.
+//! - [`writer`]: [`Recorder`], the writer thread behind a bounded queue (the
+//!   tick never waits; drops are counted), and the synchronous
+//!   [`EpisodeWriter`] it drives.
+//! - [`reader`]: [`EpisodeReader`], any subset of channels in log-time order.
+//! - [`replay`]: glove, tracker, pedal and hand replaying a recording
+//!   through the same device traits as live ones.
+//! - [`repair`], [`inspect`], [`catalog`]: recovery of interrupted files,
+//!   per-channel statistics, the dataset by hand / task / object / outcome.
+//!
+//! Feature flags: none.
+
+pub mod catalog;
+pub mod error;
+pub mod image;
+pub mod inspect;
+pub mod meta;
+pub mod reader;
+pub mod record;
+pub mod repair;
+pub mod replay;
+pub mod schema;
+pub mod writer;
+
+pub use error::{RecorderError, Result};
+pub use meta::{Annotations, EpisodeMeta, Outcome, Segment};
+
+pub use reader::EpisodeReader;
+pub use record::Record;
+pub use writer::{EpisodeLayout, EpisodeWriter, Recorder, RecorderConfig, RecorderStats};

@@ -1,0 +1,74 @@
+//! Errors of the dataset layer.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Mcap {
+        path: PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+    /// The file has no summary/footer: recording was interrupted.
+    #[error(
+        "{path}: the file is truncated (no summary or footer: the recording was interrupted); \
+         `dexstudio repair {path}` recovers everything up to the last complete chunk"
+    )]
+    Truncated { path: PathBuf },
+    /// The file is not an MCAP file or not one of ours.
+    #[error("{path}: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path}: message on {topic} at {log_time_ns} ns does not decode as {schema}: {source}")]
+    Decode {
+        path: PathBuf,
+        topic: String,
+        schema: String,
+        log_time_ns: u64,
+        #[source]
+        source: prost::DecodeError,
+    },
+    /// The writer thread stopped (disk full, unwritable directory, ...).
+    #[error("recording stopped: {0}")]
+    Stopped(String),
+    #[error("{what}: {reason}")]
+    Invalid { what: String, reason: String },
+    #[error("image: {0}")]
+    Image(String),
+}
+
+pub type Result<T, E = RecorderError> = std::result::Result<T, E>;
+
+pub(crate) trait IoContext<T> {
+    fn at(self, path: &std::path::Path) -> Result<T>;
+}
+
+impl<T> IoContext<T> for std::result::Result<T, std::io::Error> {
+    fn at(self, path: &std::path::Path) -> Result<T> {
+        self.map_err(|source| RecorderError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
+impl<T> IoContext<T> for std::result::Result<T, mcap::McapError> {
+    fn at(self, path: &std::path::Path) -> Result<T> {
+        self.map_err(|source| match source {
+            mcap::McapError::Io(source) => RecorderError::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            source => RecorderError::Mcap {
+                path: path.to_path_buf(),
+                source,
+            },
+        })
+    }
+}

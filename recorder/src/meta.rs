@@ -1,0 +1,355 @@
+//! Episode metadata and annotations, stored as MCAP metadata records (string
+//! key/value maps) so that any MCAP tool lists them.
+
+use std::collections::BTreeMap;
+
+use crate::error::{RecorderError, Result};
+
+/// Name of the metadata record describing the episode.
+pub const EPISODE_RECORD: &str = "dexstudio.episode";
+/// Name of the metadata record describing the hand (joint names and limits).
+pub const HAND_RECORD: &str = "dexstudio.hand";
+/// Name of the metadata record holding the annotations.
+pub const ANNOTATIONS_RECORD: &str = "dexstudio.annotations";
+/// Version of the file layout (channels, records); bumped on a breaking change.
+pub const DATASET_VERSION: &str = "1";
+
+/// How an episode ended, as labelled by the operator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Outcome {
+    Success,
+    Failure,
+    #[default]
+    Unlabelled,
+}
+
+impl Outcome {
+    pub const ALL: [Outcome; 3] = [Outcome::Success, Outcome::Failure, Outcome::Unlabelled];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Success => "success",
+            Self::Failure => "failure",
+            Self::Unlabelled => "unlabelled",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|o| o.name() == name)
+    }
+}
+
+/// What an episode is: written at the start of the recording and again,
+/// with its end time and outcome, when it is finished.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EpisodeMeta {
+    pub hand: String,
+    pub task: String,
+    pub object: String,
+    pub operator: String,
+    pub outcome: Outcome,
+    /// Session-clock time of the first and last sample, ns.
+    pub start_ns: u64,
+    pub end_ns: Option<u64>,
+    /// Wall-clock start, Unix ns (when the operator pressed record).
+    pub wall_start_unix_ns: u64,
+    pub software_version: String,
+    /// Identifier of the torque calibration (G_h models) in use.
+    pub calibration_id: String,
+    pub seed: Option<u64>,
+}
+
+impl EpisodeMeta {
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        let mut put = |k: &str, v: String| {
+            m.insert(k.to_string(), v);
+        };
+        put("dataset_version", DATASET_VERSION.into());
+        put("hand", self.hand.clone());
+        put("task", self.task.clone());
+        put("object", self.object.clone());
+        put("operator", self.operator.clone());
+        put("outcome", self.outcome.name().into());
+        put("start_ns", self.start_ns.to_string());
+        if let Some(end) = self.end_ns {
+            put("end_ns", end.to_string());
+        }
+        put("wall_start_unix_ns", self.wall_start_unix_ns.to_string());
+        put("software_version", self.software_version.clone());
+        put("calibration_id", self.calibration_id.clone());
+        if let Some(seed) = self.seed {
+            put("seed", seed.to_string());
+        }
+        m
+    }
+
+    pub fn from_map(m: &BTreeMap<String, String>) -> Result<Self> {
+        let text = |k: &str| m.get(k).cloned().unwrap_or_default();
+        let number = |k: &str| -> Result<Option<u64>> {
+            m.get(k)
+                .map(|v| {
+                    v.parse::<u64>().map_err(|_| RecorderError::Invalid {
+                        what: format!("episode metadata `{k}`"),
+                        reason: format!("{v:?} is not an integer"),
+                    })
+                })
+                .transpose()
+        };
+        let outcome = match m.get("outcome") {
+            None => Outcome::Unlabelled,
+            Some(o) => Outcome::from_name(o).ok_or_else(|| RecorderError::Invalid {
+                what: "episode metadata `outcome`".into(),
+                reason: format!("{o:?} is not success, failure or unlabelled"),
+            })?,
+        };
+        Ok(Self {
+            hand: text("hand"),
+            task: text("task"),
+            object: text("object"),
+            operator: text("operator"),
+            outcome,
+            start_ns: number("start_ns")?.unwrap_or(0),
+            end_ns: number("end_ns")?,
+            wall_start_unix_ns: number("wall_start_unix_ns")?.unwrap_or(0),
+            software_version: text("software_version"),
+            calibration_id: text("calibration_id"),
+            seed: number("seed")?,
+        })
+    }
+}
+
+/// A labelled time span of an episode (a task phase as the annotator sees it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    pub label: String,
+    pub start_ns: u64,
+    pub end_ns: u64,
+}
+
+/// What an annotator adds after recording. Written back into the episode
+/// (metadata + `foxglove.Event`s on `/annotations`) without touching the
+/// recorded messages.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Annotations {
+    pub outcome: Outcome,
+    pub segments: Vec<Segment>,
+    /// Keep only [trim_in, trim_out] when training.
+    pub trim_in_ns: Option<u64>,
+    pub trim_out_ns: Option<u64>,
+    pub note: String,
+}
+
+impl Annotations {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |reason: String| {
+            Err(RecorderError::Invalid {
+                what: "annotations".into(),
+                reason,
+            })
+        };
+        for s in &self.segments {
+            if s.end_ns < s.start_ns {
+                return bad(format!("segment {:?} ends before it starts", s.label));
+            }
+            if s.label.is_empty() || s.label.contains(['\n', ';', '=']) {
+                return bad(format!(
+                    "segment label {:?} must be non-empty without `;`, `=` or newlines",
+                    s.label
+                ));
+            }
+        }
+        if let (Some(a), Some(b)) = (self.trim_in_ns, self.trim_out_ns)
+            && b < a
+        {
+            return bad("trim out is before trim in".into());
+        }
+        Ok(())
+    }
+
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("outcome".into(), self.outcome.name().into());
+        let segs: Vec<String> = self
+            .segments
+            .iter()
+            .map(|s| format!("{}={}..{}", s.label, s.start_ns, s.end_ns))
+            .collect();
+        m.insert("segments".into(), segs.join(";"));
+        if let Some(t) = self.trim_in_ns {
+            m.insert("trim_in_ns".into(), t.to_string());
+        }
+        if let Some(t) = self.trim_out_ns {
+            m.insert("trim_out_ns".into(), t.to_string());
+        }
+        if !self.note.is_empty() {
+            m.insert("note".into(), self.note.clone());
+        }
+        m
+    }
+
+    pub fn from_map(m: &BTreeMap<String, String>) -> Result<Self> {
+        let bad = |reason: String| RecorderError::Invalid {
+            what: "annotations metadata".into(),
+            reason,
+        };
+        let num = |k: &str| -> Result<Option<u64>> {
+            m.get(k)
+                .map(|v| v.parse().map_err(|_| bad(format!("{k} = {v:?}"))))
+                .transpose()
+        };
+        let mut segments = Vec::new();
+        for s in m
+            .get("segments")
+            .map(String::as_str)
+            .unwrap_or("")
+            .split(';')
+            .filter(|s| !s.is_empty())
+        {
+            let parse = || -> Option<Segment> {
+                let (label, span) = s.rsplit_once('=')?;
+                let (a, b) = span.split_once("..")?;
+                Some(Segment {
+                    label: label.to_string(),
+                    start_ns: a.parse().ok()?,
+                    end_ns: b.parse().ok()?,
+                })
+            };
+            segments.push(parse().ok_or_else(|| bad(format!("segment {s:?}")))?);
+        }
+        let outcome = m
+            .get("outcome")
+            .map(|o| Outcome::from_name(o).ok_or_else(|| bad(format!("outcome {o:?}"))))
+            .transpose()?
+            .unwrap_or_default();
+        Ok(Self {
+            outcome,
+            segments,
+            trim_in_ns: num("trim_in_ns")?,
+            trim_out_ns: num("trim_out_ns")?,
+            note: m.get("note").cloned().unwrap_or_default(),
+        })
+    }
+}
+
+/// The hand as recorded: what a replay hand reports as its `HandInfo`.
+pub fn hand_info_to_map(info: &devices::HandInfo) -> BTreeMap<String, String> {
+    let join = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let mut m = BTreeMap::new();
+    m.insert("name".into(), info.name.clone());
+    m.insert(
+        "family".into(),
+        match info.family {
+            devices::HandFamily::Wuji => "wuji",
+            devices::HandFamily::Inspire => "inspire",
+        }
+        .into(),
+    );
+    m.insert("joint_names".into(), info.joint_names.join(","));
+    m.insert("lower_rad".into(), join(&info.lower_rad));
+    m.insert("upper_rad".into(), join(&info.upper_rad));
+    m.insert("velocity_limit_rad_s".into(), join(&info.velocity_limit_rad_s));
+    m.insert("torque_limit_nm".into(), join(&info.torque_limit_nm));
+    m
+}
+
+pub fn hand_info_from_map(m: &BTreeMap<String, String>) -> Result<devices::HandInfo> {
+    let bad = |reason: String| RecorderError::Invalid {
+        what: "hand metadata".into(),
+        reason,
+    };
+    let get = |k: &str| m.get(k).ok_or_else(|| bad(format!("`{k}` missing")));
+    let joint_names: Vec<String> = get("joint_names")?
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(str::to_string)
+        .collect();
+    let n = joint_names.len();
+    let floats = |k: &str| -> Result<Vec<f64>> {
+        let v: Vec<f64> = get(k)?
+            .split(',')
+            .filter(|s| !s.is_empty())
+            .map(|x| x.parse::<f64>().map_err(|_| bad(format!("`{k}`: {x:?}"))))
+            .collect::<Result<_>>()?;
+        if v.len() != n {
+            return Err(bad(format!("`{k}` has {} values for {n} joints", v.len())));
+        }
+        Ok(v)
+    };
+    let family = match get("family")?.as_str() {
+        "wuji" => devices::HandFamily::Wuji,
+        "inspire" => devices::HandFamily::Inspire,
+        f => return Err(bad(format!("family {f:?}"))),
+    };
+    Ok(devices::HandInfo {
+        name: get("name")?.clone(),
+        family,
+        lower_rad: floats("lower_rad")?,
+        upper_rad: floats("upper_rad")?,
+        velocity_limit_rad_s: floats("velocity_limit_rad_s")?,
+        torque_limit_nm: floats("torque_limit_nm")?,
+        joint_names,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn episode_meta_round_trips() {
+        let m = EpisodeMeta {
+            hand: "wuji".into(),
+            task: "pick_place".into(),
+            object: "mango".into(),
+            operator: "scripted".into(),
+            outcome: Outcome::Failure,
+            start_ns: 5,
+            end_ns: Some(900),
+            wall_start_unix_ns: 1_700_000_000_000_000_000,
+            software_version: "0.1.0".into(),
+            calibration_id: "wuji-default".into(),
+            seed: Some(3),
+        };
+        assert_eq!(EpisodeMeta::from_map(&m.to_map()).unwrap(), m);
+        let mut bad = m.to_map();
+        bad.insert("outcome".into(), "maybe".into());
+        assert!(EpisodeMeta::from_map(&bad).is_err());
+    }
+
+    #[test]
+    fn annotations_round_trip_and_validate() {
+        let a = Annotations {
+            outcome: Outcome::Success,
+            segments: vec![
+                Segment {
+                    label: "grasp".into(),
+                    start_ns: 10,
+                    end_ns: 20,
+                },
+                Segment {
+                    label: "lift high".into(),
+                    start_ns: 20,
+                    end_ns: 40,
+                },
+            ],
+            trim_in_ns: Some(5),
+            trim_out_ns: Some(50),
+            note: "slipped once".into(),
+        };
+        a.validate().unwrap();
+        assert_eq!(Annotations::from_map(&a.to_map()).unwrap(), a);
+        let mut b = a.clone();
+        b.segments[0].end_ns = 1;
+        assert!(b.validate().is_err());
+        b = a.clone();
+        b.segments[0].label = "a;b".into();
+        assert!(b.validate().is_err());
+    }
+}

@@ -1,0 +1,1137 @@
+//! Writing an episode: [`EpisodeWriter`] (synchronous, any `Write + Seek`)
+//! and [`Recorder`], which runs one on a dedicated thread behind a bounded
+//! queue. [`Recorder::log`] never blocks: a full queue drops the record and
+//! counts it; a writer that failed (disk full, file gone) stops, reports its
+//! error in [`RecorderStats`] and the session keeps running.
+//!
+//! Crash safety: the current chunk is closed and flushed to the OS at least
+//! every `flush_interval` of log time or wall time (1 s by default), so a
+//! `kill -9` loses at most that last chunk; `repair` recovers the rest.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use foxglove::messages as fg;
+use foxglove::Encode;
+use prost::Message;
+
+use crate::error::{IoContext, RecorderError, Result};
+use crate::meta::{self, Annotations, EpisodeMeta, Outcome};
+use crate::record::{ControlMode, Dofs, MAX_DOF, MAX_FINGERS, MAX_LINKS, PoseRec, Record};
+use crate::schema::{self, SchemaDef, topic, v1};
+
+/// What the file must know about the hand before the first record.
+#[derive(Clone, Debug)]
+pub struct EpisodeLayout {
+    pub hand: devices::HandInfo,
+    /// Finger names in the order of contact and fingertip records.
+    pub fingers: Vec<String>,
+    /// The hand's root frame name on `/tf` (e.g. the URDF root link).
+    pub root_frame: String,
+    /// Link frame names in the order of `Record::LinkPoses`.
+    pub links: Vec<String>,
+    /// Cameras whose channels are created up front (others are added when
+    /// their first frame arrives).
+    pub cameras: Vec<String>,
+    /// Identifier of the torque calibration in use (also in the metadata).
+    pub calibration_id: String,
+}
+
+impl EpisodeLayout {
+    /// The layout of a loaded hand: its dofs, fingers in keypoint order,
+    /// its root link and every other link on `/tf`.
+    pub fn for_hand(
+        name: &str,
+        hand: &retarget::Hand,
+        cameras: &[&str],
+        calibration_id: &str,
+    ) -> Self {
+        let links = &hand.model.links;
+        let root = links
+            .iter()
+            .position(|l| l.parent_link.is_none())
+            .unwrap_or(0);
+        Self {
+            hand: devices::HandInfo::from_hand(name, hand),
+            fingers: hand.fingers.iter().map(|f| f.name.as_str().to_string()).collect(),
+            root_frame: links.get(root).map(|l| l.name.clone()).unwrap_or_else(|| "hand_root".into()),
+            links: links
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != root)
+                .map(|(_, l)| l.name.clone())
+                .collect(),
+            cameras: cameras.iter().map(|c| c.to_string()).collect(),
+            calibration_id: calibration_id.to_string(),
+        }
+    }
+
+    /// Index into [`Self::links`] of each model link (None for the root).
+    pub fn link_slots(hand: &retarget::Hand) -> Vec<Option<usize>> {
+        let mut k = 0;
+        hand.model
+            .links
+            .iter()
+            .map(|l| {
+                l.parent_link.map(|_| {
+                    k += 1;
+                    k - 1
+                })
+            })
+            .collect()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |reason: String| {
+            Err(RecorderError::Invalid {
+                what: "episode layout".into(),
+                reason,
+            })
+        };
+        let n = self.hand.joint_names.len();
+        if n == 0 || n > MAX_DOF {
+            return bad(format!("{n} joints (1 to {MAX_DOF} can be recorded)"));
+        }
+        if self.fingers.len() > MAX_FINGERS {
+            return bad(format!("{} fingers (at most {MAX_FINGERS})", self.fingers.len()));
+        }
+        if self.links.len() > MAX_LINKS {
+            return bad(format!("{} links (at most {MAX_LINKS})", self.links.len()));
+        }
+        if self.root_frame.is_empty() || self.root_frame == WORLD_FRAME {
+            return bad(format!("root frame {:?}", self.root_frame));
+        }
+        for c in &self.cameras {
+            check_camera_name(c)?;
+        }
+        Ok(())
+    }
+}
+
+fn check_camera_name(c: &str) -> Result<()> {
+    if c.is_empty() || !c.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-') {
+        return Err(RecorderError::Invalid {
+            what: "camera name".into(),
+            reason: format!("{c:?}: use letters, digits, `_` or `-`"),
+        });
+    }
+    Ok(())
+}
+
+/// The world frame on `/tf`.
+pub const WORLD_FRAME: &str = "world";
+
+/// The optical frame of a camera on `/tf` (x right, y down, z forward).
+pub fn camera_frame(camera: &str) -> String {
+    format!("{camera}_optical")
+}
+
+/// Writer settings.
+#[derive(Clone, Debug)]
+pub struct RecorderConfig {
+    /// Records the queue holds before `log` starts dropping.
+    pub queue_capacity: usize,
+    /// Uncompressed bytes after which a chunk is closed.
+    pub chunk_bytes: u64,
+    /// A chunk is closed and flushed at least this often (log or wall time).
+    pub flush_interval: Duration,
+    /// zstd level.
+    pub zstd_level: u32,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            queue_capacity: 2048,
+            chunk_bytes: 4 << 20,
+            flush_interval: Duration::from_secs(1),
+            zstd_level: 1,
+        }
+    }
+}
+
+struct ChannelSlot {
+    id: u16,
+    seq: u32,
+    last_t_ns: Option<u64>,
+}
+
+/// Counters of one written channel.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WriterCounts {
+    pub messages: u64,
+    /// Records whose time went backwards on their channel (not written).
+    pub out_of_order: u64,
+}
+
+/// Writes one episode synchronously.
+pub struct EpisodeWriter<W: Write + Seek> {
+    w: mcap::Writer<W>,
+    path: PathBuf,
+    meta: EpisodeMeta,
+    layout: EpisodeLayout,
+    schemas: HashMap<String, u16>,
+    channels: HashMap<String, ChannelSlot>,
+    flush_interval_ns: u64,
+    flush_wall: Duration,
+    chunk_start_t_ns: Option<u64>,
+    last_flush: Instant,
+    buf: Vec<u8>,
+    png: Vec<u8>,
+    counts: WriterCounts,
+    last_t_ns: u64,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EpisodeWriter")
+            .field("path", &self.path)
+            .field("counts", &self.counts)
+            .finish()
+    }
+}
+
+impl EpisodeWriter<BufWriter<File>> {
+    /// Creates `path` (it must not exist) and starts the episode.
+    pub fn create(
+        path: &Path,
+        meta: EpisodeMeta,
+        layout: EpisodeLayout,
+        config: &RecorderConfig,
+    ) -> Result<Self> {
+        layout.validate()?;
+        let file = File::options()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .at(path)?;
+        Self::new(BufWriter::with_capacity(1 << 20, file), path, meta, layout, config)
+    }
+}
+
+impl<W: Write + Seek> EpisodeWriter<W> {
+    /// Starts an episode on any seekable sink; `path` names it in errors.
+    pub fn new(
+        sink: W,
+        path: &Path,
+        meta: EpisodeMeta,
+        layout: EpisodeLayout,
+        config: &RecorderConfig,
+    ) -> Result<Self> {
+        layout.validate()?;
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(config.zstd_level)
+            .chunk_size(Some(config.chunk_bytes))
+            .profile("")
+            .library(format!("dexstudio-recorder {}", env!("CARGO_PKG_VERSION")));
+        let w = opts.create(sink).at(path)?;
+        let mut me = Self {
+            w,
+            path: path.to_path_buf(),
+            meta,
+            layout,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            flush_interval_ns: config.flush_interval.as_nanos() as u64,
+            flush_wall: config.flush_interval,
+            chunk_start_t_ns: None,
+            last_flush: Instant::now(),
+            buf: Vec::with_capacity(4096),
+            png: Vec::new(),
+            counts: WriterCounts::default(),
+            last_t_ns: 0,
+        };
+        let fixed: [(&str, SchemaDef); 13] = [
+            (topic::GLOVE, schema::GLOVE_KEYPOINTS),
+            (topic::TRACKER, schema::TRACKER_POSE),
+            (topic::LATENT, schema::LATENT),
+            (topic::HAND_JOINTS, schema::HAND_JOINT_STATE),
+            (topic::TORQUE, schema::JOINT_TORQUE),
+            (topic::CONTACT, schema::CONTACT),
+            (topic::FINGERTIPS, schema::FINGERTIPS),
+            (topic::END_EFFECTOR, schema::END_EFFECTOR),
+            (topic::WRIST_WRENCH, schema::WRIST_WRENCH),
+            (topic::PEDAL, schema::PEDAL),
+            (topic::CONTROLLER, schema::CONTROLLER_STATE),
+            (topic::PHASE, schema::TASK_PHASE),
+            (topic::FAULTS, schema::INPUT_FAULTS),
+        ];
+        for (t, s) in fixed {
+            me.add_channel(t, s.name, s.data)?;
+        }
+        me.add_foxglove_channel::<fg::FrameTransforms>(topic::TF)?;
+        for c in me.layout.cameras.clone() {
+            me.add_camera(&c)?;
+        }
+        let mut episode = me.meta.clone();
+        episode.calibration_id = me.layout.calibration_id.clone();
+        me.meta = episode;
+        me.write_metadata()?;
+        me.w
+            .write_metadata(&mcap::records::Metadata {
+                name: meta::HAND_RECORD.into(),
+                metadata: hand_map(&me.layout),
+            })
+            .at(path)?;
+        // The header, schemas, channels and metadata reach the disk at once:
+        // even a file killed in its first second opens after `repair`.
+        me.w.flush().at(path)?;
+        Ok(me)
+    }
+
+    fn write_metadata(&mut self) -> Result<()> {
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: meta::EPISODE_RECORD.into(),
+                metadata: self.meta.to_map(),
+            })
+            .at(&self.path)
+    }
+
+    fn schema_id(&mut self, name: &str, data: &[u8]) -> Result<u16> {
+        if let Some(&id) = self.schemas.get(name) {
+            return Ok(id);
+        }
+        let id = self
+            .w
+            .add_schema(name, schema::SCHEMA_ENCODING, data)
+            .at(&self.path)?;
+        self.schemas.insert(name.to_string(), id);
+        Ok(id)
+    }
+
+    fn add_channel(&mut self, topic_name: &str, schema_name: &str, data: &[u8]) -> Result<()> {
+        let sid = self.schema_id(schema_name, data)?;
+        let id = self
+            .w
+            .add_channel(sid, topic_name, schema::MESSAGE_ENCODING, &BTreeMap::new())
+            .at(&self.path)?;
+        self.channels.insert(
+            topic_name.to_string(),
+            ChannelSlot {
+                id,
+                seq: 0,
+                last_t_ns: None,
+            },
+        );
+        Ok(())
+    }
+
+    fn add_foxglove_channel<T: Encode>(&mut self, topic_name: &str) -> Result<()> {
+        let (name, data) = schema::foxglove_schema::<T>();
+        self.add_channel(topic_name, &name, &data)
+    }
+
+    fn add_camera(&mut self, camera: &str) -> Result<()> {
+        check_camera_name(camera)?;
+        self.add_foxglove_channel::<fg::CompressedImage>(&topic::camera_color(camera))?;
+        self.add_foxglove_channel::<fg::RawImage>(&topic::camera_depth(camera))?;
+        self.add_foxglove_channel::<fg::CameraCalibration>(&topic::camera_calibration(camera))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn counts(&self) -> &WriterCounts {
+        &self.counts
+    }
+
+    /// Writes `self.buf` to `topic_name` at `t_ns`. Returns false (and
+    /// counts it) when time went backwards on that channel.
+    fn emit(&mut self, topic_name: &str, t_ns: u64) -> Result<bool> {
+        let Some(slot) = self.channels.get_mut(topic_name) else {
+            return Err(RecorderError::Invalid {
+                what: "channel".into(),
+                reason: format!("{topic_name} was not registered"),
+            });
+        };
+        if slot.last_t_ns.is_some_and(|last| t_ns < last) {
+            self.counts.out_of_order += 1;
+            return Ok(false);
+        }
+        slot.last_t_ns = Some(t_ns);
+        let header = mcap::records::MessageHeader {
+            channel_id: slot.id,
+            sequence: slot.seq,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        slot.seq = slot.seq.wrapping_add(1);
+        self.w
+            .write_to_known_channel(&header, &self.buf)
+            .at(&self.path)?;
+        self.counts.messages += 1;
+        self.last_t_ns = self.last_t_ns.max(t_ns);
+        Ok(true)
+    }
+
+    fn encode_emit<M: Message>(&mut self, topic_name: &str, t_ns: u64, msg: &M) -> Result<bool> {
+        self.buf.clear();
+        msg.encode(&mut self.buf)
+            .map_err(|e| RecorderError::Stopped(format!("protobuf encoding: {e}")))?;
+        self.emit(topic_name, t_ns)
+    }
+
+    /// Encodes and writes one record (several messages for a camera frame).
+    pub fn write(&mut self, record: &Record) -> Result<()> {
+        let t_ns = record.t_ns();
+        match record {
+            Record::Camera(frame) => self.write_camera(frame)?,
+            Record::LinkPoses {
+                n, links_in_root, ..
+            } => {
+                let transforms = self.layout.links[..(*n).min(self.layout.links.len())]
+                    .iter()
+                    .zip(links_in_root)
+                    .map(|(child, p)| frame_transform(t_ns, &self.layout.root_frame, child, p))
+                    .collect();
+                self.encode_emit(topic::TF, t_ns, &fg::FrameTransforms { transforms })?;
+            }
+            Record::EndEffector { ee_in_world, .. } => {
+                let msg = self.to_proto(record);
+                let ee_tf = fg::FrameTransforms {
+                    transforms: vec![frame_transform(
+                        t_ns,
+                        WORLD_FRAME,
+                        &self.layout.root_frame.clone(),
+                        ee_in_world,
+                    )],
+                };
+                if let Some(msg) = msg {
+                    self.encode_any(topic::END_EFFECTOR, t_ns, msg)?;
+                }
+                self.encode_emit(topic::TF, t_ns, &ee_tf)?;
+            }
+            _ => {
+                if let (Some(t), Some(msg)) = (record.topic(), self.to_proto(record)) {
+                    self.encode_any(t, t_ns, msg)?;
+                }
+            }
+        }
+        self.maybe_flush(t_ns)
+    }
+
+    fn encode_any(&mut self, topic_name: &str, t_ns: u64, msg: Proto) -> Result<bool> {
+        match msg {
+            Proto::Glove(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Tracker(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Latent(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Joints(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Torque(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Contact(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Tips(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Ee(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Wrench(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Pedal(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Controller(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Phase(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Faults(m) => self.encode_emit(topic_name, t_ns, &m),
+        }
+    }
+
+    fn to_proto(&self, record: &Record) -> Option<Proto> {
+        let names = &self.layout.hand.joint_names;
+        Some(match *record {
+            Record::Glove {
+                t_ns,
+                ref keypoints_m,
+                valid,
+            } => Proto::Glove(v1::GloveKeypoints {
+                t_ns,
+                glove: String::new(),
+                keypoints_m: keypoints_m.iter().flatten().copied().collect(),
+                valid,
+            }),
+            Record::Tracker {
+                t_ns,
+                ref wrist_in_tracker,
+            } => Proto::Tracker(v1::TrackerPose {
+                t_ns,
+                tracker: String::new(),
+                wrist_in_tracker: Some(pose(wrist_in_tracker)),
+            }),
+            Record::Latent { t_ns, ref psi } => Proto::Latent(v1::Latent {
+                t_ns,
+                psi: psi.to_vec(),
+            }),
+            Record::HandJoints {
+                t_ns,
+                ref q_rad,
+                ref q_dot_rad_s,
+                ref effort_proxy,
+                ref q_ref_rad,
+                ref q_cmd_rad,
+            } => Proto::Joints(v1::HandJointState {
+                t_ns,
+                names: names.clone(),
+                q_rad: q_rad.as_slice().to_vec(),
+                q_dot_rad_s: q_dot_rad_s.as_slice().to_vec(),
+                effort_proxy: effort_proxy.as_slice().to_vec(),
+                effort_unit: self.layout.hand.family.effort_unit().into(),
+                q_ref_rad: q_ref_rad.as_slice().to_vec(),
+                q_cmd_rad: q_cmd_rad.as_slice().to_vec(),
+            }),
+            Record::Torque {
+                t_ns,
+                ref tau_nm,
+                ref tau_des_nm,
+            } => Proto::Torque(v1::JointTorque {
+                t_ns,
+                tau_nm: tau_nm.as_slice().to_vec(),
+                tau_des_nm: tau_des_nm.as_slice().to_vec(),
+                calibration_id: self.layout.calibration_id.clone(),
+            }),
+            Record::Contact {
+                t_ns,
+                n,
+                ref fingers,
+            } => Proto::Contact(v1::Contact {
+                t_ns,
+                fingers: fingers[..n.min(MAX_FINGERS)]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| v1::FingerContact {
+                        finger: self.layout.fingers.get(i).cloned().unwrap_or_default(),
+                        force_in_root_n: Some(vec3(&f.force_in_root_n)),
+                        rank_deficient: f.rank_deficient,
+                        c: f.c,
+                        rho: f.rho,
+                        lateral: f.lateral,
+                    })
+                    .collect(),
+            }),
+            Record::Fingertips {
+                t_ns,
+                n,
+                ref tips_in_root_m,
+            } => {
+                let n = n.min(MAX_FINGERS);
+                Proto::Tips(v1::Fingertips {
+                    t_ns,
+                    fingers: (0..n)
+                        .map(|i| self.layout.fingers.get(i).cloned().unwrap_or_default())
+                        .collect(),
+                    tip_in_root_m: tips_in_root_m[..n].iter().map(vec3).collect(),
+                })
+            }
+            Record::EndEffector {
+                t_ns,
+                ref ee_in_world,
+                ref target_in_world,
+                ref linear_velocity_m_s,
+                ref angular_velocity_rad_s,
+            } => Proto::Ee(v1::EndEffector {
+                t_ns,
+                ee_in_world: Some(pose(ee_in_world)),
+                target_in_world: Some(pose(target_in_world)),
+                linear_velocity_m_s: Some(vec3(linear_velocity_m_s)),
+                angular_velocity_rad_s: Some(vec3(angular_velocity_rad_s)),
+            }),
+            Record::WristWrench {
+                t_ns,
+                ref force_n,
+                ref torque_nm,
+            } => Proto::Wrench(v1::WristWrench {
+                t_ns,
+                force_n: Some(vec3(force_n)),
+                torque_nm: Some(vec3(torque_nm)),
+            }),
+            Record::Pedal { t_ns, clutch } => Proto::Pedal(v1::Pedal { t_ns, clutch }),
+            Record::Controller {
+                t_ns,
+                mode,
+                force_target_n,
+                ref retreat_rad,
+                ref integrator,
+            } => Proto::Controller(v1::ControllerState {
+                t_ns,
+                mode: control_mode(mode) as i32,
+                force_target_n,
+                retreat_rad: retreat_rad.as_slice().to_vec(),
+                integrator: integrator.as_slice().to_vec(),
+            }),
+            Record::Phase { t_ns, phase } => Proto::Phase(v1::TaskPhase {
+                t_ns,
+                phase: phase.to_string(),
+            }),
+            Record::Faults {
+                t_ns,
+                fault,
+                glove_timeout,
+                tracker_timeout,
+            } => Proto::Faults(v1::InputFaults {
+                t_ns,
+                q: fault.q,
+                q_dot: fault.q_dot,
+                effort_proxy: fault.effort_proxy,
+                q_ref: fault.q_ref,
+                glove_timeout,
+                tracker_timeout,
+            }),
+            Record::LinkPoses { .. } | Record::Camera(_) => return None,
+        })
+    }
+
+    fn write_camera(&mut self, frame: &devices::RgbdFrame) -> Result<()> {
+        if !self.channels.contains_key(&topic::camera_color(&frame.camera)) {
+            self.add_camera(&frame.camera)?;
+        }
+        let t = frame.t_ns;
+        let k = &frame.intrinsics;
+        let frame_id = camera_frame(&frame.camera);
+        let stamp = Some(timestamp(t));
+        crate::image::encode_png_rgb8(&frame.rgb, k.width, k.height, &mut self.png)?;
+        let color = fg::CompressedImage {
+            timestamp: stamp,
+            frame_id: frame_id.clone(),
+            data: foxglove::bytes::Bytes::from(std::mem::take(&mut self.png)),
+            format: "png".into(),
+        };
+        self.encode_emit(&topic::camera_color(&frame.camera), t, &color)?;
+        // Give the PNG buffer back for the next frame.
+        self.png = Vec::from(color.data);
+        let expected = k.width as usize * k.height as usize;
+        if frame.depth_mm.len() != expected {
+            return Err(RecorderError::Image(format!(
+                "{}: depth has {} pixels for {} × {}",
+                frame.camera,
+                frame.depth_mm.len(),
+                k.width,
+                k.height
+            )));
+        }
+        let mut depth_bytes = Vec::with_capacity(expected * 2);
+        for d in &frame.depth_mm {
+            depth_bytes.extend_from_slice(&d.to_le_bytes());
+        }
+        let depth = fg::RawImage {
+            timestamp: stamp,
+            frame_id: frame_id.clone(),
+            width: k.width,
+            height: k.height,
+            encoding: "16UC1".into(),
+            step: k.width * 2,
+            data: foxglove::bytes::Bytes::from(depth_bytes),
+        };
+        self.encode_emit(&topic::camera_depth(&frame.camera), t, &depth)?;
+        let calib = fg::CameraCalibration {
+            timestamp: stamp,
+            frame_id: frame_id.clone(),
+            width: k.width,
+            height: k.height,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        };
+        self.encode_emit(&topic::camera_calibration(&frame.camera), t, &calib)?;
+        let tf = fg::FrameTransforms {
+            transforms: vec![frame_transform(
+                t,
+                WORLD_FRAME,
+                &frame_id,
+                &PoseRec::from_isometry(&frame.camera_in_world),
+            )],
+        };
+        self.encode_emit(topic::TF, t, &tf)?;
+        Ok(())
+    }
+
+    fn maybe_flush(&mut self, t_ns: u64) -> Result<()> {
+        let start = *self.chunk_start_t_ns.get_or_insert(t_ns);
+        if t_ns.saturating_sub(start) >= self.flush_interval_ns
+            || self.last_flush.elapsed() >= self.flush_wall
+        {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the current chunk and flushes it to the OS.
+    pub fn flush(&mut self) -> Result<()> {
+        self.w.flush().at(&self.path)?;
+        self.chunk_start_t_ns = None;
+        self.last_flush = Instant::now();
+        Ok(())
+    }
+
+    /// Writes the final metadata (end time, outcome, annotations) and the
+    /// summary; returns the sink.
+    pub fn finish(mut self, outcome: Outcome, annotations: Option<&Annotations>) -> Result<W> {
+        self.meta.outcome = outcome;
+        self.meta.end_ns = Some(self.last_t_ns.max(self.meta.start_ns));
+        self.write_metadata()?;
+        if let Some(a) = annotations {
+            a.validate()?;
+            self.write_annotations(a)?;
+        }
+        self.w.finish().at(&self.path)?;
+        let mut inner = self.w.into_inner();
+        inner.flush().at(&self.path)?;
+        Ok(inner)
+    }
+
+    /// Annotation metadata and `foxglove.Event`s on `/annotations`.
+    pub(crate) fn write_annotations(&mut self, a: &Annotations) -> Result<()> {
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: meta::ANNOTATIONS_RECORD.into(),
+                metadata: a.to_map(),
+            })
+            .at(&self.path)?;
+        if !self.channels.contains_key(topic::ANNOTATIONS) {
+            self.add_foxglove_channel::<fg::Event>(topic::ANNOTATIONS)?;
+        }
+        for e in annotation_events(a, self.meta.start_ns, self.meta.end_ns.unwrap_or(self.last_t_ns)) {
+            let t = e.start_time.map(|s| s.total_nanos()).unwrap_or(0);
+            self.encode_emit(topic::ANNOTATIONS, t, &e)?;
+        }
+        Ok(())
+    }
+}
+
+/// The events of a set of annotations, in time order.
+pub(crate) fn annotation_events(a: &Annotations, start_ns: u64, end_ns: u64) -> Vec<fg::Event> {
+    let kv = |k: &str, v: &str| fg::KeyValuePair {
+        key: k.into(),
+        value: v.into(),
+    };
+    let mut events = vec![fg::Event {
+        start_time: Some(timestamp(start_ns)),
+        end_time: Some(timestamp(end_ns)),
+        metadata: vec![kv("kind", "outcome"), kv("outcome", a.outcome.name())]
+            .into_iter()
+            .chain((!a.note.is_empty()).then(|| kv("note", &a.note)))
+            .collect(),
+    }];
+    for s in &a.segments {
+        events.push(fg::Event {
+            start_time: Some(timestamp(s.start_ns)),
+            end_time: Some(timestamp(s.end_ns)),
+            metadata: vec![kv("kind", "segment"), kv("label", &s.label)],
+        });
+    }
+    for (kind, t) in [("trim_in", a.trim_in_ns), ("trim_out", a.trim_out_ns)] {
+        if let Some(t) = t {
+            events.push(fg::Event {
+                start_time: Some(timestamp(t)),
+                end_time: Some(timestamp(t)),
+                metadata: vec![kv("kind", kind)],
+            });
+        }
+    }
+    events.sort_by_key(|e| e.start_time.map(|s| s.total_nanos()));
+    events
+}
+
+enum Proto {
+    Glove(v1::GloveKeypoints),
+    Tracker(v1::TrackerPose),
+    Latent(v1::Latent),
+    Joints(v1::HandJointState),
+    Torque(v1::JointTorque),
+    Contact(v1::Contact),
+    Tips(v1::Fingertips),
+    Ee(v1::EndEffector),
+    Wrench(v1::WristWrench),
+    Pedal(v1::Pedal),
+    Controller(v1::ControllerState),
+    Phase(v1::TaskPhase),
+    Faults(v1::InputFaults),
+}
+
+fn hand_map(layout: &EpisodeLayout) -> BTreeMap<String, String> {
+    let mut m = meta::hand_info_to_map(&layout.hand);
+    m.insert("fingers".into(), layout.fingers.join(","));
+    m.insert("root_frame".into(), layout.root_frame.clone());
+    m.insert("links".into(), layout.links.join(","));
+    m
+}
+
+pub(crate) fn timestamp(t_ns: u64) -> fg::Timestamp {
+    fg::Timestamp::new(
+        (t_ns / 1_000_000_000).min(u32::MAX as u64) as u32,
+        (t_ns % 1_000_000_000) as u32,
+    )
+}
+
+fn vec3(v: &[f64; 3]) -> v1::Vec3 {
+    v1::Vec3 {
+        x: v[0],
+        y: v[1],
+        z: v[2],
+    }
+}
+
+fn pose(p: &PoseRec) -> v1::Pose {
+    let [x, y, z, w] = p.orientation_xyzw;
+    v1::Pose {
+        position_m: Some(vec3(&p.position_m)),
+        orientation: Some(v1::Quat { x, y, z, w }),
+    }
+}
+
+fn control_mode(m: ControlMode) -> v1::ControlMode {
+    match m {
+        ControlMode::Position => v1::ControlMode::Position,
+        ControlMode::Compliant => v1::ControlMode::Compliant,
+        ControlMode::Hold => v1::ControlMode::Hold,
+        ControlMode::EStop => v1::ControlMode::Estop,
+    }
+}
+
+fn frame_transform(t_ns: u64, parent: &str, child: &str, p: &PoseRec) -> fg::FrameTransform {
+    let [x, y, z, w] = p.orientation_xyzw;
+    fg::FrameTransform {
+        timestamp: Some(timestamp(t_ns)),
+        parent_frame_id: parent.into(),
+        child_frame_id: child.into(),
+        translation: Some(fg::Vector3 {
+            x: p.position_m[0],
+            y: p.position_m[1],
+            z: p.position_m[2],
+        }),
+        rotation: Some(fg::Quaternion { x, y, z, w }),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The writer thread.
+
+enum Command {
+    Record(Record),
+    Finish {
+        outcome: Outcome,
+        annotations: Option<Annotations>,
+    },
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    enqueued: AtomicU64,
+    written: AtomicU64,
+    dropped_full: AtomicU64,
+    dropped_stopped: AtomicU64,
+    out_of_order: AtomicU64,
+    stopped: AtomicBool,
+    error: Mutex<Option<String>>,
+}
+
+/// What the recorder has done so far (for the status panel).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecorderStats {
+    /// Records accepted into the queue.
+    pub enqueued: u64,
+    /// Records written to the file.
+    pub written: u64,
+    /// Records dropped because the queue was full (the writer fell behind).
+    pub dropped_full: u64,
+    /// Records dropped because the writer had stopped on an error.
+    pub dropped_stopped: u64,
+    /// Records whose time went backwards on their channel.
+    pub out_of_order: u64,
+    /// Records waiting in the queue.
+    pub queued: u64,
+    /// Why the writer stopped, if it did.
+    pub error: Option<String>,
+}
+
+impl RecorderStats {
+    pub fn dropped(&self) -> u64 {
+        self.dropped_full + self.dropped_stopped
+    }
+}
+
+/// A clonable, non-blocking sender of records to a running [`Recorder`]
+/// (for camera threads).
+#[derive(Clone, Debug)]
+pub struct RecorderHandle {
+    tx: SyncSender<Command>,
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for Command {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Record(r) => write!(f, "Record({:?})", r.topic()),
+            Self::Finish { outcome, .. } => write!(f, "Finish({outcome:?})"),
+        }
+    }
+}
+
+impl RecorderHandle {
+    /// Queues a record; never blocks. Returns false when it was dropped.
+    pub fn log(&self, record: Record) -> bool {
+        if self.shared.stopped.load(Ordering::Relaxed) {
+            self.shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        match self.tx.try_send(Command::Record(record)) {
+            Ok(()) => {
+                self.shared.enqueued.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(TrySendError::Full(_)) => {
+                self.shared.dropped_full.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+            Err(TrySendError::Disconnected(_)) => {
+                self.shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    pub fn stats(&self) -> RecorderStats {
+        let s = &self.shared;
+        let enqueued = s.enqueued.load(Ordering::Relaxed);
+        let written = s.written.load(Ordering::Relaxed);
+        let out_of_order = s.out_of_order.load(Ordering::Relaxed);
+        let dropped_in_writer = if s.stopped.load(Ordering::Relaxed) {
+            0
+        } else {
+            written + out_of_order
+        };
+        RecorderStats {
+            enqueued,
+            written,
+            dropped_full: s.dropped_full.load(Ordering::Relaxed),
+            dropped_stopped: s.dropped_stopped.load(Ordering::Relaxed),
+            out_of_order,
+            queued: enqueued.saturating_sub(dropped_in_writer).min(enqueued),
+            error: s.error.lock().map(|e| e.clone()).unwrap_or(None),
+        }
+    }
+}
+
+/// The file an episode was written to, and how it went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FinishedEpisode {
+    pub path: PathBuf,
+    pub stats: RecorderStats,
+    pub messages: u64,
+}
+
+/// An episode being recorded on its own thread.
+#[derive(Debug)]
+pub struct Recorder {
+    handle: RecorderHandle,
+    path: PathBuf,
+    thread: Option<JoinHandle<Result<u64>>>,
+}
+
+impl Recorder {
+    /// Creates the file (it must not exist; the directory must) and starts
+    /// the writer thread. Errors here (unwritable directory, file exists,
+    /// bad layout) mean nothing was recorded.
+    pub fn start(
+        path: &Path,
+        meta: EpisodeMeta,
+        layout: EpisodeLayout,
+        config: RecorderConfig,
+    ) -> Result<Self> {
+        let writer = EpisodeWriter::create(path, meta, layout, &config)?;
+        Self::start_with(writer, config.queue_capacity)
+    }
+
+    /// Starts the writer thread on an already created episode writer.
+    pub fn start_with<W: Write + Seek + Send + 'static>(
+        writer: EpisodeWriter<W>,
+        queue_capacity: usize,
+    ) -> Result<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(queue_capacity.max(1));
+        let shared = Arc::new(Shared::default());
+        let path = writer.path().to_path_buf();
+        let thread_shared = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || run_writer(writer, rx, thread_shared))
+            .at(&path)?;
+        Ok(Self {
+            handle: RecorderHandle { tx, shared },
+            path,
+            thread: Some(thread),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Queues a record; never blocks. Returns false when it was dropped.
+    pub fn log(&self, record: Record) -> bool {
+        self.handle.log(record)
+    }
+
+    pub fn handle(&self) -> RecorderHandle {
+        self.handle.clone()
+    }
+
+    pub fn stats(&self) -> RecorderStats {
+        self.handle.stats()
+    }
+
+    /// Writes everything queued, the final metadata and the summary, and
+    /// waits for the thread. An error means the writer had stopped; what it
+    /// wrote before is in the file (`repair` recovers it).
+    pub fn finish(
+        mut self,
+        outcome: Outcome,
+        annotations: Option<Annotations>,
+    ) -> Result<FinishedEpisode> {
+        // A blocking send is right here: finishing happens off the tick.
+        let sent = self
+            .handle
+            .tx
+            .send(Command::Finish {
+                outcome,
+                annotations,
+            })
+            .is_ok();
+        let joined = self.join();
+        let stats = self.stats();
+        match (joined, sent) {
+            (Ok(messages), true) => Ok(FinishedEpisode {
+                path: self.path.clone(),
+                stats,
+                messages,
+            }),
+            (Err(e), _) => Err(e),
+            (Ok(_), false) => Err(RecorderError::Stopped(
+                stats.error.unwrap_or_else(|| "writer thread ended".into()),
+            )),
+        }
+    }
+
+    /// Stops and deletes the file (discard-and-redo).
+    pub fn discard(mut self) -> Result<()> {
+        self.handle.shared.stopped.store(true, Ordering::Relaxed);
+        let (tx, _) = std::sync::mpsc::sync_channel(1);
+        drop(std::mem::replace(&mut self.handle.tx, tx));
+        let _ = self.join();
+        match std::fs::remove_file(&self.path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(RecorderError::Io {
+                path: self.path.clone(),
+                source: e,
+            }),
+        }
+    }
+
+    fn join(&mut self) -> Result<u64> {
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(RecorderError::Stopped("writer thread panicked".into()))),
+            None => Err(RecorderError::Stopped("already finished".into())),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    /// Dropped without `finish` (a panic, an early return): finish as
+    /// unlabelled so the file is complete.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.handle.tx.send(Command::Finish {
+                outcome: Outcome::Unlabelled,
+                annotations: None,
+            });
+            let _ = self.join();
+        }
+    }
+}
+
+fn run_writer<W: Write + Seek>(
+    mut writer: EpisodeWriter<W>,
+    rx: Receiver<Command>,
+    shared: Arc<Shared>,
+) -> Result<u64> {
+    let fail = |e: RecorderError, shared: &Shared| {
+        shared.stopped.store(true, Ordering::Relaxed);
+        if let Ok(mut slot) = shared.error.lock() {
+            *slot = Some(e.to_string());
+        }
+        e
+    };
+    let idle = Duration::from_millis(200);
+    loop {
+        let cmd = match rx.recv_timeout(idle) {
+            Ok(c) => c,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                // Nothing arriving: still close the chunk on time.
+                if let Err(e) = writer.maybe_flush(writer.last_t_ns) {
+                    return Err(fail(e, &shared));
+                }
+                continue;
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                // Discarded: leave without finishing.
+                return Ok(writer.counts.messages);
+            }
+        };
+        match cmd {
+            Command::Record(r) => {
+                let before = writer.counts.out_of_order;
+                if let Err(e) = writer.write(&r) {
+                    let e = fail(e, &shared);
+                    // Count what is still queued as dropped, then report.
+                    drain_as_dropped(&rx, &shared);
+                    return Err(e);
+                }
+                if writer.counts.out_of_order > before {
+                    shared.out_of_order.fetch_add(1, Ordering::Relaxed);
+                } else {
+                    shared.written.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Command::Finish {
+                outcome,
+                annotations,
+            } => {
+                let n = writer.counts.messages;
+                return match writer.finish(outcome, annotations.as_ref()) {
+                    Ok(_) => Ok(n),
+                    Err(e) => Err(fail(e, &shared)),
+                };
+            }
+        }
+    }
+}
+
+fn drain_as_dropped(rx: &Receiver<Command>, shared: &Shared) {
+    while let Ok(cmd) = rx.try_recv() {
+        match cmd {
+            Command::Record(_) => {
+                shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
+            }
+            Command::Finish { .. } => return,
+        }
+    }
+}
+
+/// Zero-copy access for tests and the bench.
+impl<W: Write + Seek> EpisodeWriter<W> {
+    #[doc(hidden)]
+    pub fn layout(&self) -> &EpisodeLayout {
+        &self.layout
+    }
+}
+
+#[allow(dead_code)]
+fn _assert_send() {
+    fn is_send<T: Send>() {}
+    is_send::<Record>();
+    is_send::<Dofs>();
+}

@@ -1,0 +1,483 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! Write → read round trip of every channel, the writer thread's counters,
+//! and errors (unwritable directory, disk full, truncated files).
+
+use std::path::{Path, PathBuf};
+
+use control::tick::InputFault;
+use devices::{Intrinsics, RgbdFrame};
+use foxglove::messages as fg;
+use nalgebra::{Isometry3, Vector3};
+use recorder::record::{ControlMode, Dofs, FingerRec, PoseRec, MAX_FINGERS, MAX_LINKS};
+use recorder::schema::{topic, v1};
+use recorder::{
+    Annotations, EpisodeLayout, EpisodeMeta, EpisodeReader, EpisodeWriter, Outcome, Record,
+    Recorder, RecorderConfig, RecorderError, Segment,
+};
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dexstudio-rec-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn layout() -> (EpisodeLayout, retarget::Hand) {
+    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+    (
+        EpisodeLayout::for_hand("wuji", &hand, &["scene"], "wuji-test-cal"),
+        hand,
+    )
+}
+
+fn meta() -> EpisodeMeta {
+    EpisodeMeta {
+        hand: "wuji".into(),
+        task: "pick_place".into(),
+        object: "mango".into(),
+        operator: "scripted".into(),
+        start_ns: 1_000_000,
+        software_version: "test".into(),
+        seed: Some(7),
+        ..Default::default()
+    }
+}
+
+fn frame(t_ns: u64, camera: &str) -> RgbdFrame {
+    let intrinsics = Intrinsics::from_fov(32, 24, 70f64.to_radians());
+    let n = 32 * 24;
+    RgbdFrame {
+        t_ns,
+        camera: camera.into(),
+        intrinsics,
+        camera_in_world: Isometry3::translation(0.5, 0.0, 0.4),
+        rgb: (0..n * 3).map(|i| ((i as u64 * 31 + t_ns / 1000) % 256) as u8).collect(),
+        depth_mm: (0..n).map(|i| (400 + i + (t_ns / 1_000_000) as usize) as u16).collect(),
+    }
+}
+
+/// One of every record at time `t_ns`.
+fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
+    let s = t_ns as f64 * 1e-9;
+    let dofs = |k: f64| Dofs::from_slice(&(0..n_dof).map(|i| k + i as f64 * 0.01 + s).collect::<Vec<_>>());
+    let mut fingers = [FingerRec::default(); MAX_FINGERS];
+    for (i, f) in fingers.iter_mut().enumerate() {
+        *f = FingerRec {
+            force_in_root_n: [i as f64, -s, 0.5],
+            rank_deficient: i == 4,
+            c: 1.5,
+            rho: 2.0 + s,
+            lateral: 0.1,
+        };
+    }
+    let mut links = [PoseRec::default(); MAX_LINKS];
+    for (i, l) in links.iter_mut().enumerate().take(n_links) {
+        *l = PoseRec::from_isometry(&Isometry3::new(
+            Vector3::new(0.01 * i as f64, s, 0.0),
+            Vector3::new(0.0, 0.0, 0.1 * i as f64),
+        ));
+    }
+    let mut keypoints_m = [[0.0; 3]; 21];
+    for (k, p) in keypoints_m.iter_mut().enumerate() {
+        *p = [k as f64 * 0.01, s, -0.02];
+    }
+    let pose = PoseRec::from_isometry(&Isometry3::translation(0.3, s, 0.2));
+    vec![
+        Record::Glove {
+            t_ns,
+            keypoints_m,
+            valid: true,
+        },
+        Record::Tracker {
+            t_ns,
+            wrist_in_tracker: pose,
+        },
+        Record::Latent {
+            t_ns,
+            psi: std::array::from_fn(|i| i as f32 * 0.5),
+        },
+        Record::HandJoints {
+            t_ns,
+            q_rad: dofs(0.1),
+            q_dot_rad_s: dofs(0.2),
+            effort_proxy: dofs(0.3),
+            q_ref_rad: dofs(0.4),
+            q_cmd_rad: dofs(0.5),
+        },
+        Record::Torque {
+            t_ns,
+            tau_nm: dofs(0.6),
+            tau_des_nm: dofs(0.7),
+        },
+        Record::Contact {
+            t_ns,
+            n: 5,
+            fingers,
+        },
+        Record::Fingertips {
+            t_ns,
+            n: 5,
+            tips_in_root_m: std::array::from_fn(|i| [0.1, i as f64 * 0.02, s]),
+        },
+        Record::EndEffector {
+            t_ns,
+            ee_in_world: pose,
+            target_in_world: pose,
+            linear_velocity_m_s: [0.1, 0.0, s],
+            angular_velocity_rad_s: [0.0, 0.2, 0.0],
+        },
+        Record::WristWrench {
+            t_ns,
+            force_n: [1.0, 2.0, s],
+            torque_nm: [0.1, 0.2, 0.3],
+        },
+        Record::Pedal {
+            t_ns,
+            clutch: t_ns % 2 == 0,
+        },
+        Record::Controller {
+            t_ns,
+            mode: ControlMode::Compliant,
+            force_target_n: 2.5,
+            retreat_rad: dofs(0.8),
+            integrator: dofs(0.9),
+        },
+        Record::Phase {
+            t_ns,
+            phase: "grasp",
+        },
+        Record::Faults {
+            t_ns,
+            fault: InputFault {
+                q_dot: true,
+                ..Default::default()
+            },
+            glove_timeout: false,
+            tracker_timeout: true,
+        },
+        Record::LinkPoses {
+            t_ns,
+            n: n_links,
+            links_in_root: links,
+        },
+        Record::Camera(frame(t_ns, "scene")),
+    ]
+}
+
+#[test]
+fn every_channel_round_trips() {
+    let dir = tmpdir("roundtrip");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let n_dof = layout.hand.joint_names.len();
+    let n_links = layout.links.len();
+    let mut w = EpisodeWriter::create(&path, meta(), layout.clone(), &RecorderConfig::default()).unwrap();
+    let times: Vec<u64> = (0..20).map(|i| 1_000_000 + i * 10_000_000).collect();
+    for &t in &times {
+        for r in all_records(t, n_dof, n_links) {
+            w.write(&r).unwrap();
+        }
+    }
+    // A late sample on a channel is refused, not written out of order.
+    w.write(&Record::Pedal {
+        t_ns: times[3],
+        clutch: true,
+    })
+    .unwrap();
+    assert_eq!(w.counts().out_of_order, 1);
+    let annotations = Annotations {
+        outcome: Outcome::Success,
+        segments: vec![Segment {
+            label: "grasp".into(),
+            start_ns: times[2],
+            end_ns: times[9],
+        }],
+        trim_in_ns: Some(times[1]),
+        trim_out_ns: Some(times[18]),
+        note: String::new(),
+    };
+    w.finish(Outcome::Success, Some(&annotations)).unwrap();
+
+    let mut r = EpisodeReader::open(&path).unwrap();
+    let m = r.meta().unwrap();
+    assert_eq!(m.outcome, Outcome::Success);
+    assert_eq!(m.end_ns, Some(*times.last().unwrap()));
+    assert_eq!(m.calibration_id, "wuji-test-cal");
+    assert_eq!(m.seed, Some(7));
+    assert_eq!(r.annotations().unwrap().unwrap(), annotations);
+    let hand = r.hand().unwrap();
+    assert_eq!(hand.info, layout.hand);
+    assert_eq!(hand.links, layout.links);
+    assert_eq!(hand.fingers, layout.fingers);
+
+    // Every channel has a schema and one message per time (the /tf channel
+    // carries links, end effector and camera: three per time).
+    let channels = r.channels();
+    for c in &channels {
+        assert!(!c.schema.is_empty(), "{}", c.topic);
+        assert_eq!(c.message_encoding, "protobuf");
+        assert_eq!(c.schema_encoding, "protobuf");
+        let expected = match c.topic.as_str() {
+            topic::TF => 3 * times.len() as u64,
+            topic::ANNOTATIONS => 4,
+            _ => times.len() as u64,
+        };
+        assert_eq!(c.messages, expected, "{}", c.topic);
+    }
+    assert_eq!(channels.len(), 13 + 1 + 3 + 1);
+
+    // Values decode to what was written.
+    let joints: Vec<(u64, v1::HandJointState)> = r.read_topic(topic::HAND_JOINTS).unwrap();
+    assert_eq!(joints.len(), times.len());
+    let (t, j) = &joints[4];
+    assert_eq!(*t, times[4]);
+    assert_eq!(j.t_ns, times[4]);
+    assert_eq!(j.names, layout.hand.joint_names);
+    let Record::HandJoints { q_rad, q_cmd_rad, .. } = &all_records(times[4], n_dof, n_links)[3] else {
+        unreachable!()
+    };
+    assert_eq!(j.q_rad, q_rad.as_slice());
+    assert_eq!(j.q_cmd_rad, q_cmd_rad.as_slice());
+    assert_eq!(j.effort_unit, "A");
+
+    let glove: Vec<(u64, v1::GloveKeypoints)> = r.read_topic(topic::GLOVE).unwrap();
+    assert_eq!(glove[0].1.keypoints_m.len(), 63);
+    assert_eq!(glove[0].1.keypoints_m[3], 0.01);
+    let contact: Vec<(u64, v1::Contact)> = r.read_topic(topic::CONTACT).unwrap();
+    assert_eq!(contact[0].1.fingers.len(), 5);
+    assert_eq!(contact[0].1.fingers[0].finger, "thumb");
+    assert!(contact[0].1.fingers[4].rank_deficient);
+    let ctrl: Vec<(u64, v1::ControllerState)> = r.read_topic(topic::CONTROLLER).unwrap();
+    assert_eq!(ctrl[0].1.mode(), v1::ControlMode::Compliant);
+    assert_eq!(ctrl[0].1.force_target_n, 2.5);
+    let faults: Vec<(u64, v1::InputFaults)> = r.read_topic(topic::FAULTS).unwrap();
+    assert!(faults[0].1.q_dot && faults[0].1.tracker_timeout && !faults[0].1.q);
+    let latent: Vec<(u64, v1::Latent)> = r.read_topic(topic::LATENT).unwrap();
+    assert_eq!(latent[0].1.psi.len(), 15);
+    let phase: Vec<(u64, v1::TaskPhase)> = r.read_topic(topic::PHASE).unwrap();
+    assert_eq!(phase[0].1.phase, "grasp");
+    let torque: Vec<(u64, v1::JointTorque)> = r.read_topic(topic::TORQUE).unwrap();
+    assert_eq!(torque[0].1.tau_nm.len(), n_dof);
+    let ee: Vec<(u64, v1::EndEffector)> = r.read_topic(topic::END_EFFECTOR).unwrap();
+    assert_eq!(ee[1].1.ee_in_world.unwrap().position_m.unwrap().x, 0.3);
+    let tips: Vec<(u64, v1::Fingertips)> = r.read_topic(topic::FINGERTIPS).unwrap();
+    assert_eq!(tips[0].1.tip_in_root_m.len(), 5);
+    let wrench: Vec<(u64, v1::WristWrench)> = r.read_topic(topic::WRIST_WRENCH).unwrap();
+    assert_eq!(wrench[0].1.force_n.unwrap().y, 2.0);
+    let pedal: Vec<(u64, v1::Pedal)> = r.read_topic(topic::PEDAL).unwrap();
+    assert_eq!(pedal.len(), times.len());
+    let tracker: Vec<(u64, v1::TrackerPose)> = r.read_topic(topic::TRACKER).unwrap();
+    assert_eq!(tracker[0].1.wrist_in_tracker.unwrap().orientation.unwrap().w, 1.0);
+
+    // Camera: PNG decodes to the exact pixels; depth is 16UC1 little-endian.
+    let color: Vec<(u64, fg::CompressedImage)> = r.read_topic(&topic::camera_color("scene")).unwrap();
+    let f7 = frame(times[7], "scene");
+    assert_eq!(color[7].1.format, "png");
+    let (w_px, h_px, rgb) = recorder::image::decode_png_rgb8(&color[7].1.data).unwrap();
+    assert_eq!((w_px, h_px), (32, 24));
+    assert_eq!(rgb, f7.rgb);
+    let depth: Vec<(u64, fg::RawImage)> = r.read_topic(&topic::camera_depth("scene")).unwrap();
+    let d = &depth[7].1;
+    assert_eq!((d.encoding.as_str(), d.step, d.width), ("16UC1", 64, 32));
+    let back: Vec<u16> = d.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+    assert_eq!(back, f7.depth_mm);
+    let calib: Vec<(u64, fg::CameraCalibration)> =
+        r.read_topic(&topic::camera_calibration("scene")).unwrap();
+    assert_eq!(calib[0].1.k[0], f7.intrinsics.fx);
+    assert_eq!(calib[0].1.frame_id, "scene_optical");
+    let tf: Vec<(u64, fg::FrameTransforms)> = r.read_topic(topic::TF).unwrap();
+    let link_tf = tf.iter().find(|(_, m)| m.transforms.len() == n_links).unwrap();
+    assert_eq!(link_tf.1.transforms[0].parent_frame_id, layout.root_frame);
+    assert_eq!(link_tf.1.transforms[2].child_frame_id, layout.links[2]);
+    let events: Vec<(u64, fg::Event)> = r.read_topic(topic::ANNOTATIONS).unwrap();
+    assert_eq!(events.len(), 4);
+
+    // A subset of channels comes back in log-time order.
+    let subset: Vec<_> = r
+        .messages(&[topic::PEDAL, topic::GLOVE])
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    assert_eq!(subset.len(), 2 * times.len());
+    assert!(subset.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns));
+    assert!(subset.iter().all(|m| &*m.topic == topic::PEDAL || &*m.topic == topic::GLOVE));
+}
+
+#[test]
+fn messages_from_several_producers_come_back_in_time_order() {
+    // Camera frames arrive late (their thread renders after the tick): the
+    // file holds them out of write order, the reader yields log-time order.
+    let dir = tmpdir("order");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let mut w = EpisodeWriter::create(&path, meta(), layout, &RecorderConfig::default()).unwrap();
+    for i in 0..50u64 {
+        w.write(&Record::Pedal {
+            t_ns: i * 10_000_000,
+            clutch: false,
+        })
+        .unwrap();
+        if i % 5 == 4 {
+            w.write(&Record::Camera(frame((i - 3) * 10_000_000, "wrist"))).unwrap();
+        }
+    }
+    w.finish(Outcome::Unlabelled, None).unwrap();
+    let mut r = EpisodeReader::open(&path).unwrap();
+    let all: Vec<u64> = r.messages(&[]).unwrap().map(|m| m.unwrap().log_time_ns).collect();
+    assert!(all.windows(2).all(|w| w[0] <= w[1]));
+    assert!(r.channels().iter().any(|c| c.topic == "/camera/wrist/color" && c.messages == 10));
+}
+
+#[test]
+fn the_recorder_thread_counts_what_it_writes_and_drops() {
+    let dir = tmpdir("thread");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let n_dof = layout.hand.joint_names.len();
+    let rec = Recorder::start(&path, meta(), layout, RecorderConfig::default()).unwrap();
+    let cam = rec.handle();
+    let camera = std::thread::spawn(move || {
+        for i in 0..30u64 {
+            assert!(cam.log(Record::Camera(frame(i * 33_000_000, "scene"))));
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    });
+    for i in 0..300u64 {
+        let r = &all_records(i * 10_000_000, n_dof, 3)[3];
+        rec.log(r.clone());
+        if i % 50 == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+    camera.join().unwrap();
+    let done = rec.finish(Outcome::Failure, None).unwrap();
+    assert_eq!(done.stats.error, None);
+    assert_eq!(done.stats.dropped(), 0, "{:?}", done.stats);
+    assert_eq!(done.stats.written, 330);
+    let r = EpisodeReader::open(&path).unwrap();
+    assert_eq!(r.meta().unwrap().outcome, Outcome::Failure);
+    let joints = r.channels().into_iter().find(|c| c.topic == topic::HAND_JOINTS).unwrap();
+    assert_eq!(joints.messages, 300);
+}
+
+#[test]
+fn a_full_queue_drops_and_counts_instead_of_blocking() {
+    let dir = tmpdir("full");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let config = RecorderConfig {
+        queue_capacity: 4,
+        ..Default::default()
+    };
+    let rec = Recorder::start(&path, meta(), layout, config).unwrap();
+    // Camera frames take the writer a while each; 200 queued at once
+    // overflow a queue of 4.
+    let mut accepted = 0;
+    for i in 0..200u64 {
+        if rec.log(Record::Camera(frame(i * 1_000_000, "scene"))) {
+            accepted += 1;
+        }
+    }
+    let done = rec.finish(Outcome::Unlabelled, None).unwrap();
+    assert!(done.stats.dropped_full > 0);
+    assert_eq!(done.stats.dropped_full + accepted, 200);
+    assert_eq!(done.stats.written, accepted);
+}
+
+#[test]
+fn an_unwritable_directory_is_a_clear_error_at_start() {
+    let (layout, _) = layout();
+    let err = Recorder::start(
+        Path::new("/nonexistent-dir/ep.mcap"),
+        meta(),
+        layout,
+        RecorderConfig::default(),
+    )
+    .unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("/nonexistent-dir/ep.mcap"), "{msg}");
+    assert!(matches!(err, RecorderError::Io { .. }));
+}
+
+#[test]
+fn a_full_disk_stops_the_recorder_with_the_error_and_logging_goes_on() {
+    // /dev/full accepts the open and fails every write with ENOSPC.
+    let dev_full = Path::new("/dev/full");
+    if !dev_full.exists() {
+        eprintln!("no /dev/full on this system");
+        return;
+    }
+    let (layout, _) = layout();
+    let file = std::fs::OpenOptions::new().write(true).open(dev_full).unwrap();
+    let err = EpisodeWriter::new(file, dev_full, meta(), layout.clone(), &RecorderConfig::default())
+        .unwrap_err();
+    assert!(err.to_string().contains("No space left"), "{err}");
+
+    // The same failure later in an episode: a sink that fills up after a
+    // few kilobytes, as a disk does.
+    struct FillsUp {
+        inner: std::io::Cursor<Vec<u8>>,
+        room: usize,
+    }
+    impl std::io::Write for FillsUp {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.inner.get_ref().len() + b.len() > self.room {
+                return Err(std::io::Error::from_raw_os_error(28));
+            }
+            self.inner.write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    impl std::io::Seek for FillsUp {
+        fn seek(&mut self, p: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.inner.seek(p)
+        }
+    }
+    let sink = FillsUp {
+        inner: Default::default(),
+        room: 30_000,
+    };
+    let config = RecorderConfig::default();
+    let w = EpisodeWriter::new(sink, Path::new("full.mcap"), meta(), layout, &config).unwrap();
+    let rec = Recorder::start_with(w, 64).unwrap();
+    let mut refused = 0;
+    for i in 0..200u64 {
+        if !rec.log(Record::Camera(frame(i * 33_000_000, "scene"))) {
+            refused += 1;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+    let stats = rec.stats();
+    let err = rec.finish(Outcome::Unlabelled, None).unwrap_err();
+    assert!(err.to_string().contains("No space left"), "{err}");
+    assert!(stats.error.is_some_and(|e| e.contains("No space left")));
+    assert!(refused > 0);
+}
+
+#[test]
+fn a_truncated_file_is_reported_as_such() {
+    let dir = tmpdir("trunc");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let mut w = EpisodeWriter::create(&path, meta(), layout, &RecorderConfig::default()).unwrap();
+    for i in 0..10 {
+        w.write(&Record::Pedal {
+            t_ns: i,
+            clutch: false,
+        })
+        .unwrap();
+    }
+    w.finish(Outcome::Unlabelled, None).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 40]).unwrap();
+    let err = EpisodeReader::open(&path).unwrap_err();
+    assert!(matches!(err, RecorderError::Truncated { .. }), "{err}");
+    assert!(err.to_string().contains("dexstudio repair"));
+    std::fs::write(&path, b"hello").unwrap();
+    assert!(matches!(
+        EpisodeReader::open(&path).unwrap_err(),
+        RecorderError::Format { .. }
+    ));
+}
