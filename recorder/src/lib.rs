@@ -20,6 +20,7 @@
 //!
 //! Feature flags: none.
 
+pub mod annotate;
 pub mod catalog;
 pub mod error;
 pub mod image;
