@@ -11,7 +11,12 @@ BUILD_PKGS=(pkg-config gcc)
 # wgpu on software Vulkan (lavapipe) and X11 client libraries for the window.
 RUN_PKGS=(mesa-vulkan-drivers libvulkan1 libx11-6 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0 libgl1 libegl1)
 # Headless rendering for GUI snapshot tests; xvfb for real-window tests.
-TEST_PKGS=(mesa-vulkan-drivers libvulkan1 xvfb)
+# python3-venv: the third-party MCAP reader check (PyPI mcap + mcap-protobuf-support).
+TEST_PKGS=(mesa-vulkan-drivers libvulkan1 xvfb python3 python3-venv)
+
+# The Python packages the MCAP reader test uses, pinned.
+PY_PKGS=(mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==7.37.0)
+PY_VENV=target/py-venv
 
 ensure_packages() {
     local missing=()
@@ -47,6 +52,19 @@ ensure_runtime_dir() {
     fi
 }
 
+ensure_python_venv() {
+    local stamp="$PY_VENV/.dexstudio-packages"
+    if [ "$(cat "$stamp" 2>/dev/null)" != "${PY_PKGS[*]}" ]; then
+        echo "x: making the Python venv for the MCAP reader test ($PY_VENV)"
+        rm -rf "$PY_VENV"
+        python3 -m venv "$PY_VENV"
+        "$PY_VENV/bin/pip" install -q --disable-pip-version-check "${PY_PKGS[@]}"
+        echo "${PY_PKGS[*]}" > "$stamp"
+    fi
+    export DEXSTUDIO_PYTHON="$PWD/$PY_VENV/bin/python"
+    export DEXSTUDIO_REQUIRE_PYTHON=1
+}
+
 cmd="${1:-}"
 shift || true
 case "$cmd" in
@@ -60,6 +78,7 @@ case "$cmd" in
         ensure_packages "${BUILD_PKGS[@]}" "${TEST_PKGS[@]}"
         ensure_rust
         ensure_runtime_dir
+        ensure_python_venv
         start=$(date +%s)
         echo "x: cargo fmt --check"
         cargo fmt --all -- --check

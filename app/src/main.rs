@@ -6,6 +6,7 @@
 mod cli;
 mod gui;
 mod hands;
+mod sim_recording;
 
 use clap::{Parser, Subcommand};
 
@@ -32,6 +33,12 @@ enum Command {
     Retarget(cli::retarget::RetargetArgs),
     /// Run one scripted episode on the simulated world, headless.
     Sim(cli::sim::SimArgs),
+    /// Channels, schemas, counts, rates, gaps and metadata of an episode file.
+    Inspect(cli::dataset::InspectArgs),
+    /// A directory of episodes by hand / task / object / outcome, against the quota.
+    Dataset(cli::dataset::DatasetArgs),
+    /// Recover an interrupted recording up to its last complete chunk.
+    Repair(cli::dataset::RepairArgs),
     /// Train the models the pipeline needs.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -65,6 +72,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
         Some(Command::Sim(args)) => cli::sim::run(&args),
+        Some(Command::Inspect(args)) => {
+            cli::dataset::run_inspect(&args, &mut std::io::stdout().lock())
+        }
+        Some(Command::Dataset(args)) => {
+            cli::dataset::run_dataset(&args, &mut std::io::stdout().lock())
+        }
+        Some(Command::Repair(args)) => {
+            cli::dataset::run_repair(&args, &mut std::io::stdout().lock())
+        }
         Some(Command::Train(TrainCommand::Latent(args))) => cli::latent::run_train(&args),
         Some(Command::Latent(cli::latent::LatentCommand::Eval(args))) => {
             cli::latent::run_eval(&args)

@@ -6,8 +6,11 @@
 //! `dexstudio sim` run.
 
 use crate::params::ControlParams;
+use crate::tick::TickOutput;
 use crate::tick::{ContactTick, synthetic_predictor};
-use devices::sim::{ObjectKind, OperatorConfig, Phase, ScriptedOperator, SimWorld, WorldConfig};
+use devices::sim::{
+    ObjectKind, OperatorConfig, OperatorSample, Phase, ScriptedOperator, SimWorld, WorldConfig,
+};
 use devices::{ClutchRelay, DeviceError};
 use nalgebra::Vector3;
 use retarget::solver::Retargeter;
@@ -96,6 +99,46 @@ pub fn run_episode(
     control_hz: f64,
     world_config: WorldConfig,
 ) -> Result<Episode, EpisodeError> {
+    run_episode_observed(
+        hand_name,
+        operator,
+        controller,
+        control_hz,
+        world_config,
+        &mut |_| {},
+    )
+}
+
+/// What one control tick of an episode saw and did, handed to an observer
+/// (the recorder) after the world has stepped.
+#[derive(Debug)]
+pub struct TickView<'a> {
+    /// World time at the end of the tick, ns.
+    pub t_ns: u64,
+    /// World time when the glove and tracker were sampled, ns.
+    pub sampled_ns: u64,
+    pub operator: &'a OperatorSample,
+    /// The retargeter accepted the glove frame.
+    pub glove_valid: bool,
+    pub q_ref_rad: &'a [f64],
+    /// The command the hand applied.
+    pub q_cmd_rad: &'a [f64],
+    /// The compliant tick's output (None under position control).
+    pub tick: Option<&'a TickOutput>,
+    pub world: &'a SimWorld,
+    /// Index of the task object in the world.
+    pub object: usize,
+}
+
+/// [`run_episode`], calling `on_tick` after every control tick.
+pub fn run_episode_observed(
+    hand_name: &str,
+    operator: OperatorConfig,
+    controller: Controller,
+    control_hz: f64,
+    world_config: WorldConfig,
+    on_tick: &mut dyn FnMut(&TickView<'_>),
+) -> Result<Episode, EpisodeError> {
     let bundled = retarget::bundled::find(hand_name)
         .ok_or_else(|| EpisodeError::UnknownHand(hand_name.to_string()))?;
     let hand = bundled.load()?;
@@ -130,8 +173,12 @@ pub fn run_episode(
             world.start_person_pull(pull);
             person = true;
         }
+        let sampled_ns = world.time_ns();
         let s = op.sample(world.time_s());
-        let _ = retarget.solve(&s.keypoints);
+        let glove_valid = matches!(
+            retarget.solve(&s.keypoints),
+            retarget::solver::Outcome::Solved(_)
+        );
         q_ref.copy_from_slice(retarget.q());
         let q = world.q_rad().to_vec();
         let q_cmd = match controller {
@@ -141,7 +188,7 @@ pub fn run_episode(
                 tick.step_with_torque(&q, &tau, &q_ref, dt)?.to_vec()
             }
         };
-        world.command_hand(&q_cmd)?;
+        let applied = world.command_hand(&q_cmd)?.to_vec();
         let target = relay.update(&s.wrist_in_tracker, s.clutch);
         world.command_arm(&target);
         for _ in 0..steps_per_tick {
@@ -152,6 +199,17 @@ pub fn run_episode(
         let p = world
             .object_pose(obj)
             .map_or(Vector3::zeros(), |p| p.translation.vector);
+        on_tick(&TickView {
+            t_ns: world.time_ns(),
+            sampled_ns,
+            operator: &s,
+            glove_valid,
+            q_ref_rad: &q_ref,
+            q_cmd_rad: &applied,
+            tick: (controller != Controller::Position).then(|| tick.output()),
+            world: &world,
+            object: obj,
+        });
         frames.push(Frame {
             t_s: world.time_s(),
             phase: s.phase,

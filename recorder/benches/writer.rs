@@ -17,7 +17,9 @@ use devices::sim::camera::{CameraConfig, render_now};
 use devices::sim::{ObjectKind, Renderer, Scene, Sim, SimWorld, WorldConfig};
 use nalgebra::{Isometry3, Vector3};
 use recorder::record::{ControlMode, Dofs, FingerRec, MAX_FINGERS, MAX_LINKS, PoseRec};
-use recorder::{EpisodeLayout, EpisodeMeta, EpisodeWriter, Outcome, Record, Recorder, RecorderConfig};
+use recorder::{
+    EpisodeLayout, EpisodeMeta, EpisodeWriter, Outcome, Record, Recorder, RecorderConfig,
+};
 
 const CAMERAS: [&str; 3] = ["scene", "wrist", "side"];
 
@@ -34,7 +36,11 @@ fn base_frames() -> Vec<RgbdFrame> {
         let mut scene = Scene::default();
         let mut rng = retarget::motion::Rng::new(1);
         let mut out = Vec::new();
-        for config in [CameraConfig::scene(None), CameraConfig::wrist(), CameraConfig::scene(None)] {
+        for config in [
+            CameraConfig::scene(None),
+            CameraConfig::wrist(),
+            CameraConfig::scene(None),
+        ] {
             let mut r = Renderer::new(config.width, config.height)?;
             out.push(render_now(&sim, &mut r, &config, &mut scene, &mut rng)?.0);
         }
@@ -52,7 +58,9 @@ fn base_frames() -> Vec<RgbdFrame> {
                         camera: String::new(),
                         intrinsics,
                         camera_in_world: Isometry3::identity(),
-                        rgb: (0..320 * 240 * 3).map(|i| ((i / 960 + c * 40) % 256) as u8).collect(),
+                        rgb: (0..320 * 240 * 3)
+                            .map(|i| ((i / 960 + c * 40) % 256) as u8)
+                            .collect(),
                         depth_mm: (0..320 * 240).map(|i| 500 + (i / 320) as u16).collect(),
                     }
                 })
@@ -98,7 +106,10 @@ fn layout() -> EpisodeLayout {
 fn state_records(t_ns: u64, n: usize, n_links: usize, out: &mut Vec<Record>) {
     let s = t_ns as f64 * 1e-9;
     let d = Dofs::from_slice(&(0..n).map(|i| (s + i as f64).sin()).collect::<Vec<_>>());
-    let pose = PoseRec::from_isometry(&Isometry3::new(Vector3::new(0.3, s, 0.2), Vector3::new(0.0, s, 0.0)));
+    let pose = PoseRec::from_isometry(&Isometry3::new(
+        Vector3::new(0.3, s, 0.2),
+        Vector3::new(0.0, s, 0.0),
+    ));
     out.extend([
         Record::Glove {
             t_ns,
@@ -154,7 +165,10 @@ fn state_records(t_ns: u64, n: usize, n_links: usize, out: &mut Vec<Record>) {
             force_n: [s, 0.0, 1.0],
             torque_nm: [0.0; 3],
         },
-        Record::Pedal { t_ns, clutch: false },
+        Record::Pedal {
+            t_ns,
+            clutch: false,
+        },
         Record::Controller {
             t_ns,
             mode: ControlMode::Compliant,
@@ -162,7 +176,10 @@ fn state_records(t_ns: u64, n: usize, n_links: usize, out: &mut Vec<Record>) {
             retreat_rad: d,
             integrator: d,
         },
-        Record::Phase { t_ns, phase: "lift" },
+        Record::Phase {
+            t_ns,
+            phase: "lift",
+        },
         Record::Faults {
             t_ns,
             fault: InputFault::default(),
@@ -206,8 +223,14 @@ fn bench_writer(c: &mut Criterion) {
     let n = layout.hand.joint_names.len();
     let n_links = layout.links.len();
     let data = one_second(&bank, 0, n, n_links);
-    let frames = data.iter().filter(|r| matches!(r, Record::Camera(_))).count();
-    eprintln!("one second = {} records ({frames} camera frames)", data.len());
+    let frames = data
+        .iter()
+        .filter(|r| matches!(r, Record::Camera(_)))
+        .count();
+    eprintln!(
+        "one second = {} records ({frames} camera frames)",
+        data.len()
+    );
     let config = RecorderConfig::default();
     let mut g = c.benchmark_group("writer");
     g.sample_size(10).measurement_time(Duration::from_secs(20));
@@ -216,7 +239,11 @@ fn bench_writer(c: &mut Criterion) {
             || {
                 let p = tmp_path("crit");
                 let _ = std::fs::remove_file(&p);
-                (EpisodeWriter::create(&p, EpisodeMeta::default(), layout.clone(), &config).unwrap(), p)
+                (
+                    EpisodeWriter::create(&p, EpisodeMeta::default(), layout.clone(), &config)
+                        .unwrap(),
+                    p,
+                )
             },
             |(mut w, p)| {
                 for r in &data {

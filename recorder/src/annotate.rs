@@ -32,7 +32,11 @@ pub fn annotate(path: &Path, annotations: &Annotations) -> Result<()> {
     tmp_name.push(".annotating");
     let tmp = std::path::PathBuf::from(tmp_name);
     let _ = std::fs::remove_file(&tmp);
-    let file = File::options().write(true).create_new(true).open(&tmp).at(&tmp)?;
+    let file = File::options()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .at(&tmp)?;
     let result = (|| -> Result<()> {
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -43,8 +47,11 @@ pub fn annotate(path: &Path, annotations: &Annotations) -> Result<()> {
             .create(BufWriter::with_capacity(1 << 20, file))
             .at(&tmp)?;
         let summary = reader.summary().clone();
-        let mut ids: Vec<(u16, std::sync::Arc<mcap::Channel<'static>>)> =
-            summary.channels.iter().map(|(k, v)| (*k, v.clone())).collect();
+        let mut ids: Vec<(u16, std::sync::Arc<mcap::Channel<'static>>)> = summary
+            .channels
+            .iter()
+            .map(|(k, v)| (*k, v.clone()))
+            .collect();
         ids.sort_by_key(|(k, _)| *k);
         let mut channel_map: HashMap<String, u16> = HashMap::new();
         for (_, c) in &ids {
@@ -95,12 +102,22 @@ pub fn annotate(path: &Path, annotations: &Annotations) -> Result<()> {
         })
         .at(&tmp)?;
         let (sname, sdata) = schema::foxglove_schema::<fg::Event>();
-        let sid = w.add_schema(&sname, schema::SCHEMA_ENCODING, &sdata).at(&tmp)?;
+        let sid = w
+            .add_schema(&sname, schema::SCHEMA_ENCODING, &sdata)
+            .at(&tmp)?;
         let cid = w
-            .add_channel(sid, topic::ANNOTATIONS, schema::MESSAGE_ENCODING, &Default::default())
+            .add_channel(
+                sid,
+                topic::ANNOTATIONS,
+                schema::MESSAGE_ENCODING,
+                &Default::default(),
+            )
             .at(&tmp)?;
         let end = episode.end_ns.unwrap_or(episode.start_ns);
-        for (seq, e) in annotation_events(annotations, episode.start_ns, end).iter().enumerate() {
+        for (seq, e) in annotation_events(annotations, episode.start_ns, end)
+            .iter()
+            .enumerate()
+        {
             let t = e.start_time.map(|s| s.total_nanos()).unwrap_or(0);
             w.write_to_known_channel(
                 &mcap::records::MessageHeader {

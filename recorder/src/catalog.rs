@@ -63,7 +63,10 @@ pub struct QuotaRow {
 impl QuotaRow {
     /// "23 / 50 inspire · pick_place".
     pub fn label(&self) -> String {
-        format!("{} / {} {} · {}", self.success, self.quota, self.hand, self.task)
+        format!(
+            "{} / {} {} · {}",
+            self.success, self.quota, self.hand, self.task
+        )
     }
 }
 
@@ -164,7 +167,10 @@ fn entry(path: &Path) -> Result<EpisodeEntry> {
     let r = EpisodeReader::open(path)?;
     let m = r.meta()?;
     let stats = r.summary().stats.clone().unwrap_or_default();
-    let duration_s = stats.message_end_time.saturating_sub(stats.message_start_time) as f64 * 1e-9;
+    let duration_s = stats
+        .message_end_time
+        .saturating_sub(stats.message_start_time) as f64
+        * 1e-9;
     Ok(EpisodeEntry {
         path: path.to_path_buf(),
         hand: m.hand,

@@ -27,7 +27,8 @@ pub fn encode_png_rgb8(rgb: &[u8], width: u32, height: u32, out: &mut Vec<u8>) -
         .map_err(|e| RecorderError::Image(e.to_string()))?;
     w.write_image_data(rgb)
         .map_err(|e| RecorderError::Image(e.to_string()))?;
-    w.finish().map_err(|e| RecorderError::Image(e.to_string()))?;
+    w.finish()
+        .map_err(|e| RecorderError::Image(e.to_string()))?;
     Ok(())
 }
 

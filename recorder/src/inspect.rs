@@ -61,10 +61,13 @@ pub fn inspect(path: &Path, mut progress: impl FnMut(u64, u64)) -> Result<Inspec
     let mut done = 0u64;
     for m in reader.messages(&[])? {
         let m = m?;
-        times.entry(m.topic.to_string()).or_default().push(m.log_time_ns);
+        times
+            .entry(m.topic.to_string())
+            .or_default()
+            .push(m.log_time_ns);
         *bytes.entry(m.topic.to_string()).or_default() += m.data.len() as u64;
         done += 1;
-        if done % 4096 == 0 {
+        if done.is_multiple_of(4096) {
             progress(done, total);
         }
     }
@@ -103,7 +106,13 @@ pub fn inspect(path: &Path, mut progress: impl FnMut(u64, u64)) -> Result<Inspec
     let mut compression: Vec<String> = summary
         .chunk_indexes
         .iter()
-        .map(|c| if c.compression.is_empty() { "none".into() } else { c.compression.clone() })
+        .map(|c| {
+            if c.compression.is_empty() {
+                "none".into()
+            } else {
+                c.compression.clone()
+            }
+        })
         .collect();
     compression.sort();
     compression.dedup();

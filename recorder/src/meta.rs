@@ -253,7 +253,10 @@ pub fn hand_info_to_map(info: &devices::HandInfo) -> BTreeMap<String, String> {
     m.insert("joint_names".into(), info.joint_names.join(","));
     m.insert("lower_rad".into(), join(&info.lower_rad));
     m.insert("upper_rad".into(), join(&info.upper_rad));
-    m.insert("velocity_limit_rad_s".into(), join(&info.velocity_limit_rad_s));
+    m.insert(
+        "velocity_limit_rad_s".into(),
+        join(&info.velocity_limit_rad_s),
+    );
     m.insert("torque_limit_nm".into(), join(&info.torque_limit_nm));
     m
 }

@@ -8,7 +8,9 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder};
+use mcap::sans_io::indexed_reader::{
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
+};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 
 use crate::error::{IoContext, RecorderError, Result};
@@ -57,7 +59,12 @@ pub struct EpisodeReader {
 
 fn list(m: &BTreeMap<String, String>, k: &str) -> Vec<String> {
     m.get(k)
-        .map(|v| v.split(',').filter(|s| !s.is_empty()).map(str::to_string).collect())
+        .map(|v| {
+            v.split(',')
+                .filter(|s| !s.is_empty())
+                .map(str::to_string)
+                .collect()
+        })
         .unwrap_or_default()
 }
 
@@ -120,15 +127,24 @@ impl EpisodeReader {
     }
 
     pub fn metadata(&self, name: &str) -> Option<&BTreeMap<String, String>> {
-        self.metadata.iter().rev().find(|(n, _)| n == name).map(|(_, m)| m)
+        self.metadata
+            .iter()
+            .rev()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m)
     }
 
     /// The episode record (the final one when the episode was finished).
     pub fn meta(&self) -> Result<EpisodeMeta> {
-        let m = self.metadata(meta::EPISODE_RECORD).ok_or_else(|| RecorderError::Format {
-            path: self.path.clone(),
-            reason: format!("no `{}` metadata: not a dexstudio episode", meta::EPISODE_RECORD),
-        })?;
+        let m = self
+            .metadata(meta::EPISODE_RECORD)
+            .ok_or_else(|| RecorderError::Format {
+                path: self.path.clone(),
+                reason: format!(
+                    "no `{}` metadata: not a dexstudio episode",
+                    meta::EPISODE_RECORD
+                ),
+            })?;
         EpisodeMeta::from_map(m)
     }
 
@@ -139,10 +155,12 @@ impl EpisodeReader {
     }
 
     pub fn hand(&self) -> Result<RecordedHand> {
-        let m = self.metadata(meta::HAND_RECORD).ok_or_else(|| RecorderError::Format {
-            path: self.path.clone(),
-            reason: format!("no `{}` metadata", meta::HAND_RECORD),
-        })?;
+        let m = self
+            .metadata(meta::HAND_RECORD)
+            .ok_or_else(|| RecorderError::Format {
+                path: self.path.clone(),
+                reason: format!("no `{}` metadata", meta::HAND_RECORD),
+            })?;
         Ok(RecordedHand {
             info: meta::hand_info_from_map(m)?,
             fingers: list(m, "fingers"),
@@ -166,8 +184,16 @@ impl EpisodeReader {
             .map(|c| ChannelInfo {
                 id: c.id,
                 topic: c.topic.clone(),
-                schema: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-                schema_encoding: c.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+                schema: c
+                    .schema
+                    .as_ref()
+                    .map(|s| s.name.clone())
+                    .unwrap_or_default(),
+                schema_encoding: c
+                    .schema
+                    .as_ref()
+                    .map(|s| s.encoding.clone())
+                    .unwrap_or_default(),
                 message_encoding: c.message_encoding.clone(),
                 messages: counts.get(&c.id).copied().unwrap_or(0),
             })
@@ -199,7 +225,10 @@ impl EpisodeReader {
     }
 
     /// Decodes every message of one topic as `M`.
-    pub fn read_topic<M: prost::Message + Default>(&mut self, topic: &str) -> Result<Vec<(u64, M)>> {
+    pub fn read_topic<M: prost::Message + Default>(
+        &mut self,
+        topic: &str,
+    ) -> Result<Vec<(u64, M)>> {
         let schema = self
             .channels()
             .into_iter()
@@ -224,7 +253,8 @@ impl EpisodeReader {
 }
 
 fn read_summary(file: &mut File, size: u64) -> mcap::McapResult<Option<mcap::Summary>> {
-    let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
     while let Some(event) = reader.next_event() {
         match event? {
             SummaryReadEvent::ReadRequest(n) => {
@@ -251,7 +281,9 @@ pub struct Messages<'a> {
 
 impl std::fmt::Debug for Messages<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Messages").field("path", &self.path).finish()
+        f.debug_struct("Messages")
+            .field("path", &self.path)
+            .finish()
     }
 }
 

@@ -3,7 +3,9 @@
 //! own threads allocate anyway, carry their buffers).
 
 use control::tick::{InputFault, TickOutput};
-use devices::{ArmState, GloveSample, HandState, PedalSample, RgbdFrame, TrackerSample, WrenchSample};
+use devices::{
+    ArmState, GloveSample, HandState, PedalSample, RgbdFrame, TrackerSample, WrenchSample,
+};
 use nalgebra::Isometry3;
 use retarget::keypoints::N_KEYPOINTS;
 
@@ -38,10 +40,10 @@ impl Dofs {
     /// Copies the first [`MAX_DOF`] values (the recorder's layout check
     /// rejects hands with more dofs before recording starts).
     pub fn from_slice(values: &[f64]) -> Self {
-        let mut d = Self::default();
-        d.n = values.len().min(MAX_DOF);
-        d.v[..d.n].copy_from_slice(&values[..d.n]);
-        d
+        let n = values.len().min(MAX_DOF);
+        let mut v = [0.0; MAX_DOF];
+        v[..n].copy_from_slice(&values[..n]);
+        Self { n, v }
     }
 
     pub fn as_slice(&self) -> &[f64] {
@@ -96,6 +98,9 @@ pub enum ControlMode {
 
 /// One record for one channel. Times are capture times (ns, session clock)
 /// and become the MCAP log time.
+// Inline on purpose: the queue holds records by value so that the tick
+// never allocates (a boxed variant would).
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Record {
     Glove {

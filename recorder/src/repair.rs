@@ -7,6 +7,7 @@
 //! fresh summary and indexes, and reports what it dropped.
 
 use std::collections::HashMap;
+use std::collections::hash_map::Entry;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -87,18 +88,23 @@ pub fn repair(input: &Path, output: &Path) -> Result<RepairReport> {
             Err(_) => break,
         };
         let ok = match record {
-            McapRecord::Chunk { header, data } => {
-                match decode_chunk(header, &data) {
-                    Some(inner) => {
-                        for r in inner {
-                            copy(&mut out, r, &mut schemas, &mut channels, &mut report, output)?;
-                        }
-                        report.chunks_kept += 1;
-                        true
+            McapRecord::Chunk { header, data } => match decode_chunk(header, &data) {
+                Some(inner) => {
+                    for r in inner {
+                        copy(
+                            &mut out,
+                            r,
+                            &mut schemas,
+                            &mut channels,
+                            &mut report,
+                            output,
+                        )?;
                     }
-                    None => false,
+                    report.chunks_kept += 1;
+                    true
                 }
-            }
+                None => false,
+            },
             McapRecord::Footer(_) | McapRecord::DataEnd(_) => {
                 consumed = next as u64;
                 break;
@@ -108,7 +114,14 @@ pub fn repair(input: &Path, output: &Path) -> Result<RepairReport> {
             | McapRecord::Message { .. }
             | McapRecord::Metadata(_)
             | McapRecord::Attachment { .. }) => {
-                copy(&mut out, r, &mut schemas, &mut channels, &mut report, output)?;
+                copy(
+                    &mut out,
+                    r,
+                    &mut schemas,
+                    &mut channels,
+                    &mut report,
+                    output,
+                )?;
                 true
             }
             _ => true,
@@ -182,25 +195,32 @@ fn copy<W: std::io::Write + std::io::Seek>(
 ) -> Result<()> {
     match record {
         McapRecord::Schema { header, data } => {
-            if !schemas.contains_key(&header.id) {
-                let id = out.add_schema(&header.name, &header.encoding, &data).at(path)?;
-                schemas.insert(header.id, id);
+            if let Entry::Vacant(slot) = schemas.entry(header.id) {
+                slot.insert(
+                    out.add_schema(&header.name, &header.encoding, &data)
+                        .at(path)?,
+                );
             }
         }
         McapRecord::Channel(c) => {
-            if !channels.contains_key(&c.id) {
+            if let Entry::Vacant(slot) = channels.entry(c.id) {
                 let schema_id = if c.schema_id == 0 {
                     0
                 } else {
-                    *schemas.get(&c.schema_id).ok_or_else(|| RecorderError::Format {
-                        path: path.to_path_buf(),
-                        reason: format!("channel {} names unknown schema {}", c.topic, c.schema_id),
-                    })?
+                    *schemas
+                        .get(&c.schema_id)
+                        .ok_or_else(|| RecorderError::Format {
+                            path: path.to_path_buf(),
+                            reason: format!(
+                                "channel {} names unknown schema {}",
+                                c.topic, c.schema_id
+                            ),
+                        })?
                 };
                 let id = out
                     .add_channel(schema_id, &c.topic, &c.message_encoding, &c.metadata)
                     .at(path)?;
-                channels.insert(c.id, id);
+                slot.insert(id);
             }
         }
         McapRecord::Message { header, data } => {

@@ -59,7 +59,8 @@ pub struct Recording {
 }
 
 fn vec3(v: Option<v1::Vec3>) -> Vector3<f64> {
-    v.map(|v| Vector3::new(v.x, v.y, v.z)).unwrap_or_else(Vector3::zeros)
+    v.map(|v| Vector3::new(v.x, v.y, v.z))
+        .unwrap_or_else(Vector3::zeros)
 }
 
 fn isometry(p: Option<v1::Pose>) -> nalgebra::Isometry3<f64> {
@@ -93,12 +94,19 @@ impl Recording {
             .into_iter()
             .map(|(t, m)| {
                 if m.keypoints_m.len() != 63 {
-                    return Err(bad(format!("glove frame at {t} ns has {} values, not 63", m.keypoints_m.len())));
+                    return Err(bad(format!(
+                        "glove frame at {t} ns has {} values, not 63",
+                        m.keypoints_m.len()
+                    )));
                 }
                 Ok(GloveSample {
                     t_ns: t,
                     keypoints_in_wrist: std::array::from_fn(|k| {
-                        Vector3::new(m.keypoints_m[3 * k], m.keypoints_m[3 * k + 1], m.keypoints_m[3 * k + 2])
+                        Vector3::new(
+                            m.keypoints_m[3 * k],
+                            m.keypoints_m[3 * k + 1],
+                            m.keypoints_m[3 * k + 2],
+                        )
                     }),
                 })
             })
@@ -123,12 +131,23 @@ impl Recording {
             .read_topic::<v1::HandJointState>(topic::HAND_JOINTS)?
             .into_iter()
             .map(|(t, m)| {
-                for (what, v) in [("q", &m.q_rad), ("q̇", &m.q_dot_rad_s), ("τ̃", &m.effort_proxy)] {
+                for (what, v) in [
+                    ("q", &m.q_rad),
+                    ("q̇", &m.q_dot_rad_s),
+                    ("τ̃", &m.effort_proxy),
+                ] {
                     if v.len() != n {
-                        return Err(bad(format!("hand {what} at {t} ns has {} values for {n} joints", v.len())));
+                        return Err(bad(format!(
+                            "hand {what} at {t} ns has {} values for {n} joints",
+                            v.len()
+                        )));
                     }
                 }
-                let cmd = if m.q_cmd_rad.len() == n { m.q_cmd_rad } else { m.q_rad.clone() };
+                let cmd = if m.q_cmd_rad.len() == n {
+                    m.q_cmd_rad
+                } else {
+                    m.q_rad.clone()
+                };
                 Ok(HandFrame {
                     state: HandState {
                         t_ns: t,
@@ -146,11 +165,14 @@ impl Recording {
         }
         let meta = reader.meta()?;
         let end_ns = meta.end_ns.unwrap_or_else(|| {
-            [glove.last().map(|s| s.t_ns), hand_frames.last().map(|h| h.state.t_ns)]
-                .into_iter()
-                .flatten()
-                .max()
-                .unwrap_or(meta.start_ns)
+            [
+                glove.last().map(|s| s.t_ns),
+                hand_frames.last().map(|h| h.state.t_ns),
+            ]
+            .into_iter()
+            .flatten()
+            .max()
+            .unwrap_or(meta.start_ns)
         });
         Ok(Self {
             hand,
@@ -212,7 +234,9 @@ impl<T> Cursor<T> {
     fn at_clock(&self) -> Option<usize> {
         let now = self.clock.now();
         let time = self.time;
-        self.samples.partition_point(|s| time(s) <= now).checked_sub(1)
+        self.samples
+            .partition_point(|s| time(s) <= now)
+            .checked_sub(1)
     }
 
     fn poll(&mut self) -> Option<&T> {

@@ -15,7 +15,8 @@ pub mod v1 {
 }
 
 /// FileDescriptorSet of `dexstudio/v1/dexstudio.proto`.
-pub const DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/dexstudio_v1_descriptor.bin"));
+pub const DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/dexstudio_v1_descriptor.bin"));
 
 pub const MESSAGE_ENCODING: &str = "protobuf";
 pub const SCHEMA_ENCODING: &str = "protobuf";

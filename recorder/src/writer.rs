@@ -18,8 +18,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use foxglove::messages as fg;
 use foxglove::Encode;
+use foxglove::messages as fg;
 use prost::Message;
 
 use crate::error::{IoContext, RecorderError, Result};
@@ -60,8 +60,15 @@ impl EpisodeLayout {
             .unwrap_or(0);
         Self {
             hand: devices::HandInfo::from_hand(name, hand),
-            fingers: hand.fingers.iter().map(|f| f.name.as_str().to_string()).collect(),
-            root_frame: links.get(root).map(|l| l.name.clone()).unwrap_or_else(|| "hand_root".into()),
+            fingers: hand
+                .fingers
+                .iter()
+                .map(|f| f.name.as_str().to_string())
+                .collect(),
+            root_frame: links
+                .get(root)
+                .map(|l| l.name.clone())
+                .unwrap_or_else(|| "hand_root".into()),
             links: links
                 .iter()
                 .enumerate()
@@ -100,7 +107,10 @@ impl EpisodeLayout {
             return bad(format!("{n} joints (1 to {MAX_DOF} can be recorded)"));
         }
         if self.fingers.len() > MAX_FINGERS {
-            return bad(format!("{} fingers (at most {MAX_FINGERS})", self.fingers.len()));
+            return bad(format!(
+                "{} fingers (at most {MAX_FINGERS})",
+                self.fingers.len()
+            ));
         }
         if self.links.len() > MAX_LINKS {
             return bad(format!("{} links (at most {MAX_LINKS})", self.links.len()));
@@ -116,7 +126,11 @@ impl EpisodeLayout {
 }
 
 fn check_camera_name(c: &str) -> Result<()> {
-    if c.is_empty() || !c.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-') {
+    if c.is_empty()
+        || !c
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
+    {
         return Err(RecorderError::Invalid {
             what: "camera name".into(),
             reason: format!("{c:?}: use letters, digits, `_` or `-`"),
@@ -212,7 +226,13 @@ impl EpisodeWriter<BufWriter<File>> {
             .create_new(true)
             .open(path)
             .at(path)?;
-        Self::new(BufWriter::with_capacity(1 << 20, file), path, meta, layout, config)
+        Self::new(
+            BufWriter::with_capacity(1 << 20, file),
+            path,
+            meta,
+            layout,
+            config,
+        )
     }
 }
 
@@ -275,12 +295,11 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         episode.calibration_id = me.layout.calibration_id.clone();
         me.meta = episode;
         me.write_metadata()?;
-        me.w
-            .write_metadata(&mcap::records::Metadata {
-                name: meta::HAND_RECORD.into(),
-                metadata: hand_map(&me.layout),
-            })
-            .at(path)?;
+        me.w.write_metadata(&mcap::records::Metadata {
+            name: meta::HAND_RECORD.into(),
+            metadata: hand_map(&me.layout),
+        })
+        .at(path)?;
         // The header, schemas, channels and metadata reach the disk at once:
         // even a file killed in its first second opens after `repair`.
         me.w.flush().at(path)?;
@@ -582,7 +601,10 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     }
 
     fn write_camera(&mut self, frame: &devices::RgbdFrame) -> Result<()> {
-        if !self.channels.contains_key(&topic::camera_color(&frame.camera)) {
+        if !self
+            .channels
+            .contains_key(&topic::camera_color(&frame.camera))
+        {
             self.add_camera(&frame.camera)?;
         }
         let t = frame.t_ns;
@@ -632,7 +654,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             d: vec![0.0; 5],
             k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
             r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: vec![
+                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
         };
         self.encode_emit(&topic::camera_calibration(&frame.camera), t, &calib)?;
         let tf = fg::FrameTransforms {
@@ -692,7 +716,11 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         if !self.channels.contains_key(topic::ANNOTATIONS) {
             self.add_foxglove_channel::<fg::Event>(topic::ANNOTATIONS)?;
         }
-        for e in annotation_events(a, self.meta.start_ns, self.meta.end_ns.unwrap_or(self.last_t_ns)) {
+        for e in annotation_events(
+            a,
+            self.meta.start_ns,
+            self.meta.end_ns.unwrap_or(self.last_t_ns),
+        ) {
             let t = e.start_time.map(|s| s.total_nanos()).unwrap_or(0);
             self.encode_emit(topic::ANNOTATIONS, t, &e)?;
         }
@@ -808,6 +836,7 @@ fn frame_transform(t_ns: u64, parent: &str, child: &str, p: &PoseRec) -> fg::Fra
 // ---------------------------------------------------------------------------
 // The writer thread.
 
+#[allow(clippy::large_enum_variant)] // records travel inline (no allocation)
 enum Command {
     Record(Record),
     Finish {

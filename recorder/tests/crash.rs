@@ -67,7 +67,12 @@ fn kill_9_loses_at_most_the_last_second_and_repair_recovers_the_rest() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("killed.mcap");
     let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_records_until_killed", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "child_records_until_killed",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_ENV, &path)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -100,7 +105,10 @@ fn kill_9_loses_at_most_the_last_second_and_repair_recovers_the_rest() {
 
     let mut r = EpisodeReader::open(&report.output).unwrap();
     assert_eq!(r.meta().unwrap().hand, "inspire");
-    assert_eq!(r.hand().unwrap().info.joint_names.len(), layout().hand.joint_names.len());
+    assert_eq!(
+        r.hand().unwrap().info.joint_names.len(),
+        layout().hand.joint_names.len()
+    );
     let n = r.messages(&[topic::HAND_JOINTS]).unwrap().count() as u64;
     assert_eq!(n, report.messages);
 

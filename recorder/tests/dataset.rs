@@ -138,11 +138,19 @@ fn inspect_reports_counts_rates_and_gaps() {
     assert!((glove.median_period_s.unwrap() - 0.02).abs() < 1e-9);
     assert_eq!(glove.gaps, 1);
     assert!((glove.max_gap_s.unwrap() - 0.22).abs() < 1e-9);
-    let joints = i.channels.iter().find(|c| c.topic == topic::HAND_JOINTS).unwrap();
+    let joints = i
+        .channels
+        .iter()
+        .find(|c| c.topic == topic::HAND_JOINTS)
+        .unwrap();
     assert!((joints.rate_hz.unwrap() - 100.0).abs() < 1e-6);
     assert_eq!(joints.gaps, 0);
     assert_eq!(joints.schema, "dexstudio.v1.HandJointState");
-    let unused = i.channels.iter().find(|c| c.topic == topic::LATENT).unwrap();
+    let unused = i
+        .channels
+        .iter()
+        .find(|c| c.topic == topic::LATENT)
+        .unwrap();
     assert_eq!(unused.messages, 0);
     assert_eq!(i.metadata["dexstudio.episode"]["object"], "bun");
     assert_eq!(i.compression, vec!["zstd".to_string()]);
@@ -153,10 +161,34 @@ fn the_catalog_groups_episodes_and_counts_the_quota() {
     let dir = tmpdir("catalog");
     let sub = dir.join("day2");
     std::fs::create_dir_all(&sub).unwrap();
-    write_episode(&dir.join("a.mcap"), "wuji", "pick_place", "mango", Outcome::Success);
-    write_episode(&dir.join("b.mcap"), "wuji", "pick_place", "mango", Outcome::Failure);
-    write_episode(&sub.join("c.mcap"), "wuji", "pick_place", "egg", Outcome::Success);
-    write_episode(&sub.join("d.mcap"), "inspire", "handover", "bun", Outcome::Unlabelled);
+    write_episode(
+        &dir.join("a.mcap"),
+        "wuji",
+        "pick_place",
+        "mango",
+        Outcome::Success,
+    );
+    write_episode(
+        &dir.join("b.mcap"),
+        "wuji",
+        "pick_place",
+        "mango",
+        Outcome::Failure,
+    );
+    write_episode(
+        &sub.join("c.mcap"),
+        "wuji",
+        "pick_place",
+        "egg",
+        Outcome::Success,
+    );
+    write_episode(
+        &sub.join("d.mcap"),
+        "inspire",
+        "handover",
+        "bun",
+        Outcome::Unlabelled,
+    );
     // A truncated file is listed as a problem, not silently skipped.
     let bytes = std::fs::read(dir.join("a.mcap")).unwrap();
     std::fs::write(dir.join("cut.mcap"), &bytes[..bytes.len() / 2]).unwrap();
@@ -224,12 +256,24 @@ fn annotations_are_written_back_without_touching_the_messages() {
     let events: Vec<(u64, foxglove::messages::Event)> = r.read_topic(topic::ANNOTATIONS).unwrap();
     assert_eq!(events.len(), 1 + 2 + 2);
     let recorded: Vec<_> = r
-        .messages(&[topic::HAND_JOINTS, topic::GLOVE, topic::TRACKER, topic::PEDAL])
+        .messages(&[
+            topic::HAND_JOINTS,
+            topic::GLOVE,
+            topic::TRACKER,
+            topic::PEDAL,
+        ])
         .unwrap()
         .map(|m| m.unwrap())
         .collect();
     assert_eq!(recorded.len(), before.len());
-    let key = |m: &recorder::reader::RawMessage| (m.topic.to_string(), m.log_time_ns, m.sequence, m.data.clone());
+    let key = |m: &recorder::reader::RawMessage| {
+        (
+            m.topic.to_string(),
+            m.log_time_ns,
+            m.sequence,
+            m.data.clone(),
+        )
+    };
     let mut a_keys: Vec<_> = before.iter().map(key).collect();
     let mut b_keys: Vec<_> = recorded.iter().map(key).collect();
     a_keys.sort();
@@ -239,5 +283,12 @@ fn annotations_are_written_back_without_touching_the_messages() {
     let mut bad = a.clone();
     bad.trim_out_ns = Some(1);
     assert!(annotate(&path, &bad).is_err());
-    assert_eq!(EpisodeReader::open(&path).unwrap().annotations().unwrap().unwrap(), a);
+    assert_eq!(
+        EpisodeReader::open(&path)
+            .unwrap()
+            .annotations()
+            .unwrap()
+            .unwrap(),
+        a
+    );
 }

@@ -2,167 +2,17 @@
 //! Write → read round trip of every channel, the writer thread's counters,
 //! and errors (unwritable directory, disk full, truncated files).
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use control::tick::InputFault;
-use devices::{Intrinsics, RgbdFrame};
+use std::path::Path;
+
+use common::{all_records, frame, layout, meta, tmpdir};
 use foxglove::messages as fg;
-use nalgebra::{Isometry3, Vector3};
-use recorder::record::{ControlMode, Dofs, FingerRec, PoseRec, MAX_FINGERS, MAX_LINKS};
 use recorder::schema::{topic, v1};
 use recorder::{
-    Annotations, EpisodeLayout, EpisodeMeta, EpisodeReader, EpisodeWriter, Outcome, Record,
-    Recorder, RecorderConfig, RecorderError, Segment,
+    Annotations, EpisodeReader, EpisodeWriter, Outcome, Record, Recorder, RecorderConfig,
+    RecorderError, Segment,
 };
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dexstudio-rec-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn layout() -> (EpisodeLayout, retarget::Hand) {
-    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-    (
-        EpisodeLayout::for_hand("wuji", &hand, &["scene"], "wuji-test-cal"),
-        hand,
-    )
-}
-
-fn meta() -> EpisodeMeta {
-    EpisodeMeta {
-        hand: "wuji".into(),
-        task: "pick_place".into(),
-        object: "mango".into(),
-        operator: "scripted".into(),
-        start_ns: 1_000_000,
-        software_version: "test".into(),
-        seed: Some(7),
-        ..Default::default()
-    }
-}
-
-fn frame(t_ns: u64, camera: &str) -> RgbdFrame {
-    let intrinsics = Intrinsics::from_fov(32, 24, 70f64.to_radians());
-    let n = 32 * 24;
-    RgbdFrame {
-        t_ns,
-        camera: camera.into(),
-        intrinsics,
-        camera_in_world: Isometry3::translation(0.5, 0.0, 0.4),
-        rgb: (0..n * 3).map(|i| ((i as u64 * 31 + t_ns / 1000) % 256) as u8).collect(),
-        depth_mm: (0..n).map(|i| (400 + i + (t_ns / 1_000_000) as usize) as u16).collect(),
-    }
-}
-
-/// One of every record at time `t_ns`.
-fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
-    let s = t_ns as f64 * 1e-9;
-    let dofs = |k: f64| Dofs::from_slice(&(0..n_dof).map(|i| k + i as f64 * 0.01 + s).collect::<Vec<_>>());
-    let mut fingers = [FingerRec::default(); MAX_FINGERS];
-    for (i, f) in fingers.iter_mut().enumerate() {
-        *f = FingerRec {
-            force_in_root_n: [i as f64, -s, 0.5],
-            rank_deficient: i == 4,
-            c: 1.5,
-            rho: 2.0 + s,
-            lateral: 0.1,
-        };
-    }
-    let mut links = [PoseRec::default(); MAX_LINKS];
-    for (i, l) in links.iter_mut().enumerate().take(n_links) {
-        *l = PoseRec::from_isometry(&Isometry3::new(
-            Vector3::new(0.01 * i as f64, s, 0.0),
-            Vector3::new(0.0, 0.0, 0.1 * i as f64),
-        ));
-    }
-    let mut keypoints_m = [[0.0; 3]; 21];
-    for (k, p) in keypoints_m.iter_mut().enumerate() {
-        *p = [k as f64 * 0.01, s, -0.02];
-    }
-    let pose = PoseRec::from_isometry(&Isometry3::translation(0.3, s, 0.2));
-    vec![
-        Record::Glove {
-            t_ns,
-            keypoints_m,
-            valid: true,
-        },
-        Record::Tracker {
-            t_ns,
-            wrist_in_tracker: pose,
-        },
-        Record::Latent {
-            t_ns,
-            psi: std::array::from_fn(|i| i as f32 * 0.5),
-        },
-        Record::HandJoints {
-            t_ns,
-            q_rad: dofs(0.1),
-            q_dot_rad_s: dofs(0.2),
-            effort_proxy: dofs(0.3),
-            q_ref_rad: dofs(0.4),
-            q_cmd_rad: dofs(0.5),
-        },
-        Record::Torque {
-            t_ns,
-            tau_nm: dofs(0.6),
-            tau_des_nm: dofs(0.7),
-        },
-        Record::Contact {
-            t_ns,
-            n: 5,
-            fingers,
-        },
-        Record::Fingertips {
-            t_ns,
-            n: 5,
-            tips_in_root_m: std::array::from_fn(|i| [0.1, i as f64 * 0.02, s]),
-        },
-        Record::EndEffector {
-            t_ns,
-            ee_in_world: pose,
-            target_in_world: pose,
-            linear_velocity_m_s: [0.1, 0.0, s],
-            angular_velocity_rad_s: [0.0, 0.2, 0.0],
-        },
-        Record::WristWrench {
-            t_ns,
-            force_n: [1.0, 2.0, s],
-            torque_nm: [0.1, 0.2, 0.3],
-        },
-        Record::Pedal {
-            t_ns,
-            clutch: t_ns % 2 == 0,
-        },
-        Record::Controller {
-            t_ns,
-            mode: ControlMode::Compliant,
-            force_target_n: 2.5,
-            retreat_rad: dofs(0.8),
-            integrator: dofs(0.9),
-        },
-        Record::Phase {
-            t_ns,
-            phase: "grasp",
-        },
-        Record::Faults {
-            t_ns,
-            fault: InputFault {
-                q_dot: true,
-                ..Default::default()
-            },
-            glove_timeout: false,
-            tracker_timeout: true,
-        },
-        Record::LinkPoses {
-            t_ns,
-            n: n_links,
-            links_in_root: links,
-        },
-        Record::Camera(frame(t_ns, "scene")),
-    ]
-}
 
 #[test]
 fn every_channel_round_trips() {
@@ -171,7 +21,8 @@ fn every_channel_round_trips() {
     let (layout, _) = layout();
     let n_dof = layout.hand.joint_names.len();
     let n_links = layout.links.len();
-    let mut w = EpisodeWriter::create(&path, meta(), layout.clone(), &RecorderConfig::default()).unwrap();
+    let mut w =
+        EpisodeWriter::create(&path, meta(), layout.clone(), &RecorderConfig::default()).unwrap();
     let times: Vec<u64> = (0..20).map(|i| 1_000_000 + i * 10_000_000).collect();
     for &t in &times {
         for r in all_records(t, n_dof, n_links) {
@@ -233,7 +84,10 @@ fn every_channel_round_trips() {
     assert_eq!(*t, times[4]);
     assert_eq!(j.t_ns, times[4]);
     assert_eq!(j.names, layout.hand.joint_names);
-    let Record::HandJoints { q_rad, q_cmd_rad, .. } = &all_records(times[4], n_dof, n_links)[3] else {
+    let Record::HandJoints {
+        q_rad, q_cmd_rad, ..
+    } = &all_records(times[4], n_dof, n_links)[3]
+    else {
         unreachable!()
     };
     assert_eq!(j.q_rad, q_rad.as_slice());
@@ -267,10 +121,20 @@ fn every_channel_round_trips() {
     let pedal: Vec<(u64, v1::Pedal)> = r.read_topic(topic::PEDAL).unwrap();
     assert_eq!(pedal.len(), times.len());
     let tracker: Vec<(u64, v1::TrackerPose)> = r.read_topic(topic::TRACKER).unwrap();
-    assert_eq!(tracker[0].1.wrist_in_tracker.unwrap().orientation.unwrap().w, 1.0);
+    assert_eq!(
+        tracker[0]
+            .1
+            .wrist_in_tracker
+            .unwrap()
+            .orientation
+            .unwrap()
+            .w,
+        1.0
+    );
 
     // Camera: PNG decodes to the exact pixels; depth is 16UC1 little-endian.
-    let color: Vec<(u64, fg::CompressedImage)> = r.read_topic(&topic::camera_color("scene")).unwrap();
+    let color: Vec<(u64, fg::CompressedImage)> =
+        r.read_topic(&topic::camera_color("scene")).unwrap();
     let f7 = frame(times[7], "scene");
     assert_eq!(color[7].1.format, "png");
     let (w_px, h_px, rgb) = recorder::image::decode_png_rgb8(&color[7].1.data).unwrap();
@@ -279,14 +143,21 @@ fn every_channel_round_trips() {
     let depth: Vec<(u64, fg::RawImage)> = r.read_topic(&topic::camera_depth("scene")).unwrap();
     let d = &depth[7].1;
     assert_eq!((d.encoding.as_str(), d.step, d.width), ("16UC1", 64, 32));
-    let back: Vec<u16> = d.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+    let back: Vec<u16> = d
+        .data
+        .chunks_exact(2)
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
     assert_eq!(back, f7.depth_mm);
     let calib: Vec<(u64, fg::CameraCalibration)> =
         r.read_topic(&topic::camera_calibration("scene")).unwrap();
     assert_eq!(calib[0].1.k[0], f7.intrinsics.fx);
     assert_eq!(calib[0].1.frame_id, "scene_optical");
     let tf: Vec<(u64, fg::FrameTransforms)> = r.read_topic(topic::TF).unwrap();
-    let link_tf = tf.iter().find(|(_, m)| m.transforms.len() == n_links).unwrap();
+    let link_tf = tf
+        .iter()
+        .find(|(_, m)| m.transforms.len() == n_links)
+        .unwrap();
     assert_eq!(link_tf.1.transforms[0].parent_frame_id, layout.root_frame);
     assert_eq!(link_tf.1.transforms[2].child_frame_id, layout.links[2]);
     let events: Vec<(u64, fg::Event)> = r.read_topic(topic::ANNOTATIONS).unwrap();
@@ -299,8 +170,16 @@ fn every_channel_round_trips() {
         .map(|m| m.unwrap())
         .collect();
     assert_eq!(subset.len(), 2 * times.len());
-    assert!(subset.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns));
-    assert!(subset.iter().all(|m| &*m.topic == topic::PEDAL || &*m.topic == topic::GLOVE));
+    assert!(
+        subset
+            .windows(2)
+            .all(|w| w[0].log_time_ns <= w[1].log_time_ns)
+    );
+    assert!(
+        subset
+            .iter()
+            .all(|m| &*m.topic == topic::PEDAL || &*m.topic == topic::GLOVE)
+    );
 }
 
 #[test]
@@ -318,14 +197,23 @@ fn messages_from_several_producers_come_back_in_time_order() {
         })
         .unwrap();
         if i % 5 == 4 {
-            w.write(&Record::Camera(frame((i - 3) * 10_000_000, "wrist"))).unwrap();
+            w.write(&Record::Camera(frame((i - 3) * 10_000_000, "wrist")))
+                .unwrap();
         }
     }
     w.finish(Outcome::Unlabelled, None).unwrap();
     let mut r = EpisodeReader::open(&path).unwrap();
-    let all: Vec<u64> = r.messages(&[]).unwrap().map(|m| m.unwrap().log_time_ns).collect();
+    let all: Vec<u64> = r
+        .messages(&[])
+        .unwrap()
+        .map(|m| m.unwrap().log_time_ns)
+        .collect();
     assert!(all.windows(2).all(|w| w[0] <= w[1]));
-    assert!(r.channels().iter().any(|c| c.topic == "/camera/wrist/color" && c.messages == 10));
+    assert!(
+        r.channels()
+            .iter()
+            .any(|c| c.topic == "/camera/wrist/color" && c.messages == 10)
+    );
 }
 
 #[test]
@@ -356,7 +244,11 @@ fn the_recorder_thread_counts_what_it_writes_and_drops() {
     assert_eq!(done.stats.written, 330);
     let r = EpisodeReader::open(&path).unwrap();
     assert_eq!(r.meta().unwrap().outcome, Outcome::Failure);
-    let joints = r.channels().into_iter().find(|c| c.topic == topic::HAND_JOINTS).unwrap();
+    let joints = r
+        .channels()
+        .into_iter()
+        .find(|c| c.topic == topic::HAND_JOINTS)
+        .unwrap();
     assert_eq!(joints.messages, 300);
 }
 
@@ -408,9 +300,18 @@ fn a_full_disk_stops_the_recorder_with_the_error_and_logging_goes_on() {
         return;
     }
     let (layout, _) = layout();
-    let file = std::fs::OpenOptions::new().write(true).open(dev_full).unwrap();
-    let err = EpisodeWriter::new(file, dev_full, meta(), layout.clone(), &RecorderConfig::default())
-        .unwrap_err();
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(dev_full)
+        .unwrap();
+    let err = EpisodeWriter::new(
+        file,
+        dev_full,
+        meta(),
+        layout.clone(),
+        &RecorderConfig::default(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("No space left"), "{err}");
 
     // The same failure later in an episode: a sink that fills up after a

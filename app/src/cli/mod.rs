@@ -1,5 +1,6 @@
 //! Headless subcommands.
 
+pub mod dataset;
 pub mod hands;
 pub mod keypoints_csv;
 pub mod latent;

@@ -2,7 +2,10 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use control::episode::{Controller, run_episode};
+use control::episode::{Controller, run_episode_observed};
+use std::path::PathBuf;
+
+use crate::sim_recording::SimRecording;
 use devices::sim::{ObjectKind, OperatorConfig, Phase, TaskKind, WorldConfig};
 use serde::Serialize;
 
@@ -46,6 +49,9 @@ pub struct SimArgs {
     pub rate_hz: f64,
     #[arg(long)]
     pub json: bool,
+    /// Record the episode into this MCAP file (it must not exist).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -104,12 +110,37 @@ pub fn run(args: &SimArgs) -> Result<()> {
         seed: args.seed,
         ..WorldConfig::default()
     };
-    let e = run_episode(
+    let mut recording = match &args.record {
+        Some(path) => Some(SimRecording::start(
+            path,
+            &args.hand,
+            recorder::EpisodeMeta {
+                hand: args.hand.clone(),
+                task: operator.task.name().to_string(),
+                object: object.name().to_string(),
+                operator: "scripted".into(),
+                wall_start_unix_ns: std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_nanos() as u64),
+                software_version: env!("CARGO_PKG_VERSION").into(),
+                seed: Some(args.seed),
+                ..Default::default()
+            },
+            args.force_n,
+        )?),
+        None => None,
+    };
+    let e = run_episode_observed(
         &args.hand,
         operator.clone(),
         controller,
         args.rate_hz,
         world,
+        &mut |v| {
+            if let Some(r) = recording.as_mut() {
+                r.on_tick(v);
+            }
+        },
     )
     .with_context(|| format!("simulating {} with {}", object.name(), args.hand))?;
     let rest = object.spec().rest_height_m;
@@ -134,6 +165,23 @@ pub fn run(args: &SimArgs) -> Result<()> {
         crushed: e.crushed,
         max_grip_n: e.frames.iter().map(|f| f.grip_force_n).fold(0.0, f64::max),
         phases,
+    };
+    let recorded = match recording {
+        Some(r) => {
+            // Scripted episodes are labelled by what the physics shows:
+            // carried above the table at the end of transport, not crushed.
+            let outcome = if !report.crushed && report.carried_m > 0.02 {
+                recorder::Outcome::Success
+            } else {
+                recorder::Outcome::Failure
+            };
+            let done = r
+                .recorder
+                .finish(outcome, None)
+                .context("finishing the recording")?;
+            Some((done, outcome))
+        }
+        None => None,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -165,6 +213,15 @@ pub fn run(args: &SimArgs) -> Result<()> {
             .collect();
         println!("  phases: {}", line.join(" → "));
     }
+    if let Some((done, outcome)) = recorded {
+        eprintln!(
+            "recorded {} messages ({} dropped) → {} [{}]",
+            done.messages,
+            done.stats.dropped(),
+            done.path.display(),
+            outcome.name()
+        );
+    }
     Ok(())
 }
 
@@ -183,6 +240,7 @@ mod tests {
             seed: 0,
             rate_hz: 50.0,
             json: true,
+            record: None,
         }
     }
 
