@@ -6,6 +6,7 @@
 mod cli;
 mod gui;
 mod hands;
+mod plot;
 mod sim_recording;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +40,8 @@ enum Command {
     Dataset(cli::dataset::DatasetArgs),
     /// Recover an interrupted recording up to its last complete chunk.
     Repair(cli::dataset::RepairArgs),
+    /// Run the torque-calibration rig (simulated) and log it into MCAP.
+    Calibrate(cli::calibrate::CalibrateArgs),
     /// Train the models the pipeline needs.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -51,6 +54,8 @@ enum Command {
 enum TrainCommand {
     /// The 63 → d → 63 hand-pose autoencoder, with a PCA-d baseline report.
     Latent(cli::latent::TrainLatentArgs),
+    /// G_h from calibration logs: ablation tables, the chosen models, plots.
+    Torque(cli::train_torque::TrainTorqueArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -72,6 +77,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
         Some(Command::Sim(args)) => cli::sim::run(&args),
+        Some(Command::Calibrate(args)) => cli::calibrate::run(&args).map(|_| ()),
         Some(Command::Inspect(args)) => {
             cli::dataset::run_inspect(&args, &mut std::io::stdout().lock())
         }
@@ -82,6 +88,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             cli::dataset::run_repair(&args, &mut std::io::stdout().lock())
         }
         Some(Command::Train(TrainCommand::Latent(args))) => cli::latent::run_train(&args),
+        Some(Command::Train(TrainCommand::Torque(args))) => cli::train_torque::run(&args),
         Some(Command::Latent(cli::latent::LatentCommand::Eval(args))) => {
             cli::latent::run_eval(&args)
         }

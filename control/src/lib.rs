@@ -17,6 +17,7 @@
 //!
 //! Feature flags: none.
 
+pub mod calibration;
 pub mod compliant;
 pub mod contact;
 pub mod episode;

@@ -465,6 +465,94 @@ impl ModelWriter {
     }
 }
 
+/// Format tag of a calibration bundle: one hand's G_h, every motor group's
+/// model (each itself a `dexstudio-torque-model` safetensors file, stored as
+/// a U8 tensor named after its group), with the hand and calibration id in
+/// the metadata.
+pub const BUNDLE_FORMAT: &str = "dexstudio-torque-bundle";
+
+/// Packs per-group model files into one bundle.
+pub fn write_bundle(
+    hand_name: &str,
+    calibration_id: &str,
+    groups: &[(String, Vec<u8>)],
+) -> Result<Vec<u8>> {
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), BUNDLE_FORMAT.to_string());
+    meta.insert("version".to_string(), FORMAT_VERSION.to_string());
+    meta.insert("hand".to_string(), hand_name.to_string());
+    meta.insert("calibration_id".to_string(), calibration_id.to_string());
+    let names: Vec<&str> = groups.iter().map(|(n, _)| n.as_str()).collect();
+    meta.insert("groups".to_string(), names.join(","));
+    let mut views = Vec::new();
+    for (name, bytes) in groups {
+        let v = TensorView::new(Dtype::U8, vec![bytes.len()], bytes)
+            .map_err(|e| model_err(name, e.to_string()))?;
+        views.push((name.clone(), v));
+    }
+    safetensors::serialize(views, Some(meta)).map_err(|e| model_err("<bundle>", e.to_string()))
+}
+
+/// A bundle's contents: hand, calibration id, (group, model).
+pub type Bundle = (String, String, Vec<(String, TorqueModel)>);
+
+/// Reads a bundle; `file` names it in errors.
+pub fn read_bundle(bytes: &[u8], file: &str) -> Result<Bundle> {
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|e| model_err(file, format!("not a safetensors file: {e}")))?;
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| model_err(file, e.to_string()))?;
+    let meta = meta.metadata().clone().unwrap_or_default();
+    if meta.get("format").map(String::as_str) != Some(BUNDLE_FORMAT) {
+        return Err(model_err(file, format!("not a {BUNDLE_FORMAT} file")));
+    }
+    let get = |k: &str| meta.get(k).cloned().unwrap_or_default();
+    let mut models = Vec::new();
+    for g in get("groups").split(',').filter(|g| !g.is_empty()) {
+        let t = st
+            .tensor(g)
+            .map_err(|_| model_err(file, format!("group {g} is missing")))?;
+        models.push((
+            g.to_string(),
+            TorqueModel::from_safetensors(t.data(), &format!("{file}:{g}"))?,
+        ));
+    }
+    Ok((get("hand"), get("calibration_id"), models))
+}
+
+/// G_h from a bundle for `hand` (its motor groups and queries).
+pub fn predictor_from_bundle(
+    bytes: &[u8],
+    file: &str,
+    hand: &retarget::Hand,
+    hand_name: &str,
+) -> Result<(TorquePredictor, String)> {
+    let (bundle_hand, calibration_id, models) = read_bundle(bytes, file)?;
+    let family = |n: &str| n.starts_with("inspire");
+    if family(&bundle_hand) != family(hand_name) {
+        return Err(model_err(
+            file,
+            format!("calibrated for {bundle_hand}, not for the {hand_name} family"),
+        ));
+    }
+    let mut groups = Vec::new();
+    for (name, queries) in crate::tick::motor_groups(hand, hand_name) {
+        if queries.is_empty() {
+            continue;
+        }
+        let model = models
+            .iter()
+            .find(|(g, _)| g == name)
+            .map(|(_, m)| m.clone())
+            .ok_or_else(|| model_err(file, format!("no model for motor group {name}")))?;
+        groups.push(Group::new(name, model, queries)?);
+    }
+    Ok((
+        TorquePredictor::new(groups, hand.model.dof_count())?,
+        calibration_id,
+    ))
+}
+
 pub use retarget::latent::fast_tanh;
 
 #[inline]

@@ -24,7 +24,7 @@ pub mod types;
 pub use clutch::ClutchRelay;
 pub use error::{DeviceError, Result};
 pub use limits::JointLimitGuard;
-pub use traits::{Arm, Glove, Hand, LoadCell, Pedal, RgbdCamera, Tracker, WristFt};
+pub use traits::{Arm, Glove, Hand, LoadCell, Pedal, RgbdCamera, Tether, Tracker, WristFt};
 pub use types::{
     ArmState, GloveSample, HandFamily, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame,
     TimeNs, TrackerSample, Wrench, WrenchSample,

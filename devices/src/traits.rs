@@ -74,3 +74,14 @@ pub trait Arm: Send {
     /// Holds the current pose (e-stop, clutch).
     fn hold(&mut self) -> Result<()>;
 }
+
+/// The calibration rig's string: ties one fingertip to the load cell (real
+/// rig: an operator attaches it when asked; simulated rig: at the current
+/// pose, behind the finger so that closing pulls), or removes it for
+/// no-load trials.
+pub trait Tether: Send {
+    fn name(&self) -> &str;
+    /// Ties `finger`'s tip to the load cell with `slack_m` of slack.
+    fn attach(&mut self, finger: retarget::FingerName, slack_m: f64) -> Result<()>;
+    fn detach(&mut self) -> Result<()>;
+}

@@ -21,6 +21,7 @@
 //! Feature flags: none.
 
 pub mod annotate;
+pub mod calibration;
 pub mod catalog;
 pub mod error;
 pub mod image;

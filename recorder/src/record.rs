@@ -183,6 +183,23 @@ pub enum Record {
     /// A camera frame: colour (PNG), depth (16UC1), calibration and the
     /// camera's pose on `/tf`.
     Camera(RgbdFrame),
+    /// A torque-calibration rig sample (`/calibration/sample`).
+    Calibration {
+        t_ns: u64,
+        trial: u32,
+        finger: retarget::FingerName,
+        /// Up to two excited dofs (`n_excited` of them).
+        excited: [u16; 2],
+        n_excited: u8,
+        primitive: &'static str,
+        loaded: bool,
+        q_rad: Dofs,
+        q_dot_rad_s: Dofs,
+        effort_proxy: Dofs,
+        q_cmd_rad: Dofs,
+        force_in_root_n: [f64; 3],
+        tau_nm: Dofs,
+    },
 }
 
 fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
@@ -205,7 +222,8 @@ impl Record {
             | Self::Controller { t_ns, .. }
             | Self::Phase { t_ns, .. }
             | Self::Faults { t_ns, .. }
-            | Self::LinkPoses { t_ns, .. } => *t_ns,
+            | Self::LinkPoses { t_ns, .. }
+            | Self::Calibration { t_ns, .. } => *t_ns,
             Self::Camera(f) => f.t_ns,
         }
     }
@@ -228,8 +246,31 @@ impl Record {
             Self::Phase { .. } => topic::PHASE,
             Self::Faults { .. } => topic::FAULTS,
             Self::LinkPoses { .. } => topic::TF,
+            Self::Calibration { .. } => topic::CALIBRATION,
             Self::Camera(_) => return None,
         })
+    }
+
+    pub fn calibration(s: &control::calibration::RigSample) -> Self {
+        let mut excited = [0u16; 2];
+        for (e, &d) in excited.iter_mut().zip(&s.excited) {
+            *e = d as u16;
+        }
+        Self::Calibration {
+            t_ns: s.t_ns,
+            trial: s.trial,
+            finger: s.finger,
+            excited,
+            n_excited: s.excited.len().min(2) as u8,
+            primitive: s.primitive.name(),
+            loaded: s.loaded,
+            q_rad: Dofs::from_slice(&s.q_rad),
+            q_dot_rad_s: Dofs::from_slice(&s.q_dot_rad_s),
+            effort_proxy: Dofs::from_slice(&s.effort_proxy),
+            q_cmd_rad: Dofs::from_slice(&s.q_cmd_rad),
+            force_in_root_n: v3(&s.force_in_root_n),
+            tau_nm: Dofs::from_slice(&s.tau_nm),
+        }
     }
 
     pub fn glove(s: &GloveSample, valid: bool) -> Self {

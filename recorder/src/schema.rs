@@ -38,6 +38,7 @@ pub mod topic {
     pub const FAULTS: &str = "/faults";
     pub const TF: &str = "/tf";
     pub const ANNOTATIONS: &str = "/annotations";
+    pub const CALIBRATION: &str = "/calibration/sample";
 
     pub fn camera_color(camera: &str) -> String {
         format!("/camera/{camera}/color")
@@ -77,6 +78,7 @@ pub const PEDAL: SchemaDef = ours("dexstudio.v1.Pedal");
 pub const CONTROLLER_STATE: SchemaDef = ours("dexstudio.v1.ControllerState");
 pub const TASK_PHASE: SchemaDef = ours("dexstudio.v1.TaskPhase");
 pub const INPUT_FAULTS: SchemaDef = ours("dexstudio.v1.InputFaults");
+pub const CALIBRATION_SAMPLE: SchemaDef = ours("dexstudio.v1.CalibrationSample");
 
 /// A well-known Foxglove schema (name and FileDescriptorSet from the SDK).
 pub fn foxglove_schema<T: Encode>() -> (String, Vec<u8>) {
@@ -105,6 +107,7 @@ pub fn schema_name_of(topic_name: &str) -> Option<String> {
         FAULTS => Some(INPUT_FAULTS.name),
         TF => Some("foxglove.FrameTransforms"),
         ANNOTATIONS => Some("foxglove.Event"),
+        topic::CALIBRATION => Some(CALIBRATION_SAMPLE.name),
         _ => None,
     };
     if let Some(f) = fixed {
@@ -151,6 +154,7 @@ mod tests {
             CONTROLLER_STATE,
             TASK_PHASE,
             INPUT_FAULTS,
+            CALIBRATION_SAMPLE,
         ] {
             assert!(names.iter().any(|n| n == s.name), "{} missing", s.name);
         }

@@ -269,7 +269,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             counts: WriterCounts::default(),
             last_t_ns: 0,
         };
-        let fixed: [(&str, SchemaDef); 13] = [
+        let fixed: [(&str, SchemaDef); 14] = [
             (topic::GLOVE, schema::GLOVE_KEYPOINTS),
             (topic::TRACKER, schema::TRACKER_POSE),
             (topic::LATENT, schema::LATENT),
@@ -283,6 +283,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             (topic::CONTROLLER, schema::CONTROLLER_STATE),
             (topic::PHASE, schema::TASK_PHASE),
             (topic::FAULTS, schema::INPUT_FAULTS),
+            (topic::CALIBRATION, schema::CALIBRATION_SAMPLE),
         ];
         for (t, s) in fixed {
             me.add_channel(t, s.name, s.data)?;
@@ -454,6 +455,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             Proto::Controller(m) => self.encode_emit(topic_name, t_ns, &m),
             Proto::Phase(m) => self.encode_emit(topic_name, t_ns, &m),
             Proto::Faults(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::Calibration(m) => self.encode_emit(topic_name, t_ns, &m),
         }
     }
 
@@ -595,6 +597,37 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 q_ref: fault.q_ref,
                 glove_timeout,
                 tracker_timeout,
+            }),
+            Record::Calibration {
+                t_ns,
+                trial,
+                finger,
+                excited,
+                n_excited,
+                primitive,
+                loaded,
+                ref q_rad,
+                ref q_dot_rad_s,
+                ref effort_proxy,
+                ref q_cmd_rad,
+                ref force_in_root_n,
+                ref tau_nm,
+            } => Proto::Calibration(v1::CalibrationSample {
+                t_ns,
+                trial,
+                finger: finger.as_str().into(),
+                excited_dofs: excited[..usize::from(n_excited).min(2)]
+                    .iter()
+                    .map(|&d| u32::from(d))
+                    .collect(),
+                primitive: primitive.into(),
+                loaded,
+                q_rad: q_rad.as_slice().to_vec(),
+                q_dot_rad_s: q_dot_rad_s.as_slice().to_vec(),
+                effort_proxy: effort_proxy.as_slice().to_vec(),
+                q_cmd_rad: q_cmd_rad.as_slice().to_vec(),
+                force_in_root_n: Some(vec3(force_in_root_n)),
+                tau_nm: tau_nm.as_slice().to_vec(),
             }),
             Record::LinkPoses { .. } | Record::Camera(_) => return None,
         })
@@ -776,6 +809,7 @@ enum Proto {
     Controller(v1::ControllerState),
     Phase(v1::TaskPhase),
     Faults(v1::InputFaults),
+    Calibration(v1::CalibrationSample),
 }
 
 fn hand_map(layout: &EpisodeLayout) -> BTreeMap<String, String> {

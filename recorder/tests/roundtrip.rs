@@ -75,7 +75,7 @@ fn every_channel_round_trips() {
         };
         assert_eq!(c.messages, expected, "{}", c.topic);
     }
-    assert_eq!(channels.len(), 13 + 1 + 3 + 1);
+    assert_eq!(channels.len(), 14 + 1 + 3 + 1);
 
     // Values decode to what was written.
     let joints: Vec<(u64, v1::HandJointState)> = r.read_topic(topic::HAND_JOINTS).unwrap();
@@ -162,6 +162,13 @@ fn every_channel_round_trips() {
     assert_eq!(link_tf.1.transforms[2].child_frame_id, layout.links[2]);
     let events: Vec<(u64, fg::Event)> = r.read_topic(topic::ANNOTATIONS).unwrap();
     assert_eq!(events.len(), 4);
+    let (hand_name, rig) = recorder::calibration::read_samples(&path).unwrap();
+    assert_eq!(hand_name, "wuji");
+    assert_eq!(rig.len(), times.len());
+    assert_eq!(rig[2].t_ns, times[2]);
+    assert_eq!(rig[2].excited, vec![5]);
+    assert_eq!(rig[2].force_in_root_n.z, 2.0);
+    assert_eq!(rig[2].tau_nm.len(), n_dof);
 
     // A subset of channels comes back in log-time order.
     let subset: Vec<_> = r

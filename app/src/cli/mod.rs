@@ -1,5 +1,6 @@
 //! Headless subcommands.
 
+pub mod calibrate;
 pub mod dataset;
 pub mod hands;
 pub mod keypoints_csv;
@@ -7,3 +8,4 @@ pub mod latent;
 pub mod motion;
 pub mod retarget;
 pub mod sim;
+pub mod train_torque;

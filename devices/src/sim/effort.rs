@@ -21,7 +21,7 @@ use crate::types::HandFamily;
 use retarget::motion::Rng;
 
 /// Parameters of the Wuji-family proxy (one set for every joint; each joint
-/// draws its own ±15 % variation from the seed).
+/// draws its own ±5 % variation from the seed).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WujiProxyParams {
     /// Torque constant at 25 °C, N·m per A.
@@ -60,7 +60,7 @@ impl Default for WujiProxyParams {
             play_nm: 0.03,
             viscous_a_per_rad_s: 0.08,
             coulomb_a: 0.06,
-            heating_k_per_a2_s: 0.6,
+            heating_k_per_a2_s: 0.02,
             cooling_time_constant_s: 120.0,
             torque_constant_per_k: 0.004,
             noise_a: 0.01,
@@ -117,7 +117,7 @@ impl EffortProxy {
         let mut rng = Rng::new(seed ^ 0x5eed_e4f0_7a11_0001);
         let joints = (0..n_dofs)
             .map(|_| WujiJoint {
-                gain: rng.range(0.85, 1.15),
+                gain: rng.range(0.95, 1.05),
                 current_a: 0.0,
                 play_nm: 0.0,
                 temperature_c: 25.0,

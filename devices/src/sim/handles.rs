@@ -13,7 +13,7 @@ use nalgebra::Isometry3;
 use super::operator::{OperatorSample, ScriptedOperator};
 use super::world::SimWorld;
 use crate::error::{DeviceError, Result};
-use crate::traits::{Arm, Glove, Hand, LoadCell, Pedal, Tracker, WristFt};
+use crate::traits::{Arm, Glove, Hand, LoadCell, Pedal, Tether, Tracker, WristFt};
 use crate::types::{
     ArmState, GloveSample, HandInfo, HandState, PedalSample, TimeNs, TrackerSample, WrenchSample,
 };
@@ -175,6 +175,15 @@ impl Sim {
     pub fn arm(&self) -> SimArm {
         SimArm {
             shared: self.shared.clone(),
+        }
+    }
+
+    /// The calibration rig's string (anchored `distance_m` behind the
+    /// fingertip when attached).
+    pub fn tether(&self, distance_m: f64) -> SimTether {
+        SimTether {
+            shared: self.shared.clone(),
+            distance_m,
         }
     }
 }
@@ -411,6 +420,30 @@ impl Arm for SimArm {
 
     fn hold(&mut self) -> Result<()> {
         lock(&self.shared).world.hold_arm();
+        Ok(())
+    }
+}
+
+/// The simulated calibration string to the load cell.
+#[derive(Debug)]
+pub struct SimTether {
+    shared: Arc<Mutex<SimShared>>,
+    distance_m: f64,
+}
+
+impl Tether for SimTether {
+    fn name(&self) -> &str {
+        "sim tether"
+    }
+
+    fn attach(&mut self, finger: retarget::FingerName, slack_m: f64) -> Result<()> {
+        let mut s = lock(&self.shared);
+        let t = s.world.tether_behind(finger, self.distance_m, slack_m)?;
+        s.world.attach_tether(t)
+    }
+
+    fn detach(&mut self) -> Result<()> {
+        lock(&self.shared).world.detach_tether();
         Ok(())
     }
 }

@@ -15,7 +15,9 @@ pub mod world;
 
 pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
-pub use handles::{Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTracker, SimWristFt};
+pub use handles::{
+    Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTether, SimTracker, SimWristFt,
+};
 pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
 pub use operator::{
     GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,

@@ -165,5 +165,19 @@ pub fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
             links_in_root: links,
         },
         Record::Camera(frame(t_ns, "scene")),
+        Record::calibration(&control::calibration::RigSample {
+            t_ns,
+            trial: 3,
+            finger: retarget::FingerName::Index,
+            excited: vec![5],
+            primitive: control::calibration::PrimitiveKind::Stutter,
+            loaded: true,
+            q_rad: vec![0.1; n_dof],
+            q_dot_rad_s: vec![0.0; n_dof],
+            effort_proxy: vec![0.5; n_dof],
+            q_cmd_rad: vec![0.2; n_dof],
+            force_in_root_n: Vector3::new(0.0, 1.0, 2.0),
+            tau_nm: vec![0.05; n_dof],
+        }),
     ]
 }

@@ -34,6 +34,9 @@ def check(topic, schema, msg, log_time):
         for f in msg.fingers:
             assert f.finger, "finger without a name"
             assert f.rho >= 0.0
+    elif name == "dexstudio.v1.CalibrationSample":
+        n = len(msg.q_rad)
+        assert n > 0 and len(msg.tau_nm) == n and len(msg.effort_proxy) == n
     elif name == "foxglove.CompressedImage":
         assert msg.format == "png" and msg.data[:8] == b"\x89PNG\r\n\x1a\n"
     elif name == "foxglove.RawImage":

@@ -1,0 +1,154 @@
+//! `dexstudio calibrate`: the torque-calibration rig (paper App. S1) on the
+//! simulated world, logged into MCAP at 20 Hz.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::calibration::{PlanConfig, RigConfig, RigDevices, plan, run_rig};
+use devices::sim::{Sim, SimWorld, WorldConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+use recorder::record::Record;
+use recorder::{EpisodeLayout, EpisodeMeta, EpisodeWriter, Outcome, RecorderConfig};
+
+/// The episode `task` of calibration logs.
+pub const CALIBRATION_TASK: &str = "calibration";
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// A bundled hand.
+    #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
+    pub hand: String,
+    /// Directory for the log (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Coarser grid (20°) and 3 trials per angle instead of 10° and 10.
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Distance of the load cell behind the fingertip, m.
+    #[arg(long, default_value_t = 0.12)]
+    pub tether_m: f64,
+}
+
+pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
+    let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
+    if !(args.tether_m.is_finite() && (0.02..=0.5).contains(&args.tether_m)) {
+        bail!("--tether-m must be in [0.02, 0.5] m");
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let config = if args.quick {
+        PlanConfig::quick(args.seed)
+    } else {
+        PlanConfig::full(args.seed)
+    };
+    let trials = plan(&hand, &config);
+    let world = SimWorld::new(
+        &args.hand,
+        hand.clone(),
+        WorldConfig {
+            seed: args.seed,
+            ..WorldConfig::default()
+        },
+    )?;
+    let sim = Sim::new(world, None, None);
+    let path = args.out.join(format!(
+        "calibration-{}-seed{}{}.mcap",
+        args.hand,
+        args.seed,
+        if args.quick { "-quick" } else { "" }
+    ));
+    let layout = EpisodeLayout::for_hand(&args.hand, &hand, &[], "uncalibrated");
+    let meta = EpisodeMeta {
+        hand: args.hand.clone(),
+        task: CALIBRATION_TASK.into(),
+        object: "load_cell".into(),
+        operator: "rig".into(),
+        wall_start_unix_ns: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64),
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        seed: Some(args.seed),
+        ..Default::default()
+    };
+    // Offline: the synchronous writer (nothing may be dropped).
+    let mut writer = EpisodeWriter::create(&path, meta, layout, &RecorderConfig::default())
+        .with_context(|| format!("creating {}", path.display()))?;
+    let rig = RigConfig::default();
+    let total_s: f64 = trials.iter().map(|t| t.duration_s + rig.settle_s).sum();
+    eprintln!(
+        "calibrating {}: {} trials ({} without the string), {:.0} s of rig time → {}",
+        args.hand,
+        trials.len(),
+        trials.iter().filter(|t| !t.loaded).count(),
+        total_s,
+        path.display()
+    );
+    let bar = ProgressBar::new(total_s.ceil() as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} rig s · trial {msg} · eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let started = Instant::now();
+    let (mut h, mut lc, mut arm, mut teth) = (
+        sim.hand(),
+        sim.load_cell(),
+        sim.arm(),
+        sim.tether(args.tether_m),
+    );
+    let mut samples = 0u64;
+    let mut write_error = None;
+    run_rig(
+        &hand,
+        RigDevices {
+            hand: &mut h,
+            load_cell: &mut lc,
+            arm: &mut arm,
+            tether: &mut teth,
+        },
+        &trials,
+        &rig,
+        &mut |dt| sim.advance(dt),
+        &mut |s| {
+            let state = devices::HandState {
+                t_ns: s.t_ns,
+                q_rad: s.q_rad.clone(),
+                q_dot_rad_s: s.q_dot_rad_s.clone(),
+                effort_proxy: s.effort_proxy.clone(),
+            };
+            let r = writer.write(&Record::calibration(s)).and_then(|_| {
+                writer.write(&Record::hand_joints(&state, &s.q_cmd_rad, &s.q_cmd_rad))
+            });
+            samples += 1;
+            r.map_err(|e| {
+                let msg = e.to_string();
+                write_error = Some(e);
+                control::calibration::CalibrationError::Sink(msg)
+            })
+        },
+        &mut |p| {
+            bar.set_position(p.rig_s as u64);
+            bar.set_message(format!("{}/{}", p.trials_done, p.trials));
+        },
+    )
+    .with_context(|| format!("running the calibration rig for {}", args.hand))?;
+    bar.finish_and_clear();
+    if let Some(e) = write_error {
+        return Err(e).context("writing the calibration log");
+    }
+    writer
+        .finish(Outcome::Unlabelled, None)
+        .with_context(|| format!("finishing {}", path.display()))?;
+    println!(
+        "{} trials, {} samples at {} Hz ({:.0} s of rig time) in {:.1} s → {}",
+        trials.len(),
+        samples,
+        rig.rate_hz,
+        total_s,
+        started.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(path)
+}

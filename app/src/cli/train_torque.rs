@@ -1,0 +1,435 @@
+//! `dexstudio train torque`: G_h from calibration logs (paper App. S2):
+//! pooled by motor group (Table S3), split 80/10/10 by trial, normalised
+//! MSE; the history-length and model-type ablations in the shape of Tables
+//! S1/S2, the chosen models saved as a calibration bundle the contact
+//! channel loads, and a plot of predicted against true torque over a
+//! held-out trial per motor group.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::calibration::RigSample;
+use control::calibration::dataset::{CalibrationSet, GroupData, Split};
+use control::calibration::train::{ModelSpec, TrainConfig, TrainedModel, train};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use super::calibrate::CALIBRATION_TASK;
+
+#[derive(Debug, Args)]
+pub struct TrainTorqueArgs {
+    /// The hand the logs were recorded with.
+    #[arg(long)]
+    pub hand: String,
+    /// A calibration log, or a directory of them.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The calibration bundle to write (safetensors); plots go beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Fewer epochs per model (for trying the pipeline).
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Row {
+    model: String,
+    history: usize,
+    params: usize,
+    val_nmse: f64,
+    test_nmse: f64,
+    test_rms_rel: f64,
+    epochs: usize,
+    seconds: f64,
+}
+
+impl Row {
+    fn of(m: &TrainedModel) -> Self {
+        Self {
+            model: m.spec.label(),
+            history: m.spec.history,
+            params: m.params,
+            val_nmse: m.val_nmse,
+            test_nmse: m.test_nmse,
+            test_rms_rel: m.test_rms_rel,
+            epochs: m.epochs,
+            seconds: m.seconds,
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct GroupReport {
+    group: String,
+    chosen: Row,
+    plot: PathBuf,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    hand: String,
+    trials: usize,
+    samples: usize,
+    ablation_group: String,
+    history: Vec<Row>,
+    types: Vec<Row>,
+    groups: Vec<GroupReport>,
+    bundle: PathBuf,
+    seconds: f64,
+}
+
+fn logs(path: &Path) -> Result<Vec<PathBuf>> {
+    if path.is_file() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    if !path.is_dir() {
+        bail!(
+            "{} is neither a calibration log nor a directory",
+            path.display()
+        );
+    }
+    let mut out: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("reading {}", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    out.sort();
+    if out.is_empty() {
+        bail!("no .mcap files in {}", path.display());
+    }
+    Ok(out)
+}
+
+/// Every rig sample of the logs, trials renumbered across files.
+fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
+    let mut all = Vec::new();
+    for (k, file) in logs(path)?.iter().enumerate() {
+        let meta = recorder::EpisodeReader::open(file)
+            .and_then(|r| r.meta())
+            .with_context(|| format!("reading {}", file.display()))?;
+        if meta.task != CALIBRATION_TASK {
+            bail!(
+                "{} is a {:?} episode, not a calibration log",
+                file.display(),
+                meta.task
+            );
+        }
+        if meta.hand != hand {
+            bail!(
+                "{} was recorded with hand {:?}, not {hand:?}",
+                file.display(),
+                meta.hand
+            );
+        }
+        let (_, samples) = recorder::calibration::read_samples(file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        all.extend(samples.into_iter().map(|mut s| {
+            s.trial += (k as u32) << 20;
+            s
+        }));
+    }
+    Ok(all)
+}
+
+/// What each hand family ships (paper Table S3).
+fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
+    if hand.starts_with("inspire") {
+        if group.outputs == 1 {
+            ModelSpec::mlp(7, &[64, 32])
+        } else {
+            ModelSpec::mlp(7, &[256, 128, 64])
+        }
+    } else {
+        ModelSpec::lstm(25, 64, 2)
+    }
+}
+
+pub fn run(args: &TrainTorqueArgs) -> Result<()> {
+    let started = Instant::now();
+    let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
+    let samples = load_samples(&args.hand, &args.data)?;
+    let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
+        .context("building the training set")?;
+    let trials = set.split.len();
+    let main = set
+        .groups
+        .iter()
+        .max_by_key(|g| g.series.len())
+        .context("no motor groups")?;
+    let config = TrainConfig {
+        seed: args.seed,
+        max_epochs: if args.quick { 8 } else { 30 },
+        patience: if args.quick { 3 } else { 6 },
+        time_budget: std::time::Duration::from_secs(if args.quick { 40 } else { 150 }),
+        ..TrainConfig::default()
+    };
+    let mut jobs: Vec<(String, &GroupData, ModelSpec)> = Vec::new();
+    for n in [1, 5, 7, 15, 25, 40] {
+        jobs.push(("history".into(), main, ModelSpec::mlp(n, &[256, 128, 64])));
+    }
+    for spec in [
+        ModelSpec::mlp(7, &[64, 32]),
+        ModelSpec::cnn(7, 32),
+        ModelSpec::lstm(7, 64, 2),
+    ] {
+        jobs.push(("type".into(), main, spec));
+    }
+    for g in &set.groups {
+        jobs.push((format!("final:{}", g.name), g, chosen_spec(&args.hand, g)));
+    }
+    let max_epochs = config.max_epochs;
+    let bar = ProgressBar::new((jobs.len() * max_epochs) as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {msg} · eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut history = Vec::new();
+    let mut types = Vec::new();
+    let mut finals: Vec<(&GroupData, TrainedModel)> = Vec::new();
+    for (k, (what, group, spec)) in jobs.iter().enumerate() {
+        let label = format!("{} {} {}", what, group.name, spec.label());
+        let base = (k * max_epochs) as u64;
+        // Flat models are cheap per epoch: give them more epochs and
+        // patience; the LSTMs are bounded by the time budget.
+        let mut config = config.clone();
+        if spec.kind != control::calibration::train::ModelType::Lstm {
+            config.max_epochs *= 3;
+            config.patience *= 2;
+        }
+        let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
+            let epoch = epoch * max_epochs / max.max(1);
+            bar.set_position(base + epoch as u64);
+            bar.set_message(format!(
+                "[{}/{}] {label}: val NMSE {val:.4}",
+                k + 1,
+                jobs.len()
+            ));
+        })
+        .with_context(|| format!("training {label}"))?;
+        bar.set_position(base + max_epochs as u64);
+        match what.as_str() {
+            "history" => history.push(m),
+            "type" => types.push(m),
+            _ => finals.push((group, m)),
+        }
+    }
+    bar.finish_and_clear();
+
+    // The bundle.
+    let calibration_id = format!(
+        "{}-{}",
+        args.hand,
+        args.out
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default()
+    );
+    let mut files = Vec::new();
+    for (g, m) in &finals {
+        let bytes = m
+            .to_safetensors(&[("hand", args.hand.clone()), ("group", g.name.clone())])?
+            .context("the chosen model has no runtime format")?;
+        files.push((g.name.clone(), bytes));
+    }
+    let bundle = control::predictor::write_bundle(&args.hand, &calibration_id, &files)?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(&args.out, &bundle)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    // Check it loads the way the contact channel loads it.
+    control::predictor::predictor_from_bundle(
+        &bundle,
+        &args.out.to_string_lossy(),
+        &hand,
+        &args.hand,
+    )
+    .context("re-loading the written bundle")?;
+
+    let mut groups = Vec::new();
+    for (g, m) in &finals {
+        let plot = plot_path(&args.out, &g.name);
+        write_plot(&plot, &args.hand, g, m, &set)?;
+        groups.push(GroupReport {
+            group: g.name.clone(),
+            chosen: Row::of(m),
+            plot,
+        });
+    }
+    let report = Report {
+        hand: args.hand.clone(),
+        trials,
+        samples: samples.len(),
+        ablation_group: main.name.clone(),
+        history: history.iter().map(Row::of).collect(),
+        types: types.iter().map(Row::of).collect(),
+        groups,
+        bundle: args.out.clone(),
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} trials, {} samples; ablation on motor group {} (normalised test MSE)",
+        report.hand, report.trials, report.samples, report.ablation_group
+    );
+    println!("\nHistory length (MLP 256-128-64, [q, q̇, τ̃])");
+    println!("{:>4}  {:>9}", "n", "MSE");
+    for r in &report.history {
+        println!("{:>4}  {:>9.4}", r.history, r.test_nmse);
+    }
+    println!("\nModel type (n = 7)");
+    println!("{:<20} {:>8} {:>9}", "type", "params", "MSE");
+    for r in &report.types {
+        println!("{:<20} {:>8} {:>9.4}", r.model, r.params, r.test_nmse);
+    }
+    println!("\nChosen models (Table S3) → {}", report.bundle.display());
+    println!(
+        "{:<10} {:<22} {:>8} {:>9} {:>12} {:>7}",
+        "group", "model", "params", "MSE", "RMS err/RMS", "s"
+    );
+    for g in &report.groups {
+        println!(
+            "{:<10} {:<22} {:>8} {:>9.4} {:>11.1}% {:>7.0}   plot {}",
+            g.group,
+            g.chosen.model,
+            g.chosen.params,
+            g.chosen.test_nmse,
+            100.0 * g.chosen.test_rms_rel,
+            g.chosen.seconds,
+            g.plot.display()
+        );
+    }
+    println!("\ntrained in {:.0} s", report.seconds);
+    Ok(())
+}
+
+fn plot_path(out: &Path, group: &str) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "torque".into());
+    out.with_file_name(format!("{stem}-{group}.png"))
+}
+
+/// Predicted against true torque over the loaded held-out trial with the
+/// most load, for the first joint of the group's query.
+fn write_plot(
+    path: &Path,
+    hand: &str,
+    g: &GroupData,
+    m: &TrainedModel,
+    set: &CalibrationSet,
+) -> Result<()> {
+    let series = g
+        .series
+        .iter()
+        .filter(|s| s.loaded && set.split.get(&s.trial) == Some(&Split::Test))
+        .max_by(|a, b| {
+            let e = |s: &&control::calibration::dataset::Series| {
+                s.y.iter().map(|v| v.abs()).sum::<f32>()
+            };
+            e(a).total_cmp(&e(b))
+        })
+        .context("no loaded test trial to plot")?;
+    let pred = m.predict_series(series)?;
+    let o = g.outputs;
+    let truth: Vec<f64> = series.y.iter().step_by(o).map(|&v| f64::from(v)).collect();
+    let predicted: Vec<f64> = pred.iter().step_by(o).map(|&v| f64::from(v)).collect();
+    let title = format!(
+        "{hand} {} {} - trial {} - N.m true (black) vs predicted (red)",
+        g.name,
+        m.spec.label(),
+        series.trial & 0xfffff
+    );
+    crate::plot::line_plot(
+        path,
+        &title,
+        &[(&truth, [20, 20, 20]), (&predicted, [220, 40, 40])],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::cli::calibrate::{CalibrateArgs, run as calibrate};
+
+    fn args(hand: &str, data: PathBuf, out: PathBuf) -> TrainTorqueArgs {
+        TrainTorqueArgs {
+            hand: hand.into(),
+            data,
+            out,
+            quick: true,
+            seed: 0,
+            json: false,
+        }
+    }
+
+    /// Bad input is refused with a clear error before any training: a log
+    /// of another hand, a file that is not a calibration log, too few trials.
+    #[test]
+    fn bad_calibration_data_is_refused_before_training() {
+        let dir = std::env::temp_dir().join(format!("dexstudio-cal-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // A real (quick) rig run on the simulated world.
+        let log = calibrate(&CalibrateArgs {
+            hand: "inspire".into(),
+            out: dir.clone(),
+            quick: true,
+            seed: 1,
+            tether_m: 0.12,
+        })
+        .unwrap();
+        let out = dir.join("m.safetensors");
+        let e = format!(
+            "{:#}",
+            run(&args("wuji", log.clone(), out.clone())).unwrap_err()
+        );
+        assert!(e.contains("recorded with hand \"inspire\""), "{e}");
+
+        // A sim episode is not a calibration log.
+        let ep = dir.join("episode").join("ep.mcap");
+        std::fs::create_dir_all(ep.parent().unwrap()).unwrap();
+        crate::cli::sim::run(&crate::cli::sim::SimArgs {
+            hand: "inspire".into(),
+            object: "guava".into(),
+            task: crate::cli::sim::Task::PickPlace,
+            controller: crate::cli::sim::ControllerKind::Position,
+            force_n: 2.0,
+            squeeze: 1.0,
+            seed: 0,
+            rate_hz: 50.0,
+            json: true,
+            record: Some(ep.clone()),
+        })
+        .unwrap();
+        let e = format!("{:#}", run(&args("inspire", ep, out.clone())).unwrap_err());
+        assert!(e.contains("not a calibration log"), "{e}");
+
+        // Too few trials: keep only the first 10 trials of the log.
+        let (_, samples) = recorder::calibration::read_samples(&log).unwrap();
+        let few: Vec<_> = samples.into_iter().filter(|s| s.trial < 10).collect();
+        let hand = crate::hands::load(&crate::hands::HandSource::Bundled("inspire")).unwrap();
+        let e = CalibrationSet::build("inspire", &hand, &few, 0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at least 20"), "{e}");
+        // A log whose samples have the wrong joint count (another hand).
+        let wuji = crate::hands::load(&crate::hands::HandSource::Bundled("wuji")).unwrap();
+        let e = CalibrationSet::build("wuji", &wuji, &few, 0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another hand"), "{e}");
+        assert!(!out.exists());
+    }
+}

@@ -1,0 +1,271 @@
+//! Training sets from rig samples, by motor group (paper Table S3): every
+//! query of a group (e.g. each j3/j4 joint of every Wuji finger) becomes a
+//! series of per-step features [q, q̇, τ̃] for its joints and targets τ for
+//! them, in the layout the predictor feeds its models (oldest step first,
+//! joint-major within a step). Split 80/10/10 by trial (seeded).
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use retarget::Hand;
+use retarget::motion::Rng;
+
+use super::{CalibrationError, RigSample};
+use crate::tick::motor_groups;
+
+/// One query's time series within one trial.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub trial: u32,
+    pub loaded: bool,
+    /// [steps × features]
+    pub x: Vec<f32>,
+    /// [steps × outputs]
+    pub y: Vec<f32>,
+    pub steps: usize,
+}
+
+/// Which split a trial belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    Validation,
+    Test,
+}
+
+/// The data of one motor group.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupData {
+    pub name: String,
+    /// Dof sets the group's model answers for (the predictor's queries).
+    pub queries: Vec<Vec<usize>>,
+    pub features: usize,
+    pub outputs: usize,
+    pub series: Vec<Series>,
+}
+
+/// All groups of a hand, with the trial split.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrationSet {
+    pub hand_name: String,
+    pub groups: Vec<GroupData>,
+    pub split: BTreeMap<u32, Split>,
+}
+
+impl CalibrationSet {
+    /// Minimum trials needed to train and test (so that 10 % of them make a
+    /// test set of at least a few trials).
+    pub const MIN_TRIALS: usize = 20;
+
+    /// Builds the set; errors (before any training) when the samples do not
+    /// match the hand or are too few.
+    pub fn build(
+        hand_name: &str,
+        hand: &Hand,
+        samples: &[RigSample],
+        seed: u64,
+    ) -> Result<Self, CalibrationError> {
+        let n = hand.model.dof_count();
+        for s in samples.iter().take(1) {
+            for (what, v) in [
+                ("q", &s.q_rad),
+                ("q̇", &s.q_dot_rad_s),
+                ("τ̃", &s.effort_proxy),
+                ("τ", &s.tau_nm),
+            ] {
+                if v.len() != n {
+                    return Err(CalibrationError::Mismatch(format!(
+                        "the log has {} values of {what} per sample; hand {hand_name} has {n} joints — recorded with another hand?",
+                        v.len()
+                    )));
+                }
+            }
+        }
+        let mut by_trial: BTreeMap<u32, Vec<&RigSample>> = BTreeMap::new();
+        for s in samples {
+            if s.q_rad.len() != n
+                || s.q_dot_rad_s.len() != n
+                || s.effort_proxy.len() != n
+                || s.tau_nm.len() != n
+            {
+                return Err(CalibrationError::Mismatch(format!(
+                    "sample at {} ns of trial {} has the wrong number of joints for {hand_name}",
+                    s.t_ns, s.trial
+                )));
+            }
+            if hand.finger(s.finger).is_none() {
+                return Err(CalibrationError::Mismatch(format!(
+                    "the log tethers a {} finger; hand {hand_name} has none",
+                    s.finger.as_str()
+                )));
+            }
+            by_trial.entry(s.trial).or_default().push(s);
+        }
+        let loaded = by_trial.values().filter(|t| t[0].loaded).count();
+        if by_trial.len() < Self::MIN_TRIALS || loaded < Self::MIN_TRIALS / 2 {
+            return Err(CalibrationError::Data(format!(
+                "{} trials ({loaded} with the string attached): at least {} (half of them loaded) are needed for an 80/10/10 split",
+                by_trial.len(),
+                Self::MIN_TRIALS
+            )));
+        }
+        // Split by trial, stratified by finger so that every motor group
+        // (the thumb has its own) has validation and test trials.
+        let mut by_finger: BTreeMap<usize, Vec<u32>> = BTreeMap::new();
+        for (&id, rows) in &by_trial {
+            by_finger
+                .entry(rows[0].finger.index())
+                .or_default()
+                .push(id);
+        }
+        let mut rng = Rng::new(seed ^ 0x5eed);
+        let mut split = BTreeMap::new();
+        for ids in by_finger.values_mut() {
+            for i in (1..ids.len()).rev() {
+                let j = (rng.uniform() * (i + 1) as f64) as usize % (i + 1);
+                ids.swap(i, j);
+            }
+            let n_test = (ids.len() / 10).max(1);
+            let n_val = (ids.len() / 10).max(1);
+            for (k, id) in ids.iter().enumerate() {
+                let s = if k < n_test {
+                    Split::Test
+                } else if k < n_test + n_val {
+                    Split::Validation
+                } else {
+                    Split::Train
+                };
+                split.insert(*id, s);
+            }
+        }
+        let mut groups = Vec::new();
+        for (name, queries) in motor_groups(hand, hand_name) {
+            if queries.is_empty() {
+                continue;
+            }
+            let joints = queries[0].len();
+            let features = 3 * joints;
+            let mut series = Vec::new();
+            for (&trial, rows) in &by_trial {
+                let finger = match hand.finger(rows[0].finger) {
+                    Some(f) => f,
+                    None => continue,
+                };
+                let fd: BTreeSet<usize> = finger.dofs.iter().copied().collect();
+                for q in queries.iter().filter(|q| q.iter().all(|d| fd.contains(d))) {
+                    let steps = rows.len();
+                    let mut x = Vec::with_capacity(steps * features);
+                    let mut y = Vec::with_capacity(steps * joints);
+                    for r in rows {
+                        for &d in q {
+                            x.extend([
+                                r.q_rad[d] as f32,
+                                r.q_dot_rad_s[d] as f32,
+                                r.effort_proxy[d] as f32,
+                            ]);
+                        }
+                        for &d in q {
+                            y.push(r.tau_nm[d] as f32);
+                        }
+                    }
+                    series.push(Series {
+                        trial,
+                        loaded: rows[0].loaded,
+                        x,
+                        y,
+                        steps,
+                    });
+                }
+            }
+            groups.push(GroupData {
+                name: name.to_string(),
+                queries,
+                features,
+                outputs: joints,
+                series,
+            });
+        }
+        Ok(Self {
+            hand_name: hand_name.to_string(),
+            groups,
+            split,
+        })
+    }
+}
+
+/// Windows of `history` steps (padded at a trial's start with its first
+/// step: the finger was still before the trial), flattened oldest first,
+/// for the series of one split.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Windows {
+    pub history: usize,
+    pub features: usize,
+    pub outputs: usize,
+    /// [count × history × features]
+    pub x: Vec<f32>,
+    /// [count × outputs]
+    pub y: Vec<f32>,
+    pub count: usize,
+}
+
+impl Windows {
+    pub fn build(
+        group: &GroupData,
+        split: &BTreeMap<u32, Split>,
+        which: Split,
+        history: usize,
+    ) -> Self {
+        let f = group.features;
+        let o = group.outputs;
+        let mut w = Windows {
+            history,
+            features: f,
+            outputs: o,
+            ..Default::default()
+        };
+        for s in group
+            .series
+            .iter()
+            .filter(|s| split.get(&s.trial) == Some(&which))
+        {
+            for t in 0..s.steps {
+                for k in 0..history {
+                    let src = (t + k + 1).saturating_sub(history);
+                    w.x.extend_from_slice(&s.x[src * f..(src + 1) * f]);
+                }
+                w.y.extend_from_slice(&s.y[t * o..(t + 1) * o]);
+                w.count += 1;
+            }
+        }
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn windows_pad_at_the_start_and_are_oldest_first() {
+        let g = GroupData {
+            name: "g".into(),
+            queries: vec![vec![0]],
+            features: 3,
+            outputs: 1,
+            series: vec![Series {
+                trial: 7,
+                loaded: true,
+                x: (0..12).map(|v| v as f32).collect(),
+                y: vec![10.0, 11.0, 12.0, 13.0],
+                steps: 4,
+            }],
+        };
+        let split = BTreeMap::from([(7, Split::Train)]);
+        let w = Windows::build(&g, &split, Split::Train, 2);
+        assert_eq!(w.count, 4);
+        // t = 0: [step0, step0]; t = 3: [step2, step3].
+        assert_eq!(&w.x[..6], &[0., 1., 2., 0., 1., 2.]);
+        assert_eq!(&w.x[18..24], &[6., 7., 8., 9., 10., 11.]);
+        assert_eq!(w.y, vec![10.0, 11.0, 12.0, 13.0]);
+        assert_eq!(Windows::build(&g, &split, Split::Test, 2).count, 0);
+    }
+}

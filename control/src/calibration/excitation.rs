@@ -1,0 +1,407 @@
+//! Excitation for system identification (paper App. S1, Eq. S1): seeded
+//! 10 s primitives — linear, sinusoid, random walk, sawtooth, stutter,
+//! exponential sweep — at sampled intensities around equilibrium angles
+//! every 10° of each joint's range (ten trials each), a 2-D grid over the
+//! thumb's first two joints, and no-load trials (string absent).
+
+use retarget::motion::Rng;
+use retarget::{FingerName, Hand};
+
+/// The six primitive shapes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum PrimitiveKind {
+    Linear,
+    Sinusoid,
+    RandomWalk,
+    Sawtooth,
+    Stutter,
+    ExpSweep,
+}
+
+impl PrimitiveKind {
+    pub const ALL: [PrimitiveKind; 6] = [
+        Self::Linear,
+        Self::Sinusoid,
+        Self::RandomWalk,
+        Self::Sawtooth,
+        Self::Stutter,
+        Self::ExpSweep,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Linear => "linear",
+            Self::Sinusoid => "sinusoid",
+            Self::RandomWalk => "random_walk",
+            Self::Sawtooth => "sawtooth",
+            Self::Stutter => "stutter",
+            Self::ExpSweep => "exp_sweep",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// One primitive: a unit-range shape u(t) ∈ [−1, 1] over `duration_s`,
+/// scaled by `amplitude_rad` and shifted by `bias_rad` (toward closing, so
+/// that a tethered finger pulls its string).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Primitive {
+    pub kind: PrimitiveKind,
+    pub amplitude_rad: f64,
+    pub bias_rad: f64,
+    pub duration_s: f64,
+    /// Shape parameters (meaning depends on the kind).
+    a: f64,
+    b: f64,
+    /// Precomputed knots for random walk and stutter (100 Hz).
+    knots: Vec<f64>,
+}
+
+const KNOT_HZ: f64 = 100.0;
+
+impl Primitive {
+    /// A random primitive of `kind` with an amplitude in
+    /// [`min_amplitude_rad`, `max_amplitude_rad`].
+    pub fn sample(
+        kind: PrimitiveKind,
+        rng: &mut Rng,
+        duration_s: f64,
+        min_amplitude_rad: f64,
+        max_amplitude_rad: f64,
+    ) -> Self {
+        let amplitude_rad =
+            min_amplitude_rad + rng.uniform() * (max_amplitude_rad - min_amplitude_rad);
+        let bias_rad = amplitude_rad * (0.2 + 0.6 * rng.uniform());
+        let n = (duration_s * KNOT_HZ).ceil() as usize + 2;
+        let (a, b, knots) = match kind {
+            // u = start + (end − start) t / T
+            // (from one side to the other, so that it always moves)
+            PrimitiveKind::Linear => {
+                let start =
+                    (0.3 + 0.7 * rng.uniform()) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                (start, -start * (0.5 + 0.5 * rng.uniform()), vec![])
+            }
+            // frequency 0.05–1.5 Hz, phase
+            PrimitiveKind::Sinusoid => (
+                0.05 + 1.45 * rng.uniform(),
+                std::f64::consts::TAU * rng.uniform(),
+                vec![],
+            ),
+            PrimitiveKind::RandomWalk => {
+                let sigma = 0.01 + 0.06 * rng.uniform();
+                let mut u = 2.0 * rng.uniform() - 1.0;
+                let knots = (0..n)
+                    .map(|_| {
+                        u = (u + sigma * rng.normal()).clamp(-1.0, 1.0);
+                        u
+                    })
+                    .collect();
+                (sigma, 0.0, knots)
+            }
+            // frequency 0.1–1 Hz
+            PrimitiveKind::Sawtooth => (0.1 + 0.9 * rng.uniform(), rng.uniform(), vec![]),
+            PrimitiveKind::Stutter => {
+                // Holds of Δ ∈ [0.3, 1.5] s; at each boundary jump with p.
+                let p = 0.5 + 0.5 * rng.uniform();
+                let mut knots = Vec::with_capacity(n);
+                let mut level = 2.0 * rng.uniform() - 1.0;
+                while knots.len() < n {
+                    let hold = ((0.3 + 1.2 * rng.uniform()) * KNOT_HZ) as usize;
+                    for _ in 0..hold.max(1) {
+                        knots.push(level);
+                    }
+                    if rng.uniform() < p {
+                        level = 2.0 * rng.uniform() - 1.0;
+                    }
+                }
+                knots.truncate(n);
+                (p, 0.0, knots)
+            }
+            // growth rate α ∈ [0.1, 0.8] /s, rising or falling
+            PrimitiveKind::ExpSweep => (
+                0.1 + 0.7 * rng.uniform(),
+                if rng.uniform() < 0.5 { 1.0 } else { -1.0 },
+                vec![],
+            ),
+        };
+        Self {
+            kind,
+            amplitude_rad,
+            bias_rad,
+            duration_s,
+            a,
+            b,
+            knots,
+        }
+    }
+
+    /// The unit shape at `t_s` ∈ [0, duration].
+    pub fn unit(&self, t_s: f64) -> f64 {
+        let t = t_s.clamp(0.0, self.duration_s);
+        let knot = |k: &[f64]| {
+            let x = t * KNOT_HZ;
+            let i = (x.floor() as usize).min(k.len().saturating_sub(2));
+            let f = x - i as f64;
+            k[i] * (1.0 - f) + k[(i + 1).min(k.len() - 1)] * f
+        };
+        let u = match self.kind {
+            PrimitiveKind::Linear => self.a + (self.b - self.a) * t / self.duration_s,
+            PrimitiveKind::Sinusoid => (std::f64::consts::TAU * self.a * t + self.b).sin(),
+            PrimitiveKind::RandomWalk | PrimitiveKind::Stutter => knot(&self.knots),
+            PrimitiveKind::Sawtooth => 2.0 * (self.a * t + self.b).fract() - 1.0,
+            PrimitiveKind::ExpSweep => {
+                let g = ((self.a * t).exp() - 1.0) / ((self.a * self.duration_s).exp() - 1.0);
+                self.b * (2.0 * g - 1.0)
+            }
+        };
+        u.clamp(-1.0, 1.0)
+    }
+
+    /// Offset from the equilibrium angle, rad.
+    pub fn offset_rad(&self, t_s: f64) -> f64 {
+        self.bias_rad + self.amplitude_rad * self.unit(t_s)
+    }
+}
+
+/// One trial: a finger (tethered or not), its excited joint(s) with their
+/// primitives around equilibrium angles, the other joints of that finger
+/// held still.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trial {
+    pub index: usize,
+    pub finger: FingerName,
+    /// Excited dofs with their equilibrium angle and primitive.
+    pub excited: Vec<(usize, f64, Primitive)>,
+    /// Angles of the finger's other dofs during the trial.
+    pub held: Vec<(usize, f64)>,
+    /// The string is attached (false: a no-load trial).
+    pub loaded: bool,
+    /// String slack at attachment, m.
+    pub slack_m: f64,
+    pub duration_s: f64,
+}
+
+impl Trial {
+    /// The commanded angles of this trial's dofs at `t_s` (clamped into
+    /// [lower, upper] per dof).
+    pub fn command(&self, t_s: f64, lower: &[f64], upper: &[f64], q_cmd: &mut [f64]) {
+        for &(d, a) in &self.held {
+            q_cmd[d] = a.clamp(lower[d], upper[d]);
+        }
+        for (d, eq, p) in &self.excited {
+            q_cmd[*d] = (eq + p.offset_rad(t_s)).clamp(lower[*d], upper[*d]);
+        }
+    }
+
+    pub fn primitive(&self) -> PrimitiveKind {
+        self.excited
+            .first()
+            .map_or(PrimitiveKind::Linear, |(_, _, p)| p.kind)
+    }
+}
+
+/// How many trials, how long.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanConfig {
+    /// Equilibrium spacing (paper: 10°).
+    pub spacing_rad: f64,
+    /// Trials per equilibrium angle (paper: 10).
+    pub trials_per_angle: usize,
+    pub trial_s: f64,
+    /// Share of trials run without the string.
+    pub no_load_share: f64,
+    pub min_amplitude_rad: f64,
+    pub max_amplitude_rad: f64,
+    pub seed: u64,
+}
+
+impl PlanConfig {
+    /// The paper's protocol.
+    pub fn full(seed: u64) -> Self {
+        Self {
+            spacing_rad: 10f64.to_radians(),
+            trials_per_angle: 10,
+            trial_s: 10.0,
+            no_load_share: 0.1,
+            min_amplitude_rad: 2f64.to_radians(),
+            max_amplitude_rad: 15f64.to_radians(),
+            seed,
+        }
+    }
+
+    /// A short protocol (coarser grid, fewer trials) for the shipped models
+    /// and for trying the pipeline.
+    pub fn quick(seed: u64) -> Self {
+        Self {
+            spacing_rad: 20f64.to_radians(),
+            trials_per_angle: 3,
+            ..Self::full(seed)
+        }
+    }
+}
+
+fn angles(lower: f64, upper: f64, spacing: f64) -> Vec<f64> {
+    let margin = (0.5 * spacing).min(0.25 * (upper - lower));
+    let (a, b) = (lower + margin, upper - margin);
+    if b <= a {
+        return vec![0.5 * (lower + upper)];
+    }
+    let n = ((b - a) / spacing).floor() as usize + 1;
+    (0..n).map(|k| a + k as f64 * spacing).collect()
+}
+
+/// The trial plan for a hand, shuffled (seeded).
+pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
+    let mut rng = Rng::new(config.seed);
+    let dofs = &hand.model.dofs;
+    let mut trials = Vec::new();
+    let mut push =
+        |rng: &mut Rng, finger: FingerName, finger_dofs: &[usize], excited: Vec<(usize, f64)>| {
+            let kind = PrimitiveKind::ALL[(rng.uniform() * 6.0) as usize % 6];
+            let excited: Vec<(usize, f64, Primitive)> = excited
+                .into_iter()
+                .map(|(d, eq)| {
+                    (
+                        d,
+                        eq,
+                        Primitive::sample(
+                            kind,
+                            rng,
+                            config.trial_s,
+                            config.min_amplitude_rad,
+                            config.max_amplitude_rad,
+                        ),
+                    )
+                })
+                .collect();
+            let held = finger_dofs
+                .iter()
+                .filter(|d| !excited.iter().any(|(e, _, _)| e == *d))
+                .map(|&d| {
+                    let (lo, hi) = (dofs[d].lower, dofs[d].upper);
+                    (d, lo + (hi - lo) * 0.4 * rng.uniform())
+                })
+                .collect();
+            trials.push(Trial {
+                index: 0,
+                finger,
+                excited,
+                held,
+                loaded: rng.uniform() >= config.no_load_share,
+                slack_m: 0.002 * rng.uniform(),
+                duration_s: config.trial_s,
+            });
+        };
+    for f in &hand.fingers {
+        let fd = &f.dofs;
+        let grid = f.name == FingerName::Thumb && fd.len() >= 2;
+        if grid {
+            let (a, b) = (fd[0], fd[1]);
+            for x in angles(dofs[a].lower, dofs[a].upper, config.spacing_rad) {
+                for y in angles(dofs[b].lower, dofs[b].upper, config.spacing_rad) {
+                    for _ in 0..config.trials_per_angle {
+                        push(&mut rng, f.name, fd, vec![(a, x), (b, y)]);
+                    }
+                }
+            }
+        }
+        for (k, &d) in fd.iter().enumerate() {
+            if grid && k < 2 {
+                continue;
+            }
+            for eq in angles(dofs[d].lower, dofs[d].upper, config.spacing_rad) {
+                for _ in 0..config.trials_per_angle {
+                    push(&mut rng, f.name, fd, vec![(d, eq)]);
+                }
+            }
+        }
+    }
+    // Random order, so that slow drifts (temperature) do not align with
+    // joints or angles.
+    for i in (1..trials.len()).rev() {
+        let j = (rng.uniform() * (i + 1) as f64) as usize % (i + 1);
+        trials.swap(i, j);
+    }
+    for (i, t) in trials.iter_mut().enumerate() {
+        t.index = i;
+    }
+    trials
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn primitives_stay_in_range_and_are_seeded() {
+        for kind in PrimitiveKind::ALL {
+            let p = Primitive::sample(kind, &mut Rng::new(3), 10.0, 0.05, 0.2);
+            let q = Primitive::sample(kind, &mut Rng::new(3), 10.0, 0.05, 0.2);
+            assert_eq!(p, q);
+            let values: Vec<f64> = (0..=200).map(|k| p.unit(k as f64 * 0.05)).collect();
+            assert!(values.iter().all(|u| (-1.0..=1.0).contains(u)), "{kind:?}");
+            let spread = values.iter().cloned().fold(f64::MIN, f64::max)
+                - values.iter().cloned().fold(f64::MAX, f64::min);
+            assert!(spread > 0.05, "{kind:?} does not move: {spread}");
+            assert_eq!(PrimitiveKind::from_name(kind.name()), Some(kind));
+        }
+    }
+
+    #[test]
+    fn the_plan_covers_every_joint_on_a_grid_and_stays_in_limits() {
+        let hand = retarget::bundled::find("wuji")
+            .and_then(|b| b.load().ok())
+            .expect("wuji");
+        let full = plan(&hand, &PlanConfig::full(1));
+        let quick = plan(&hand, &PlanConfig::quick(1));
+        assert!(
+            quick.len() * 5 < full.len(),
+            "{} vs {}",
+            quick.len(),
+            full.len()
+        );
+        let dofs = &hand.model.dofs;
+        for d in 0..dofs.len() {
+            assert!(
+                full.iter().any(|t| t.excited.iter().any(|e| e.0 == d)),
+                "dof {d}"
+            );
+        }
+        // Ten trials per 10° grid point on a non-thumb joint.
+        let index = hand.finger(FingerName::Index).expect("index");
+        let d = index.dofs[0];
+        let n = full
+            .iter()
+            .filter(|t| t.excited.len() == 1 && t.excited[0].0 == d)
+            .count();
+        let span = (dofs[d].upper - dofs[d].lower).to_degrees();
+        assert!(
+            n >= 10 * (span / 10.0).floor() as usize - 10,
+            "{n} trials over {span}°"
+        );
+        // The thumb's first two joints are excited together on a 2-D grid.
+        assert!(
+            full.iter()
+                .any(|t| t.finger == FingerName::Thumb && t.excited.len() == 2)
+        );
+        // Some trials are no-load.
+        let unloaded = full.iter().filter(|t| !t.loaded).count();
+        assert!(unloaded > full.len() / 20 && unloaded < full.len() / 5);
+        // Commands stay inside the joint limits.
+        let lower: Vec<f64> = dofs.iter().map(|d| d.lower).collect();
+        let upper: Vec<f64> = dofs.iter().map(|d| d.upper).collect();
+        let mut q = vec![0.0; dofs.len()];
+        for t in full.iter().take(200) {
+            for k in 0..=100 {
+                t.command(k as f64 * 0.1, &lower, &upper, &mut q);
+                for i in 0..q.len() {
+                    assert!(q[i] >= lower[i] && q[i] <= upper[i]);
+                }
+            }
+        }
+        assert_eq!(plan(&hand, &PlanConfig::quick(1)), quick);
+    }
+}

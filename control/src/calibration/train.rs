@@ -1,0 +1,748 @@
+//! Training G_h (feature `train`): MLP, 1-D CNN and LSTM regressors on the
+//! calibration windows of one motor group (candle on the CPU, AdamW, early
+//! stopping on the validation split), normalised MSE as in the paper, and
+//! export of MLPs and LSTMs in the predictor's safetensors format.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use retarget::motion::Rng;
+
+use super::CalibrationError;
+use super::dataset::{GroupData, Split, Windows};
+use crate::predictor::{ModelKind, ModelWriter};
+
+type Result<T> = std::result::Result<T, CalibrationError>;
+
+/// The regressor families of the ablation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelType {
+    Mlp,
+    Cnn,
+    Lstm,
+}
+
+impl ModelType {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mlp => "MLP",
+            Self::Cnn => "CNN",
+            Self::Lstm => "LSTM",
+        }
+    }
+}
+
+/// One architecture at one history length.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelSpec {
+    pub kind: ModelType,
+    pub history: usize,
+    /// MLP hidden widths.
+    pub widths: Vec<usize>,
+    /// CNN channels (two causal kernel-3 convolutions, then a linear head).
+    pub channels: usize,
+    pub hidden: usize,
+    pub layers: usize,
+}
+
+impl ModelSpec {
+    pub fn mlp(history: usize, widths: &[usize]) -> Self {
+        Self {
+            kind: ModelType::Mlp,
+            history,
+            widths: widths.to_vec(),
+            channels: 0,
+            hidden: 0,
+            layers: 0,
+        }
+    }
+    pub fn cnn(history: usize, channels: usize) -> Self {
+        Self {
+            kind: ModelType::Cnn,
+            history,
+            widths: vec![],
+            channels,
+            hidden: 0,
+            layers: 0,
+        }
+    }
+    pub fn lstm(history: usize, hidden: usize, layers: usize) -> Self {
+        Self {
+            kind: ModelType::Lstm,
+            history,
+            widths: vec![],
+            channels: 0,
+            hidden,
+            layers,
+        }
+    }
+
+    pub fn label(&self) -> String {
+        match self.kind {
+            ModelType::Mlp => format!(
+                "MLP {} n{}",
+                self.widths
+                    .iter()
+                    .map(|w| w.to_string())
+                    .collect::<Vec<_>>()
+                    .join("-"),
+                self.history
+            ),
+            ModelType::Cnn => format!("CNN c{} n{}", self.channels, self.history),
+            ModelType::Lstm => format!("LSTM h{} L{} n{}", self.hidden, self.layers, self.history),
+        }
+    }
+}
+
+/// Optimiser settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainConfig {
+    pub max_epochs: usize,
+    /// Stop after this many epochs without a better validation loss.
+    pub patience: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    /// Training windows per epoch (a seeded subsample when there are more).
+    pub max_windows_per_epoch: usize,
+    /// Wall-clock budget per model.
+    pub time_budget: Duration,
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            max_epochs: 40,
+            patience: 6,
+            batch: 256,
+            learning_rate: 2e-3,
+            max_windows_per_epoch: 20_000,
+            time_budget: Duration::from_secs(120),
+            seed: 0,
+        }
+    }
+}
+
+/// Per-feature and per-output normalisation (from the training split).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Normalisation {
+    pub in_mean: Vec<f32>,
+    pub in_std: Vec<f32>,
+    pub out_mean: Vec<f32>,
+    pub out_std: Vec<f32>,
+}
+
+fn stats(values: &[f32], width: usize) -> (Vec<f32>, Vec<f32>) {
+    let rows = (values.len() / width.max(1)).max(1);
+    let mut mean = vec![0f64; width];
+    let mut sq = vec![0f64; width];
+    for r in values.chunks_exact(width) {
+        for (i, &v) in r.iter().enumerate() {
+            mean[i] += f64::from(v);
+            sq[i] += f64::from(v) * f64::from(v);
+        }
+    }
+    let mut m = Vec::with_capacity(width);
+    let mut s = Vec::with_capacity(width);
+    for i in 0..width {
+        let mu = mean[i] / rows as f64;
+        let var = (sq[i] / rows as f64 - mu * mu).max(0.0);
+        m.push(mu as f32);
+        s.push(var.sqrt().max(1e-6 + 1e-3 * mu.abs()) as f32);
+    }
+    (m, s)
+}
+
+/// A trained model and how it scored.
+#[derive(Clone, Debug)]
+pub struct TrainedModel {
+    pub spec: ModelSpec,
+    pub features: usize,
+    pub outputs: usize,
+    pub params: usize,
+    pub norm: Normalisation,
+    /// Normalised MSE on the validation and test splits.
+    pub val_nmse: f64,
+    pub test_nmse: f64,
+    /// RMS of the torque error over RMS of the true torque, loaded test
+    /// trials, N·m.
+    pub test_rms_rel: f64,
+    pub epochs: usize,
+    pub seconds: f64,
+    /// (name, shape, values) in the predictor's tensor names.
+    weights: Vec<(String, Vec<usize>, Vec<f32>)>,
+}
+
+struct Net {
+    spec: ModelSpec,
+    /// Named variables, in a fixed order.
+    vars: Vec<(String, Var)>,
+}
+
+fn var(rng: &mut Rng, shape: &[usize], scale: f64, dev: &Device) -> Result<Var> {
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| (rng.normal() * scale) as f32).collect();
+    Ok(Var::from_tensor(&Tensor::from_vec(v, shape, dev)?)?)
+}
+
+fn zeros(shape: &[usize], dev: &Device) -> Result<Var> {
+    Ok(Var::from_tensor(&Tensor::zeros(shape, DType::F32, dev)?)?)
+}
+
+impl Net {
+    fn new(
+        spec: &ModelSpec,
+        features: usize,
+        outputs: usize,
+        rng: &mut Rng,
+        dev: &Device,
+    ) -> Result<Self> {
+        let mut vars = Vec::new();
+        let n = spec.history;
+        match spec.kind {
+            ModelType::Mlp => {
+                let mut n_in = n * features;
+                for (k, &w) in spec
+                    .widths
+                    .iter()
+                    .chain(std::iter::once(&outputs))
+                    .enumerate()
+                {
+                    vars.push((
+                        format!("mlp.{k}.weight"),
+                        var(rng, &[w, n_in], (2.0 / n_in as f64).sqrt(), dev)?,
+                    ));
+                    vars.push((format!("mlp.{k}.bias"), zeros(&[w], dev)?));
+                    n_in = w;
+                }
+            }
+            ModelType::Cnn => {
+                let c = spec.channels;
+                vars.push((
+                    "cnn.0.weight".into(),
+                    var(
+                        rng,
+                        &[c, features, 3],
+                        (2.0 / (3 * features) as f64).sqrt(),
+                        dev,
+                    )?,
+                ));
+                vars.push(("cnn.0.bias".into(), zeros(&[c], dev)?));
+                vars.push((
+                    "cnn.1.weight".into(),
+                    var(rng, &[c, c, 3], (2.0 / (3 * c) as f64).sqrt(), dev)?,
+                ));
+                vars.push(("cnn.1.bias".into(), zeros(&[c], dev)?));
+                vars.push((
+                    "head.weight".into(),
+                    var(rng, &[outputs, c * n], (1.0 / (c * n) as f64).sqrt(), dev)?,
+                ));
+                vars.push(("head.bias".into(), zeros(&[outputs], dev)?));
+            }
+            ModelType::Lstm => {
+                let h = spec.hidden;
+                let s = 1.0 / (h as f64).sqrt();
+                for l in 0..spec.layers {
+                    let n_in = if l == 0 { features } else { h };
+                    vars.push((
+                        format!("lstm.{l}.weight_ih"),
+                        var(rng, &[4 * h, n_in], s, dev)?,
+                    ));
+                    vars.push((
+                        format!("lstm.{l}.weight_hh"),
+                        var(rng, &[4 * h, h], s, dev)?,
+                    ));
+                    // Forget-gate bias 1 (gate order i, f, g, o).
+                    let mut b = vec![0f32; 4 * h];
+                    b[h..2 * h].fill(1.0);
+                    vars.push((
+                        format!("lstm.{l}.bias_ih"),
+                        Var::from_tensor(&Tensor::from_vec(b, 4 * h, dev)?)?,
+                    ));
+                    vars.push((format!("lstm.{l}.bias_hh"), zeros(&[4 * h], dev)?));
+                }
+                vars.push(("head.weight".into(), var(rng, &[outputs, h], s, dev)?));
+                vars.push(("head.bias".into(), zeros(&[outputs], dev)?));
+            }
+        }
+        Ok(Self {
+            spec: spec.clone(),
+            vars,
+        })
+    }
+
+    fn get(&self, name: &str) -> Result<&Tensor> {
+        self.vars
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_tensor())
+            .ok_or_else(|| CalibrationError::Config(format!("no variable {name}")))
+    }
+
+    /// x: [B, n, f] normalised → [B, outputs] normalised.
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, n, f) = x.dims3()?;
+        let linear = |x: &Tensor, w: &str, bias: &str| -> Result<Tensor> {
+            Ok(x.matmul(&self.get(w)?.t()?)?
+                .broadcast_add(self.get(bias)?)?)
+        };
+        match self.spec.kind {
+            ModelType::Mlp => {
+                let mut h = x.reshape((b, n * f))?;
+                let layers = self.spec.widths.len() + 1;
+                for k in 0..layers {
+                    h = linear(&h, &format!("mlp.{k}.weight"), &format!("mlp.{k}.bias"))?;
+                    if k + 1 < layers {
+                        h = h.relu()?;
+                    }
+                }
+                Ok(h)
+            }
+            ModelType::Cnn => {
+                let mut h = x.transpose(1, 2)?.contiguous()?; // [B, f, n]
+                for k in 0..2 {
+                    let w = self.get(&format!("cnn.{k}.weight"))?;
+                    let bias = self.get(&format!("cnn.{k}.bias"))?;
+                    let c = bias.dims1()?;
+                    // Causal: pad two steps of zeros on the past side.
+                    let padded = h.pad_with_zeros(2, 2, 0)?;
+                    h = padded
+                        .conv1d(w, 0, 1, 1, 1)?
+                        .broadcast_add(&bias.reshape((1, c, 1))?)?
+                        .relu()?;
+                }
+                let c = h.dim(1)?;
+                linear(&h.reshape((b, c * n))?, "head.weight", "head.bias")
+            }
+            ModelType::Lstm => {
+                let hdim = self.spec.hidden;
+                let mut seq = x.clone();
+                let mut last = None;
+                for l in 0..self.spec.layers {
+                    let n_in = seq.dim(2)?;
+                    let w_ih = self.get(&format!("lstm.{l}.weight_ih"))?;
+                    let w_hh = self.get(&format!("lstm.{l}.weight_hh"))?.t()?;
+                    let bias = self
+                        .get(&format!("lstm.{l}.bias_ih"))?
+                        .broadcast_add(self.get(&format!("lstm.{l}.bias_hh"))?)?;
+                    // One product for the input side of every step.
+                    let pre = seq
+                        .reshape((b * n, n_in))?
+                        .matmul(&w_ih.t()?)?
+                        .broadcast_add(&bias)?
+                        .reshape((b, n, 4 * hdim))?;
+                    let mut h = Tensor::zeros((b, hdim), DType::F32, x.device())?;
+                    let mut c = h.clone();
+                    let mut outs = Vec::with_capacity(n);
+                    for t in 0..n {
+                        let g = (pre.narrow(1, t, 1)?.squeeze(1)? + h.matmul(&w_hh)?)?;
+                        let gates = g.chunk(4, 1)?;
+                        let i = candle_nn::ops::sigmoid(&gates[0])?;
+                        let fg = candle_nn::ops::sigmoid(&gates[1])?;
+                        let gg = gates[2].tanh()?;
+                        let o = candle_nn::ops::sigmoid(&gates[3])?;
+                        c = ((fg * &c)? + (i * gg)?)?;
+                        h = (o * c.tanh()?)?;
+                        if l + 1 < self.spec.layers {
+                            outs.push(h.clone());
+                        }
+                    }
+                    if l + 1 < self.spec.layers {
+                        seq = Tensor::stack(&outs, 1)?;
+                    }
+                    last = Some(h);
+                }
+                let h =
+                    last.ok_or_else(|| CalibrationError::Config("LSTM with no layers".into()))?;
+                linear(&h, "head.weight", "head.bias")
+            }
+        }
+    }
+
+    fn params(&self) -> usize {
+        self.vars
+            .iter()
+            .map(|(_, v)| v.as_tensor().elem_count())
+            .sum()
+    }
+
+    fn snapshot(&self) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+        self.vars
+            .iter()
+            .map(|(n, v)| {
+                let t = v.as_tensor();
+                Ok((
+                    n.clone(),
+                    t.dims().to_vec(),
+                    t.flatten_all()?.to_vec1::<f32>()?,
+                ))
+            })
+            .collect()
+    }
+
+    fn restore(&self, weights: &[(String, Vec<usize>, Vec<f32>)], dev: &Device) -> Result<()> {
+        for ((_, v), (_, shape, w)) in self.vars.iter().zip(weights) {
+            v.set(&Tensor::from_slice(w, shape.as_slice(), dev)?)?;
+        }
+        Ok(())
+    }
+}
+
+fn normalise(w: &Windows, norm: &Normalisation) -> (Vec<f32>, Vec<f32>) {
+    let f = w.features;
+    let o = w.outputs;
+    let x =
+        w.x.iter()
+            .enumerate()
+            .map(|(i, v)| (v - norm.in_mean[i % f]) / norm.in_std[i % f])
+            .collect();
+    let y =
+        w.y.iter()
+            .enumerate()
+            .map(|(i, v)| (v - norm.out_mean[i % o]) / norm.out_std[i % o])
+            .collect();
+    (x, y)
+}
+
+/// Predictions (normalised) for normalised windows, in batches.
+fn predict_norm(
+    net: &Net,
+    x: &[f32],
+    count: usize,
+    n: usize,
+    f: usize,
+    dev: &Device,
+) -> Result<Vec<f32>> {
+    let mut out = Vec::new();
+    let batch = 4096;
+    let mut start = 0;
+    while start < count {
+        let m = batch.min(count - start);
+        let xb = Tensor::from_slice(&x[start * n * f..(start + m) * n * f], (m, n, f), dev)?;
+        out.extend(net.forward(&xb)?.flatten_all()?.to_vec1::<f32>()?);
+        start += m;
+    }
+    Ok(out)
+}
+
+fn nmse(pred: &[f32], target: &[f32]) -> f64 {
+    if target.is_empty() {
+        return f64::NAN;
+    }
+    pred.iter()
+        .zip(target)
+        .map(|(p, t)| f64::from(p - t).powi(2))
+        .sum::<f64>()
+        / target.len() as f64
+}
+
+/// Epoch progress: (epoch, max epochs, validation NMSE).
+pub type EpochCallback<'a> = &'a mut dyn FnMut(usize, usize, f64);
+
+/// Trains `spec` on one group's windows.
+pub fn train(
+    group: &GroupData,
+    split: &BTreeMap<u32, Split>,
+    spec: &ModelSpec,
+    config: &TrainConfig,
+    progress: EpochCallback<'_>,
+) -> Result<TrainedModel> {
+    let started = Instant::now();
+    let dev = Device::Cpu;
+    let n = spec.history;
+    let f = group.features;
+    let o = group.outputs;
+    let train_w = Windows::build(group, split, Split::Train, n);
+    let val_w = Windows::build(group, split, Split::Validation, n);
+    let test_w = Windows::build(group, split, Split::Test, n);
+    if train_w.count < config.batch || val_w.count == 0 || test_w.count == 0 {
+        return Err(CalibrationError::Data(format!(
+            "group {}: {} training, {} validation and {} test windows — too few",
+            group.name, train_w.count, val_w.count, test_w.count
+        )));
+    }
+    let (in_mean, in_std) = stats(&train_w.x, f);
+    let (out_mean, out_std) = stats(&train_w.y, o);
+    let norm = Normalisation {
+        in_mean,
+        in_std,
+        out_mean,
+        out_std,
+    };
+    let (tx, ty) = normalise(&train_w, &norm);
+    let (vx, vy) = normalise(&val_w, &norm);
+    let mut rng = Rng::new(config.seed ^ (n as u64) << 8);
+    let net = Net::new(spec, f, o, &mut rng, &dev)?;
+    let mut opt = AdamW::new(
+        net.vars.iter().map(|(_, v)| v.clone()).collect(),
+        ParamsAdamW {
+            lr: config.learning_rate,
+            weight_decay: 1e-5,
+            ..Default::default()
+        },
+    )?;
+    let mut order: Vec<usize> = (0..train_w.count).collect();
+    let mut best = (f64::INFINITY, 0usize, net.snapshot()?);
+    let mut xb = vec![0f32; config.batch * n * f];
+    let mut yb = vec![0f32; config.batch * o];
+    let mut epochs = 0;
+    for epoch in 1..=config.max_epochs {
+        epochs = epoch;
+        for i in (1..order.len()).rev() {
+            let j = (rng.uniform() * (i + 1) as f64) as usize % (i + 1);
+            order.swap(i, j);
+        }
+        let lr = config.learning_rate
+            * if epoch * 2 > config.max_epochs {
+                0.3
+            } else {
+                1.0
+            };
+        opt.set_learning_rate(lr);
+        let take = order.len().min(config.max_windows_per_epoch);
+        for chunk in order[..take].chunks(config.batch) {
+            let m = chunk.len();
+            for (r, &i) in chunk.iter().enumerate() {
+                xb[r * n * f..(r + 1) * n * f].copy_from_slice(&tx[i * n * f..(i + 1) * n * f]);
+                yb[r * o..(r + 1) * o].copy_from_slice(&ty[i * o..(i + 1) * o]);
+            }
+            let x = Tensor::from_slice(&xb[..m * n * f], (m, n, f), &dev)?;
+            let y = Tensor::from_slice(&yb[..m * o], (m, o), &dev)?;
+            let loss = (net.forward(&x)? - y)?.sqr()?.mean_all()?;
+            opt.backward_step(&loss)?;
+        }
+        let val = nmse(&predict_norm(&net, &vx, val_w.count, n, f, &dev)?, &vy);
+        if val < best.0 {
+            best = (val, epoch, net.snapshot()?);
+        }
+        progress(epoch, config.max_epochs, val);
+        if epoch - best.1 >= config.patience || started.elapsed() > config.time_budget {
+            break;
+        }
+    }
+    net.restore(&best.2, &dev)?;
+    let (sx, sy) = normalise(&test_w, &norm);
+    let pred = predict_norm(&net, &sx, test_w.count, n, f, &dev)?;
+    let test_nmse = nmse(&pred, &sy);
+    // Relative RMS in N·m on the loaded test trials.
+    let mut loaded_windows = Vec::new();
+    for s in group
+        .series
+        .iter()
+        .filter(|s| split.get(&s.trial) == Some(&Split::Test))
+    {
+        loaded_windows.extend(std::iter::repeat_n(s.loaded, s.steps));
+    }
+    let (mut err2, mut true2) = (0f64, 0f64);
+    for (w, loaded) in loaded_windows.iter().enumerate() {
+        if !loaded {
+            continue;
+        }
+        for k in 0..o {
+            let i = w * o + k;
+            let p = f64::from(pred[i] * norm.out_std[k] + norm.out_mean[k]);
+            let t = f64::from(test_w.y[i]);
+            err2 += (p - t).powi(2);
+            true2 += t * t;
+        }
+    }
+    Ok(TrainedModel {
+        spec: spec.clone(),
+        features: f,
+        outputs: o,
+        params: net.params(),
+        norm,
+        val_nmse: best.0,
+        test_nmse,
+        test_rms_rel: (err2 / true2.max(1e-12)).sqrt(),
+        epochs,
+        seconds: started.elapsed().as_secs_f64(),
+        weights: best.2,
+    })
+}
+
+impl TrainedModel {
+    /// The model in the predictor's safetensors format (MLP and LSTM; the
+    /// CNN is an ablation only and has no runtime).
+    pub fn to_safetensors(&self, extra_meta: &[(&str, String)]) -> Result<Option<Vec<u8>>> {
+        let kind = match self.spec.kind {
+            ModelType::Mlp => ModelKind::Mlp,
+            ModelType::Lstm => ModelKind::Lstm,
+            ModelType::Cnn => return Ok(None),
+        };
+        let mut w = ModelWriter::new(kind, self.spec.history, self.features, self.outputs)
+            .tensor("norm.in_mean", &[self.features], &self.norm.in_mean)
+            .tensor("norm.in_std", &[self.features], &self.norm.in_std)
+            .tensor("norm.out_mean", &[self.outputs], &self.norm.out_mean)
+            .tensor("norm.out_std", &[self.outputs], &self.norm.out_std)
+            .meta("test_nmse", self.test_nmse)
+            .meta("val_nmse", self.val_nmse);
+        if kind == ModelKind::Lstm {
+            w = w
+                .meta("hidden", self.spec.hidden)
+                .meta("layers", self.spec.layers);
+        }
+        for (k, v) in extra_meta {
+            w = w.meta(k, v);
+        }
+        for (name, shape, values) in &self.weights {
+            w = w.tensor(name, shape, values);
+        }
+        Ok(Some(w.to_bytes()?))
+    }
+
+    /// Predicted torque (N·m) for every step of one series.
+    pub fn predict_series(&self, series: &super::dataset::Series) -> Result<Vec<f32>> {
+        let dev = Device::Cpu;
+        let g = GroupData {
+            name: String::new(),
+            queries: vec![],
+            features: self.features,
+            outputs: self.outputs,
+            series: vec![series.clone()],
+        };
+        let split = BTreeMap::from([(series.trial, Split::Test)]);
+        let w = Windows::build(&g, &split, Split::Test, self.spec.history);
+        let (x, _) = normalise(&w, &self.norm);
+        let net = Net::new(
+            &self.spec,
+            self.features,
+            self.outputs,
+            &mut Rng::new(0),
+            &dev,
+        )?;
+        net.restore(&self.weights, &dev)?;
+        let p = predict_norm(&net, &x, w.count, self.spec.history, self.features, &dev)?;
+        Ok(p.iter()
+            .enumerate()
+            .map(|(i, v)| {
+                v * self.norm.out_std[i % self.outputs] + self.norm.out_mean[i % self.outputs]
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::dataset::Series;
+    use crate::predictor::{Group, TorqueModel, TorquePredictor};
+
+    /// A toy group: τ depends on the current effort and on the one before.
+    fn toy(trials: u32) -> (GroupData, BTreeMap<u32, Split>) {
+        let mut rng = Rng::new(5);
+        let mut series = Vec::new();
+        let mut split = BTreeMap::new();
+        for trial in 0..trials {
+            let steps = 60;
+            let mut x = Vec::new();
+            let mut y = Vec::new();
+            let mut prev = 0.0f32;
+            for t in 0..steps {
+                let e = (t as f32 * 0.2 + trial as f32).sin() + 0.1 * rng.normal() as f32;
+                x.extend([0.3 * e, 0.1 * (t as f32).cos(), e]);
+                y.push(0.5 * e + 0.3 * prev);
+                prev = e;
+            }
+            series.push(Series {
+                trial,
+                loaded: true,
+                x,
+                y,
+                steps,
+            });
+            split.insert(
+                trial,
+                match trial % 10 {
+                    0 => Split::Test,
+                    1 => Split::Validation,
+                    _ => Split::Train,
+                },
+            );
+        }
+        (
+            GroupData {
+                name: "toy".into(),
+                queries: vec![vec![0]],
+                features: 3,
+                outputs: 1,
+                series,
+            },
+            split,
+        )
+    }
+
+    /// What the runtime predictor (control::predictor) computes from an
+    /// exported model equals the trainer's own forward pass.
+    #[test]
+    fn exported_models_predict_like_the_trainer() {
+        let (g, split) = toy(30);
+        let config = TrainConfig {
+            max_epochs: 3,
+            patience: 3,
+            batch: 64,
+            ..Default::default()
+        };
+        for spec in [ModelSpec::lstm(5, 8, 2), ModelSpec::mlp(4, &[16, 8])] {
+            let m = train(&g, &split, &spec, &config, &mut |_, _, _| {}).expect("train");
+            assert!(m.test_nmse.is_finite() && m.params > 0);
+            let bytes = m
+                .to_safetensors(&[])
+                .expect("export")
+                .expect("runtime format");
+            let model = TorqueModel::from_safetensors(&bytes, "toy").expect("load");
+            let group = Group::new("toy", model, vec![vec![0]]).expect("group");
+            let mut p = TorquePredictor::new(vec![group], 1).expect("predictor");
+            let s = &g.series[0];
+            let trainer = m.predict_series(s).expect("predict");
+            let mut tau = [0.0];
+            for t in 0..s.steps {
+                let row = &s.x[3 * t..3 * t + 3];
+                p.push(
+                    &[f64::from(row[0])],
+                    &[f64::from(row[1])],
+                    &[f64::from(row[2])],
+                )
+                .expect("push");
+                p.predict(&mut tau);
+                if t + 1 >= spec.history {
+                    let d = (tau[0] as f32 - trainer[t]).abs();
+                    assert!(
+                        d < 1e-3 * (1.0 + trainer[t].abs()),
+                        "{}: step {t}: {} vs {}",
+                        spec.label(),
+                        tau[0],
+                        trainer[t]
+                    );
+                }
+            }
+        }
+        // The CNN trains too (ablation only: no runtime format).
+        let m = train(
+            &g,
+            &split,
+            &ModelSpec::cnn(5, 4),
+            &config,
+            &mut |_, _, _| {},
+        )
+        .expect("cnn");
+        assert!(m.to_safetensors(&[]).expect("export").is_none());
+    }
+
+    #[test]
+    fn too_little_data_is_an_error_before_training() {
+        let (g, split) = toy(3);
+        let config = TrainConfig::default();
+        let e = train(
+            &g,
+            &split,
+            &ModelSpec::mlp(3, &[8]),
+            &config,
+            &mut |_, _, _| {},
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("too few"), "{e}");
+    }
+}
