@@ -894,6 +894,38 @@ mod tests {
     use super::*;
     use crate::tick::{synthetic_lstm, synthetic_mlp};
 
+    #[test]
+    fn bundles_round_trip_and_refuse_another_hand_family() {
+        let hand = retarget::bundled::find("wuji")
+            .and_then(|b| b.load().ok())
+            .expect("wuji");
+        let mut rng = retarget::motion::Rng::new(2);
+        let files = vec![
+            (
+                "j1j2".to_string(),
+                synthetic_lstm(&mut rng, 25, 6, 2, 8, 2).expect("lstm"),
+            ),
+            (
+                "j3j4".to_string(),
+                synthetic_lstm(&mut rng, 25, 3, 1, 8, 2).expect("lstm"),
+            ),
+        ];
+        let bytes = write_bundle("wuji", "wuji-test", &files).expect("bundle");
+        let (p, id) = predictor_from_bundle(&bytes, "b", &hand, "wuji").expect("load");
+        assert_eq!(id, "wuji-test");
+        assert_eq!(p.groups.len(), 2);
+        let inspire = retarget::bundled::find("inspire")
+            .and_then(|b| b.load().ok())
+            .expect("inspire");
+        let e = predictor_from_bundle(&bytes, "b", &inspire, "inspire").expect_err("family");
+        assert!(e.to_string().contains("calibrated for wuji"), "{e}");
+        let e = read_bundle(&files[0].1, "plain").expect_err("not a bundle");
+        assert!(e.to_string().contains("dexstudio-torque-bundle"), "{e}");
+        let short = write_bundle("wuji", "x", &files[..1]).expect("bundle");
+        let e = predictor_from_bundle(&short, "b", &hand, "wuji").expect_err("missing group");
+        assert!(e.to_string().contains("j3j4"), "{e}");
+    }
+
     /// The portable kernel (used on CPUs without AVX2/FMA) and the
     /// dispatched one agree.
     #[test]

@@ -201,6 +201,12 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         if spec.kind != control::calibration::train::ModelType::Lstm {
             config.max_epochs *= 3;
             config.patience *= 2;
+        } else {
+            // A step of the recurrent model costs ~100× one of the MLP and
+            // is elementwise-bound: smaller batches, many more steps in the
+            // same time budget.
+            config.batch = 64;
+            config.max_windows_per_epoch = 6_000;
         }
         let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
             let epoch = epoch * max_epochs / max.max(1);

@@ -16,6 +16,9 @@ use crate::predictor::{ModelKind, ModelWriter};
 
 type Result<T> = std::result::Result<T, CalibrationError>;
 
+/// Named weights: (name, shape, values).
+type Weights = Vec<(String, Vec<usize>, Vec<f32>)>;
+
 /// The regressor families of the ablation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ModelType {
@@ -172,7 +175,7 @@ pub struct TrainedModel {
     pub epochs: usize,
     pub seconds: f64,
     /// (name, shape, values) in the predictor's tensor names.
-    weights: Vec<(String, Vec<usize>, Vec<f32>)>,
+    weights: Weights,
 }
 
 struct Net {
@@ -368,7 +371,7 @@ impl Net {
             .sum()
     }
 
-    fn snapshot(&self) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+    fn snapshot(&self) -> Result<Weights> {
         self.vars
             .iter()
             .map(|(n, v)| {
@@ -382,7 +385,7 @@ impl Net {
             .collect()
     }
 
-    fn restore(&self, weights: &[(String, Vec<usize>, Vec<f32>)], dev: &Device) -> Result<()> {
+    fn restore(&self, weights: &Weights, dev: &Device) -> Result<()> {
         for ((_, v), (_, shape, w)) in self.vars.iter().zip(weights) {
             v.set(&Tensor::from_slice(w, shape.as_slice(), dev)?)?;
         }
