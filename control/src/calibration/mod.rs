@@ -62,3 +62,75 @@ pub enum CalibrationError {
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
 }
+
+/// The shipped calibration bundle for a hand family (the simulated rig's
+/// `wuji` and `inspire`; reproduce with `dexstudio calibrate --quick` and
+/// `dexstudio train torque`, see `assets/calibration/README.md`): (file, bytes).
+pub fn shipped_bundle(hand_name: &str) -> Option<(&'static str, &'static [u8])> {
+    if hand_name.starts_with("inspire") {
+        Some((
+            "assets/calibration/inspire.safetensors",
+            include_bytes!("../../../assets/calibration/inspire.safetensors"),
+        ))
+    } else if hand_name.starts_with("wuji") {
+        Some((
+            "assets/calibration/wuji.safetensors",
+            include_bytes!("../../../assets/calibration/wuji.safetensors"),
+        ))
+    } else {
+        None
+    }
+}
+
+/// G_h from the shipped bundle, with its calibration id; `None` for a hand
+/// family nothing is shipped for.
+pub fn shipped_predictor(
+    hand: &retarget::Hand,
+    hand_name: &str,
+) -> crate::Result<Option<(crate::predictor::TorquePredictor, String)>> {
+    shipped_bundle(hand_name)
+        .map(|(file, bytes)| crate::predictor::predictor_from_bundle(bytes, file, hand, hand_name))
+        .transpose()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped models load for every bundled hand of their families and
+    /// predict finite torques that follow the effort proxy's sign.
+    #[test]
+    fn shipped_bundles_load_and_predict() {
+        for name in ["wuji", "wuji12", "wuji15", "inspire"] {
+            let hand = retarget::bundled::find(name)
+                .and_then(|b| b.load().ok())
+                .expect("hand");
+            let (mut p, id) = shipped_predictor(&hand, name)
+                .expect("load")
+                .expect("shipped");
+            assert!(id.starts_with(&name[..4]), "{id}");
+            let n = hand.model.dof_count();
+            let q = vec![0.3; n];
+            let qd = vec![0.0; n];
+            let mut tau = vec![0.0; n];
+            for proxy in [0.0, 1.0] {
+                let e = if name.starts_with("inspire") {
+                    12.0 + 600.0 * proxy
+                } else {
+                    0.5 * proxy
+                };
+                for _ in 0..30 {
+                    p.push(&q, &qd, &vec![e; n]).expect("push");
+                }
+                p.predict(&mut tau);
+                assert!(tau.iter().all(|t| t.is_finite()), "{name}: {tau:?}");
+            }
+            let mean = tau.iter().sum::<f64>() / n as f64;
+            assert!(
+                mean > 0.02,
+                "{name}: a loaded proxy should read as closing torque, got {mean}"
+            );
+        }
+        assert!(shipped_bundle("allegro").is_none());
+    }
+}
