@@ -59,6 +59,13 @@ pub struct EpisodeMeta {
     pub seed: Option<u64>,
 }
 
+/// Now, as Unix nanoseconds (for `EpisodeMeta::wall_start_unix_ns`).
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
 impl EpisodeMeta {
     pub fn to_map(&self) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();

@@ -67,9 +67,7 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
         task: CALIBRATION_TASK.into(),
         object: "load_cell".into(),
         operator: "rig".into(),
-        wall_start_unix_ns: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64),
+        wall_start_unix_ns: recorder::meta::unix_now_ns(),
         software_version: env!("CARGO_PKG_VERSION").into(),
         seed: Some(args.seed),
         ..Default::default()

@@ -245,7 +245,7 @@ pub fn run_repair(args: &RepairArgs, out: &mut impl Write) -> Result<()> {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
-    use crate::cli::sim::{ControllerKind, SimArgs, Task};
+    use crate::cli::sim::{ControllerKind, SimArgs, test_args};
 
     #[test]
     fn record_a_sim_episode_then_inspect_catalog_and_repair_it() {
@@ -254,16 +254,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("ep.mcap");
         crate::cli::sim::run(&SimArgs {
-            hand: "inspire".into(),
-            object: "guava".into(),
-            task: Task::PickPlace,
-            controller: ControllerKind::Compliant,
-            force_n: 2.0,
-            squeeze: 1.0,
-            seed: 0,
-            rate_hz: 50.0,
-            json: true,
             record: Some(file.clone()),
+            ..test_args("guava")
         })
         .unwrap();
 
@@ -374,16 +366,9 @@ mod tests {
         .unwrap_err();
         assert!(e.to_string().contains("not a directory"));
         let e = crate::cli::sim::run(&SimArgs {
-            hand: "inspire".into(),
-            object: "guava".into(),
-            task: Task::PickPlace,
             controller: ControllerKind::Position,
-            force_n: 2.0,
-            squeeze: 1.0,
-            seed: 0,
-            rate_hz: 50.0,
-            json: true,
             record: Some(file.clone()),
+            ..test_args("guava")
         })
         .unwrap_err();
         assert!(format!("{e:#}").contains("ep.mcap"), "{e:#}");

@@ -119,9 +119,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 task: operator.task.name().to_string(),
                 object: object.name().to_string(),
                 operator: "scripted".into(),
-                wall_start_unix_ns: std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_nanos() as u64),
+                wall_start_unix_ns: recorder::meta::unix_now_ns(),
                 software_version: env!("CARGO_PKG_VERSION").into(),
                 seed: Some(args.seed),
                 ..Default::default()
@@ -225,23 +223,29 @@ pub fn run(args: &SimArgs) -> Result<()> {
     Ok(())
 }
 
+/// Arguments for tests: inspire, pick-and-place, compliant at 2 N, 50 Hz.
+#[cfg(test)]
+pub fn test_args(object: &str) -> SimArgs {
+    SimArgs {
+        hand: "inspire".into(),
+        object: object.into(),
+        task: Task::PickPlace,
+        controller: ControllerKind::Compliant,
+        force_n: 2.0,
+        squeeze: 1.0,
+        seed: 0,
+        rate_hz: 50.0,
+        json: true,
+        record: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn args(object: &str) -> SimArgs {
-        SimArgs {
-            hand: "inspire".into(),
-            object: object.into(),
-            task: Task::PickPlace,
-            controller: ControllerKind::Compliant,
-            force_n: 2.0,
-            squeeze: 1.0,
-            seed: 0,
-            rate_hz: 50.0,
-            json: true,
-            record: None,
-        }
+        test_args(object)
     }
 
     #[test]

@@ -407,16 +407,9 @@ mod tests {
         let ep = dir.join("episode").join("ep.mcap");
         std::fs::create_dir_all(ep.parent().unwrap()).unwrap();
         crate::cli::sim::run(&crate::cli::sim::SimArgs {
-            hand: "inspire".into(),
-            object: "guava".into(),
-            task: crate::cli::sim::Task::PickPlace,
             controller: crate::cli::sim::ControllerKind::Position,
-            force_n: 2.0,
-            squeeze: 1.0,
-            seed: 0,
-            rate_hz: 50.0,
-            json: true,
             record: Some(ep.clone()),
+            ..crate::cli::sim::test_args("guava")
         })
         .unwrap();
         let e = format!("{:#}", run(&args("inspire", ep, out.clone())).unwrap_err());
