@@ -960,10 +960,11 @@ impl RecorderHandle {
         let enqueued = s.enqueued.load(Ordering::Relaxed);
         let written = s.written.load(Ordering::Relaxed);
         let out_of_order = s.out_of_order.load(Ordering::Relaxed);
-        let dropped_in_writer = if s.stopped.load(Ordering::Relaxed) {
+        // A stopped writer has drained its queue (counted as dropped).
+        let queued = if s.stopped.load(Ordering::Relaxed) {
             0
         } else {
-            written + out_of_order
+            enqueued.saturating_sub(written + out_of_order)
         };
         RecorderStats {
             enqueued,
@@ -971,7 +972,7 @@ impl RecorderHandle {
             dropped_full: s.dropped_full.load(Ordering::Relaxed),
             dropped_stopped: s.dropped_stopped.load(Ordering::Relaxed),
             out_of_order,
-            queued: enqueued.saturating_sub(dropped_in_writer).min(enqueued),
+            queued,
             error: s.error.lock().map(|e| e.clone()).unwrap_or(None),
         }
     }

@@ -249,6 +249,7 @@ fn the_recorder_thread_counts_what_it_writes_and_drops() {
     assert_eq!(done.stats.error, None);
     assert_eq!(done.stats.dropped(), 0, "{:?}", done.stats);
     assert_eq!(done.stats.written, 330);
+    assert_eq!(done.stats.queued, 0);
     let r = EpisodeReader::open(&path).unwrap();
     assert_eq!(r.meta().unwrap().outcome, Outcome::Failure);
     let joints = r
