@@ -877,6 +877,8 @@ enum Command {
         outcome: Outcome,
         annotations: Option<Annotations>,
     },
+    /// Stop without finishing (the file is deleted after).
+    Discard,
 }
 
 #[derive(Debug, Default)]
@@ -928,6 +930,7 @@ impl std::fmt::Debug for Command {
         match self {
             Self::Record(r) => write!(f, "Record({:?})", r.topic()),
             Self::Finish { outcome, .. } => write!(f, "Finish({outcome:?})"),
+            Self::Discard => write!(f, "Discard"),
         }
     }
 }
@@ -1079,9 +1082,10 @@ impl Recorder {
 
     /// Stops and deletes the file (discard-and-redo).
     pub fn discard(mut self) -> Result<()> {
+        // Records still queued are discarded with the file; camera threads
+        // holding a handle see their later records refused.
         self.handle.shared.stopped.store(true, Ordering::Relaxed);
-        let (tx, _) = std::sync::mpsc::sync_channel(1);
-        drop(std::mem::replace(&mut self.handle.tx, tx));
+        let _ = self.handle.tx.send(Command::Discard);
         let _ = self.join();
         match std::fs::remove_file(&self.path) {
             Ok(()) => Ok(()),
@@ -1141,8 +1145,13 @@ fn run_writer<W: Write + Seek>(
                 continue;
             }
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-                // Discarded: leave without finishing.
-                return Ok(writer.counts.messages);
+                // Every sender is gone without a Finish: finish as unlabelled
+                // so that the file is complete.
+                let n = writer.counts.messages;
+                return match writer.finish(Outcome::Unlabelled, None) {
+                    Ok(_) => Ok(n),
+                    Err(e) => Err(fail(e, &shared)),
+                };
             }
         };
         match cmd {
@@ -1170,6 +1179,7 @@ fn run_writer<W: Write + Seek>(
                     Err(e) => Err(fail(e, &shared)),
                 };
             }
+            Command::Discard => return Ok(writer.counts.messages),
         }
     }
 }
@@ -1180,7 +1190,7 @@ fn drain_as_dropped(rx: &Receiver<Command>, shared: &Shared) {
             Command::Record(_) => {
                 shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
             }
-            Command::Finish { .. } => return,
+            Command::Finish { .. } | Command::Discard => return,
         }
     }
 }

@@ -285,6 +285,21 @@ fn a_full_queue_drops_and_counts_instead_of_blocking() {
 }
 
 #[test]
+fn discard_deletes_the_file_even_while_a_camera_thread_holds_a_handle() {
+    let dir = tmpdir("discard");
+    let path = dir.join("ep.mcap");
+    let (layout, _) = layout();
+    let rec = Recorder::start(&path, meta(), layout, RecorderConfig::default()).unwrap();
+    let camera = rec.handle();
+    assert!(camera.log(Record::Camera(frame(0, "scene"))));
+    rec.discard().unwrap();
+    assert!(!path.exists());
+    // The camera thread's later frames are refused and counted.
+    assert!(!camera.log(Record::Camera(frame(33_000_000, "scene"))));
+    assert_eq!(camera.stats().dropped_stopped, 1);
+}
+
+#[test]
 fn an_unwritable_directory_is_a_clear_error_at_start() {
     let (layout, _) = layout();
     let err = Recorder::start(
