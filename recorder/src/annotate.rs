@@ -38,12 +38,7 @@ pub fn annotate(path: &Path, annotations: &Annotations) -> Result<()> {
         .open(&tmp)
         .at(&tmp)?;
     let result = (|| -> Result<()> {
-        let mut w = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(1)
-            .chunk_size(Some(4 << 20))
-            .profile("")
-            .library(format!("dexstudio-recorder {}", env!("CARGO_PKG_VERSION")))
+        let mut w = crate::writer::mcap_options("dexstudio-recorder", &Default::default())
             .create(BufWriter::with_capacity(1 << 20, file))
             .at(&tmp)?;
         let summary = reader.summary().clone();

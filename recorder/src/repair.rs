@@ -68,11 +68,7 @@ pub fn repair(input: &Path, output: &Path) -> Result<RepairReport> {
         .create_new(true)
         .open(output)
         .at(output)?;
-    let mut out = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(1)
-        .profile("")
-        .library(format!("dexstudio-repair {}", env!("CARGO_PKG_VERSION")))
+    let mut out = crate::writer::mcap_options("dexstudio-repair", &Default::default())
         .create(BufWriter::new(file))
         .at(output)?;
 

@@ -139,6 +139,18 @@ fn check_camera_name(c: &str) -> Result<()> {
     Ok(())
 }
 
+/// How every dexstudio MCAP file is written (zstd chunks, no profile,
+/// `library` = the writing tool and version); the mcap crate's defaults add
+/// message and chunk indexes, statistics, summary offsets and CRCs.
+pub(crate) fn mcap_options(library: &str, config: &RecorderConfig) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(config.zstd_level)
+        .chunk_size(Some(config.chunk_bytes))
+        .profile("")
+        .library(format!("{library} {}", env!("CARGO_PKG_VERSION")))
+}
+
 /// The world frame on `/tf`.
 pub const WORLD_FRAME: &str = "world";
 
@@ -246,13 +258,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         config: &RecorderConfig,
     ) -> Result<Self> {
         layout.validate()?;
-        let opts = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(config.zstd_level)
-            .chunk_size(Some(config.chunk_bytes))
-            .profile("")
-            .library(format!("dexstudio-recorder {}", env!("CARGO_PKG_VERSION")));
-        let w = opts.create(sink).at(path)?;
+        let w = mcap_options("dexstudio-recorder", config)
+            .create(sink)
+            .at(path)?;
         let mut me = Self {
             w,
             path: path.to_path_buf(),
