@@ -25,6 +25,9 @@ use crate::error::{Error, Result};
 pub const FORMAT: &str = "dexstudio-torque-model";
 pub const FORMAT_VERSION: u32 = 1;
 
+/// Normalised inputs are clipped to ±`INPUT_CLIP` (as in training).
+pub const INPUT_CLIP: f32 = 8.0;
+
 /// Which network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ModelKind {
@@ -871,8 +874,9 @@ impl TorquePredictor {
                         for k in 0..3 {
                             let i = 3 * qi + k;
                             let raw = self.history.get(age, dof, k) as f32;
-                            g.scratch.input[(b * n + t) * f + i] =
-                                (raw - g.model.in_mean[i]) / g.model.in_std[i];
+                            g.scratch.input[(b * n + t) * f + i] = ((raw - g.model.in_mean[i])
+                                / g.model.in_std[i])
+                                .clamp(-INPUT_CLIP, INPUT_CLIP);
                         }
                     }
                 }

@@ -393,13 +393,20 @@ impl Net {
     }
 }
 
+// Normalised inputs are clipped to ±INPUT_CLIP standard deviations, in
+// training and at run time: rare extreme values (stall impacts in q̇)
+// otherwise send ReLU networks far outside what they were fit on.
+use crate::predictor::INPUT_CLIP;
+
 fn normalise(w: &Windows, norm: &Normalisation) -> (Vec<f32>, Vec<f32>) {
     let f = w.features;
     let o = w.outputs;
     let x =
         w.x.iter()
             .enumerate()
-            .map(|(i, v)| (v - norm.in_mean[i % f]) / norm.in_std[i % f])
+            .map(|(i, v)| {
+                ((v - norm.in_mean[i % f]) / norm.in_std[i % f]).clamp(-INPUT_CLIP, INPUT_CLIP)
+            })
             .collect();
     let y =
         w.y.iter()
