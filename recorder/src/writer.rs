@@ -24,7 +24,7 @@ use prost::Message;
 
 use crate::error::{IoContext, RecorderError, Result};
 use crate::meta::{self, Annotations, EpisodeMeta, Outcome};
-use crate::record::{ControlMode, Dofs, MAX_DOF, MAX_FINGERS, MAX_LINKS, PoseRec, Record};
+use crate::record::{ControlMode, MAX_DOF, MAX_FINGERS, MAX_LINKS, PoseRec, Record};
 use crate::schema::{self, SchemaDef, topic, v1};
 
 /// What the file must know about the hand before the first record.
@@ -300,9 +300,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         for c in me.layout.cameras.clone() {
             me.add_camera(&c)?;
         }
-        let mut episode = me.meta.clone();
-        episode.calibration_id = me.layout.calibration_id.clone();
-        me.meta = episode;
+        me.meta.calibration_id = me.layout.calibration_id.clone();
         me.write_metadata()?;
         me.w.write_metadata(&mcap::records::Metadata {
             name: meta::HAND_RECORD.into(),
@@ -1201,19 +1199,4 @@ fn drain_as_dropped(rx: &Receiver<Command>, shared: &Shared) {
             Command::Finish { .. } | Command::Discard => return,
         }
     }
-}
-
-/// Zero-copy access for tests and the bench.
-impl<W: Write + Seek> EpisodeWriter<W> {
-    #[doc(hidden)]
-    pub fn layout(&self) -> &EpisodeLayout {
-        &self.layout
-    }
-}
-
-#[allow(dead_code)]
-fn _assert_send() {
-    fn is_send<T: Send>() {}
-    is_send::<Record>();
-    is_send::<Dofs>();
 }
