@@ -7,6 +7,7 @@ mod cli;
 mod gui;
 mod hands;
 mod plot;
+mod session;
 mod sim_recording;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +35,9 @@ enum Command {
     Retarget(cli::retarget::RetargetArgs),
     /// Run one scripted episode on the simulated world, headless.
     Sim(cli::sim::SimArgs),
+    /// Collect N demonstrations headless with the scripted operator through
+    /// the full session loop, into a dataset directory.
+    Record(cli::record::RecordArgs),
     /// Channels, schemas, counts, rates, gaps and metadata of an episode file.
     Inspect(cli::dataset::InspectArgs),
     /// A directory of episodes by hand / task / object / outcome, against the quota.
@@ -77,6 +81,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
         Some(Command::Sim(args)) => cli::sim::run(&args),
+        Some(Command::Record(args)) => cli::record::run(&args).map(|_| ()),
         Some(Command::Calibrate(args)) => cli::calibrate::run(&args).map(|_| ()),
         Some(Command::Inspect(args)) => {
             cli::dataset::run_inspect(&args, &mut std::io::stdout().lock())

@@ -85,3 +85,83 @@ pub trait Tether: Send {
     fn attach(&mut self, finger: retarget::FingerName, slack_m: f64) -> Result<()>;
     fn detach(&mut self) -> Result<()>;
 }
+
+// A boxed device is a device: the session holds `Box<dyn Glove>` and so on,
+// so a sim, replay or real driver can be swapped in at run time.
+impl<T: Glove + ?Sized> Glove for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn poll(&mut self) -> Result<Option<GloveSample>> {
+        (**self).poll()
+    }
+}
+
+impl<T: Tracker + ?Sized> Tracker for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn poll(&mut self) -> Result<Option<TrackerSample>> {
+        (**self).poll()
+    }
+}
+
+impl<T: Pedal + ?Sized> Pedal for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn poll(&mut self) -> Result<Option<PedalSample>> {
+        (**self).poll()
+    }
+}
+
+impl<T: Hand + ?Sized> Hand for Box<T> {
+    fn info(&self) -> &HandInfo {
+        (**self).info()
+    }
+    fn read(&mut self, out: &mut HandState) -> Result<()> {
+        (**self).read(out)
+    }
+    fn send(&mut self, q_cmd_rad: &[f64]) -> Result<&[f64]> {
+        (**self).send(q_cmd_rad)
+    }
+}
+
+impl<T: Arm + ?Sized> Arm for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn command(&mut self, ee_target_in_world: &Isometry3<f64>) -> Result<()> {
+        (**self).command(ee_target_in_world)
+    }
+    fn read(&mut self) -> Result<ArmState> {
+        (**self).read()
+    }
+    fn hold(&mut self) -> Result<()> {
+        (**self).hold()
+    }
+}
+
+impl<T: RgbdCamera + ?Sized> RgbdCamera for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn intrinsics(&self) -> Intrinsics {
+        (**self).intrinsics()
+    }
+    fn poll(&mut self) -> Result<Option<RgbdFrame>> {
+        (**self).poll()
+    }
+}
+
+impl<T: WristFt + ?Sized> WristFt for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn poll(&mut self) -> Result<Option<WrenchSample>> {
+        (**self).poll()
+    }
+    fn tare(&mut self) -> Result<()> {
+        (**self).tare()
+    }
+}

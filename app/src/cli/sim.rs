@@ -15,6 +15,15 @@ pub enum Task {
     Handover,
 }
 
+impl Task {
+    pub fn kind(self) -> TaskKind {
+        match self {
+            Task::PickPlace => TaskKind::PickPlace,
+            Task::Handover => TaskKind::Handover,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {
     /// q_cmd = q_ref: no force feedback.

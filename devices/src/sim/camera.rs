@@ -388,3 +388,62 @@ impl Drop for SimCamera {
         }
     }
 }
+
+/// A simulated camera that renders on the caller's thread when a frame is
+/// due at the world's current time: for headless runs where the world runs
+/// faster than real time and every frame must be there (a threaded
+/// [`SimCamera`] renders at wall speed and skips frames the world outran).
+#[derive(Debug)]
+pub struct SyncSimCamera {
+    sim: Sim,
+    config: CameraConfig,
+    renderer: Renderer,
+    scene: Scene,
+    rng: Rng,
+    next_ns: TimeNs,
+}
+
+impl SyncSimCamera {
+    pub fn new(sim: &Sim, config: CameraConfig) -> Result<Self> {
+        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 240.0) {
+            return Err(DeviceError::Config {
+                what: format!("camera {}", config.name),
+                reason: format!("rate {} Hz must be in (0, 240]", config.rate_hz),
+            });
+        }
+        Ok(Self {
+            sim: sim.clone(),
+            renderer: Renderer::new(config.width, config.height)?,
+            scene: Scene::default(),
+            rng: Rng::new(config.seed),
+            next_ns: 0,
+            config,
+        })
+    }
+}
+
+impl RgbdCamera for SyncSimCamera {
+    fn name(&self) -> &str {
+        &self.config.name
+    }
+
+    fn intrinsics(&self) -> Intrinsics {
+        self.config.intrinsics()
+    }
+
+    fn poll(&mut self) -> Result<Option<RgbdFrame>> {
+        if self.sim.time_ns() < self.next_ns {
+            return Ok(None);
+        }
+        let (frame, _) = render_now(
+            &self.sim,
+            &mut self.renderer,
+            &self.config,
+            &mut self.scene,
+            &mut self.rng,
+        )?;
+        let period_ns = (1e9 / self.config.rate_hz).round() as TimeNs;
+        self.next_ns = frame.t_ns - frame.t_ns % period_ns + period_ns;
+        Ok(Some(frame))
+    }
+}

@@ -13,7 +13,7 @@ pub mod operator;
 pub mod render;
 pub mod world;
 
-pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, look_at};
+pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, SyncSimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
 pub use handles::{
     Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTether, SimTracker, SimWristFt,

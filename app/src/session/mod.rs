@@ -1,0 +1,835 @@
+//! The teleoperation session: one fixed-rate loop on an injected clock.
+//!
+//! Per tick: glove → E → ψ → D → R_h → q_ref; hand state → G_h → τ → f, γ →
+//! compliant controller → q_cmd → hand (through the joint-limit guard);
+//! tracker + clutch → arm target; every stream → the recorder's queue. The
+//! devices are trait objects (sim, replay or real drivers); the tick polls
+//! them without blocking, allocates nothing and never waits for the
+//! recorder. Cameras are drained between ticks, never inside one.
+//!
+//! Safety: a glove silent for longer than the watchdog holds the last safe
+//! q_ref; a silent tracker holds the arm (re-anchored without a jump when it
+//! returns); the e-stop opens the hand to its rest pose and holds the arm
+//! until released; live settings go through the controller's validation.
+
+pub mod clock;
+pub mod manual;
+pub mod sim;
+pub mod stats;
+pub mod workflow;
+
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use control::params::{CompliantParams, ControlParams};
+use control::tick::{ContactTick, TickOutput};
+use devices::{
+    Arm, ClutchRelay, Glove, Hand, HandState, JointLimitGuard, Pedal, RgbdCamera, RgbdFrame,
+    Tracker, WristFt,
+};
+use nalgebra::{Isometry3, Vector3};
+use recorder::record::{ControlMode, Record};
+use recorder::{EpisodeLayout, EpisodeMeta, Recorder, RecorderConfig};
+use retarget::keypoints::Keypoints;
+use retarget::latent::LatentModel;
+use retarget::solver::{RetargetConfig, Retargeter};
+use retarget::LinkPoses;
+
+pub use clock::{Clock, SimClock};
+pub use stats::{SessionStats, Stage};
+
+/// The highest control rate the loop accepts.
+pub const MAX_RATE_HZ: f64 = 500.0;
+
+/// Identifier recorded when no calibration exists for a hand family and a
+/// synthetic G_h stands in.
+pub const UNCALIBRATED: &str = "uncalibrated-synthetic";
+
+/// Where τ comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TorqueSource {
+    /// G_h on the hand's effort proxy (the product's path).
+    Calibrated,
+    /// The simulator's true joint torque (an ideal calibration; needs
+    /// [`SessionDevices::true_torque`]).
+    Ideal,
+}
+
+/// Session settings.
+#[derive(Clone, Debug)]
+pub struct SessionConfig {
+    pub rate_hz: f64,
+    /// A glove or tracker silent for longer than this is timed out.
+    pub watchdog_ms: f64,
+    /// Pass the keypoints through the latent (E → ψ → D) before R_h.
+    pub latent: bool,
+    pub retarget: RetargetConfig,
+    pub torque: TorqueSource,
+    /// Overrides the hand family's default f_d.
+    pub force_target_n: Option<f64>,
+}
+
+impl Default for SessionConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            watchdog_ms: 100.0,
+            latent: true,
+            retarget: RetargetConfig::default(),
+            torque: TorqueSource::Calibrated,
+            force_target_n: None,
+        }
+    }
+}
+
+/// The devices a session drives.
+pub struct SessionDevices {
+    pub glove: Box<dyn Glove>,
+    pub tracker: Box<dyn Tracker>,
+    pub pedal: Option<Box<dyn Pedal>>,
+    pub hand: Box<dyn Hand>,
+    pub arm: Box<dyn Arm>,
+    pub wrist_ft: Option<Box<dyn WristFt>>,
+    pub cameras: Vec<Box<dyn RgbdCamera>>,
+    /// The task phase, where something knows it (the scripted operator).
+    pub phase: Option<Box<dyn FnMut() -> Option<&'static str> + Send>>,
+    /// The true joint torque (simulator ground truth) into the buffer.
+    pub true_torque: Option<Box<dyn FnMut(&mut [f64]) + Send>>,
+}
+
+impl std::fmt::Debug for SessionDevices {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SessionDevices")
+            .field("glove", &self.glove.name())
+            .field("tracker", &self.tracker.name())
+            .field("hand", &self.hand.info().name)
+            .field("arm", &self.arm.name())
+            .field("cameras", &self.cameras.len())
+            .finish()
+    }
+}
+
+/// What the operator (keys, pedal, buttons) or a panel asks of the session.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SessionCommand {
+    EStop,
+    ReleaseEStop,
+    /// The keyboard's clutch (ORed with the pedal).
+    Clutch(bool),
+    SetForceTarget(f64),
+    SetGains {
+        kp_rad_per_nm: f64,
+        ki_rad_per_nm_s: f64,
+        kd_rad_s_per_nm: f64,
+    },
+}
+
+/// The safety state shown to the operator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SafetyState {
+    pub estop: bool,
+    pub glove_timeout: bool,
+    pub tracker_timeout: bool,
+    pub clutch: bool,
+    /// A hand read or send failed this tick (the last command is held).
+    pub hand_fault: bool,
+}
+
+/// The devices other than the hand (which lives in the guard).
+struct Io {
+    glove: Box<dyn Glove>,
+    tracker: Box<dyn Tracker>,
+    pedal: Option<Box<dyn Pedal>>,
+    arm: Box<dyn Arm>,
+    wrist_ft: Option<Box<dyn WristFt>>,
+    cameras: Vec<Box<dyn RgbdCamera>>,
+    phase: Option<Box<dyn FnMut() -> Option<&'static str> + Send>>,
+    true_torque: Option<Box<dyn FnMut(&mut [f64]) + Send>>,
+}
+
+/// A recording in progress: the recorder and the tick's scratch buffers.
+struct ActiveRecording {
+    recorder: Recorder,
+    links: Vec<Isometry3<f64>>,
+    slots: Vec<Option<usize>>,
+    last_phase: Option<&'static str>,
+}
+
+/// One teleoperation session.
+pub struct Session {
+    hand_name: String,
+    hand: retarget::Hand,
+    config: SessionConfig,
+    io: Io,
+    guard: JointLimitGuard<Box<dyn Hand>>,
+    clock: Box<dyn Clock>,
+    latent: LatentModel,
+    retargeter: Retargeter,
+    tick: ContactTick,
+    relay: ClutchRelay,
+    calibration_id: String,
+    // Per-tick buffers (sized once).
+    state: HandState,
+    psi: Vec<f64>,
+    decoded: Keypoints,
+    keypoints: Keypoints,
+    q_ref: Vec<f64>,
+    q_applied: Vec<f64>,
+    safe_pose: Vec<f64>,
+    tau_true: Vec<f64>,
+    poses: LinkPoses,
+    tips_in_root: Vec<Vector3<f64>>,
+    arm: Option<devices::ArmState>,
+    arm_holding: bool,
+    reanchor: bool,
+    clutch_pedal: bool,
+    clutch_key: bool,
+    safety: SafetyState,
+    glove_valid: bool,
+    next_tick_ns: u64,
+    stats: SessionStats,
+    recording: Option<ActiveRecording>,
+    /// The newest frame of each camera (for the GUI).
+    camera_frames: Vec<Option<RgbdFrame>>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("hand", &self.hand_name)
+            .field("rate_hz", &self.config.rate_hz)
+            .field("ticks", &self.stats.ticks)
+            .finish()
+    }
+}
+
+fn finite_keypoints(k: &Keypoints) -> bool {
+    k.iter().all(|p| p.iter().all(|v| v.is_finite()))
+}
+
+impl Session {
+    /// A session for `hand` (loaded from `hand_name`, a bundled name or a
+    /// URDF's file stem) on `devices`, timed by `clock`.
+    pub fn new(
+        hand_name: &str,
+        hand: retarget::Hand,
+        devices: SessionDevices,
+        clock: Box<dyn Clock>,
+        config: SessionConfig,
+    ) -> Result<Self> {
+        if !(config.rate_hz.is_finite() && config.rate_hz >= 1.0 && config.rate_hz <= MAX_RATE_HZ)
+        {
+            bail!(
+                "control rate {} Hz must be in [1, {MAX_RATE_HZ}]",
+                config.rate_hz
+            );
+        }
+        if !(config.watchdog_ms.is_finite() && config.watchdog_ms > 0.0) {
+            bail!("watchdog {} ms must be positive", config.watchdog_ms);
+        }
+        let n = hand.model.dof_count();
+        if devices.hand.info().dof_count() != n {
+            bail!(
+                "the hand device reports {} joints, the model {hand_name} has {n}",
+                devices.hand.info().dof_count()
+            );
+        }
+        if config.torque == TorqueSource::Ideal && devices.true_torque.is_none() {
+            bail!("the ideal torque source needs a simulated world");
+        }
+        let mut params = ControlParams::for_hand(hand_name)?;
+        if let Some(f) = config.force_target_n {
+            params.compliant.force_target_n = f;
+            params
+                .compliant
+                .validate("--force-n")
+                .context("force target")?;
+        }
+        let (predictor, calibration_id) =
+            match control::calibration::shipped_predictor(&hand, hand_name)
+                .with_context(|| format!("loading the shipped calibration for {hand_name}"))?
+            {
+                Some(p) => p,
+                None => (
+                    control::tick::synthetic_predictor(&hand, hand_name, 0)?,
+                    UNCALIBRATED.to_owned(),
+                ),
+            };
+        let tick = ContactTick::new(hand.clone(), params, predictor)?;
+        let retargeter = Retargeter::new(hand.clone(), config.retarget.clone())?;
+        let rest = hand.model.rest_configuration();
+        let mut state = HandState::zeros(n);
+        let SessionDevices {
+            glove,
+            tracker,
+            pedal,
+            hand: mut hand_dev,
+            arm,
+            wrist_ft,
+            cameras,
+            phase,
+            true_torque,
+        } = devices;
+        let io = Io {
+            glove,
+            tracker,
+            pedal,
+            arm,
+            wrist_ft,
+            cameras,
+            phase,
+            true_torque,
+        };
+        hand_dev.read(&mut state).context("reading the hand")?;
+        let guard = JointLimitGuard::new(hand_dev);
+        let now = clock.now_ns();
+        let cameras = io.cameras.len();
+        Ok(Self {
+            hand_name: hand_name.to_owned(),
+            latent: LatentModel::default_model()?,
+            retargeter,
+            tick,
+            relay: ClutchRelay::new(),
+            calibration_id,
+            psi: vec![0.0; retarget::latent::DEFAULT_DIM],
+            decoded: [Vector3::zeros(); retarget::keypoints::N_KEYPOINTS],
+            keypoints: [Vector3::zeros(); retarget::keypoints::N_KEYPOINTS],
+            q_ref: state.q_rad.clone(),
+            q_applied: state.q_rad.clone(),
+            safe_pose: rest,
+            tau_true: vec![0.0; n],
+            poses: LinkPoses::new(&hand.model),
+            tips_in_root: Vec::with_capacity(hand.fingers.len()),
+            state,
+            arm: None,
+            arm_holding: false,
+            reanchor: false,
+            clutch_pedal: false,
+            clutch_key: false,
+            safety: SafetyState::default(),
+            glove_valid: false,
+            next_tick_ns: now,
+            stats: SessionStats::default(),
+            recording: None,
+            camera_frames: vec![None; cameras],
+            hand,
+            config,
+            io,
+            guard,
+            clock,
+        })
+    }
+
+    pub fn hand_name(&self) -> &str {
+        &self.hand_name
+    }
+
+    pub fn hand(&self) -> &retarget::Hand {
+        &self.hand
+    }
+
+    pub fn config(&self) -> &SessionConfig {
+        &self.config
+    }
+
+    pub fn stats(&self) -> &SessionStats {
+        &self.stats
+    }
+
+    pub fn safety(&self) -> SafetyState {
+        self.safety
+    }
+
+    pub fn calibration_id(&self) -> &str {
+        &self.calibration_id
+    }
+
+    pub fn compliant_params(&self) -> CompliantParams {
+        self.tick.params().compliant
+    }
+
+    /// The contact tick's outputs of the last tick (τ, τ_des, f, γ, ...).
+    pub fn output(&self) -> &TickOutput {
+        self.tick.output()
+    }
+
+    pub fn hand_state(&self) -> &HandState {
+        &self.state
+    }
+
+    pub fn q_ref(&self) -> &[f64] {
+        &self.q_ref
+    }
+
+    /// The command the hand applied on the last tick.
+    pub fn q_cmd(&self) -> &[f64] {
+        &self.q_applied
+    }
+
+    pub fn psi(&self) -> &[f64] {
+        &self.psi
+    }
+
+    pub fn keypoints(&self) -> &Keypoints {
+        &self.keypoints
+    }
+
+    pub fn arm_state(&self) -> Option<&devices::ArmState> {
+        self.arm.as_ref()
+    }
+
+    pub fn link_poses(&self) -> &LinkPoses {
+        &self.poses
+    }
+
+    pub fn camera_frames(&self) -> &[Option<RgbdFrame>] {
+        &self.camera_frames
+    }
+
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now_ns()
+    }
+
+    pub fn device_names(&self) -> Vec<(&'static str, String)> {
+        let mut v = vec![
+            ("glove", self.io.glove.name().to_owned()),
+            ("tracker", self.io.tracker.name().to_owned()),
+            ("hand", self.guard.info().name.clone()),
+            ("arm", self.io.arm.name().to_owned()),
+        ];
+        if let Some(p) = &self.io.pedal {
+            v.push(("pedal", p.name().to_owned()));
+        }
+        for c in &self.io.cameras {
+            v.push(("camera", c.name().to_owned()));
+        }
+        v
+    }
+
+    pub fn is_recording(&self) -> bool {
+        self.recording.is_some()
+    }
+
+    pub fn recorder_stats(&self) -> Option<recorder::RecorderStats> {
+        self.recording.as_ref().map(|r| r.recorder.stats())
+    }
+
+    pub fn recording_path(&self) -> Option<&std::path::Path> {
+        self.recording.as_ref().map(|r| r.recorder.path())
+    }
+
+    /// Applies an operator command (between ticks).
+    pub fn apply(&mut self, command: &SessionCommand) -> Result<()> {
+        match *command {
+            SessionCommand::EStop => {
+                self.safety.estop = true;
+                self.hold_arm();
+            }
+            SessionCommand::ReleaseEStop => {
+                if self.safety.estop {
+                    self.safety.estop = false;
+                    // Continue from where the hand and arm are now.
+                    self.q_ref.copy_from_slice(&self.state.q_rad);
+                    self.reanchor = true;
+                }
+            }
+            SessionCommand::Clutch(on) => self.clutch_key = on,
+            SessionCommand::SetForceTarget(f) => {
+                let mut p = self.tick.params().compliant;
+                p.force_target_n = f;
+                self.tick
+                    .set_compliant(p)
+                    .with_context(|| format!("force target {f} N"))?;
+            }
+            SessionCommand::SetGains {
+                kp_rad_per_nm,
+                ki_rad_per_nm_s,
+                kd_rad_s_per_nm,
+            } => {
+                let mut p = self.tick.params().compliant;
+                p.kp_rad_per_nm = kp_rad_per_nm;
+                p.ki_rad_per_nm_s = ki_rad_per_nm_s;
+                p.kd_rad_s_per_nm = kd_rad_s_per_nm;
+                self.tick.set_compliant(p).context("controller gains")?;
+            }
+        }
+        Ok(())
+    }
+
+    fn hold_arm(&mut self) {
+        if !self.arm_holding {
+            if self.io.arm.hold().is_err() {
+                self.safety.hand_fault = true;
+            }
+            self.arm_holding = true;
+        }
+    }
+
+    /// One tick now, then waits on the clock for the next one.
+    pub fn step(&mut self) -> Result<()> {
+        self.tick_once()?;
+        self.service_cameras();
+        let period_ns = (1e9 / self.config.rate_hz).round() as u64;
+        self.next_tick_ns += period_ns;
+        let now = self.clock.now_ns();
+        if self.clock.is_realtime() && now > self.next_tick_ns {
+            // Late: count it and start the schedule again from now.
+            self.stats.overruns += 1;
+            self.next_tick_ns = now;
+        }
+        self.clock.wait_until(self.next_tick_ns);
+        Ok(())
+    }
+
+    /// Runs ticks until the clock reaches `t_ns`.
+    pub fn run_until(&mut self, t_ns: u64, mut progress: impl FnMut(u64)) -> Result<()> {
+        while self.clock.now_ns() < t_ns {
+            self.step()?;
+            progress(self.clock.now_ns());
+        }
+        Ok(())
+    }
+
+    /// One control tick. Allocation-free; device errors are counted and
+    /// shown (the last safe command is held), they do not stop the loop.
+    pub fn tick_once(&mut self) -> Result<()> {
+        let now = self.clock.now_ns();
+        let watchdog_ns = (self.config.watchdog_ms * 1e6) as u64;
+        let t0 = Instant::now();
+        let mut lap = t0;
+        let mut stage = |stats: &mut SessionStats, s: Stage| {
+            let t = Instant::now();
+            stats.stage_us[s as usize].push((t - lap).as_secs_f32() * 1e6);
+            lap = t;
+        };
+
+        // ---- inputs
+        let glove = match self.io.glove.poll() {
+            Ok(Some(s)) if finite_keypoints(&s.keypoints_in_wrist) => Some(s),
+            Ok(Some(_)) => {
+                self.stats.glove.faults += 1;
+                self.stats.glove.last_error = Some("non-finite keypoints");
+                None
+            }
+            Ok(None) => None,
+            Err(_) => {
+                self.stats.glove.faults += 1;
+                self.stats.glove.last_error = Some("read error");
+                None
+            }
+        };
+        if glove.is_some() {
+            self.stats.glove.sample(now);
+        }
+        self.safety.glove_timeout = self.stats.glove.check(now, watchdog_ns);
+        let tracker = match self.io.tracker.poll() {
+            Ok(Some(s))
+                if s.wrist_in_tracker.translation.vector.iter().all(|v| v.is_finite())
+                    && s.wrist_in_tracker.rotation.coords.iter().all(|v| v.is_finite()) =>
+            {
+                Some(s)
+            }
+            Ok(Some(_)) => {
+                self.stats.tracker.faults += 1;
+                self.stats.tracker.last_error = Some("non-finite pose");
+                None
+            }
+            Ok(None) => None,
+            Err(_) => {
+                self.stats.tracker.faults += 1;
+                self.stats.tracker.last_error = Some("read error");
+                None
+            }
+        };
+        if tracker.is_some() {
+            self.stats.tracker.sample(now);
+        }
+        let tracker_was_out = self.safety.tracker_timeout;
+        self.safety.tracker_timeout = self.stats.tracker.check(now, watchdog_ns);
+        let mut pedal_sample = None;
+        if let Some(p) = self.io.pedal.as_mut() {
+            match p.poll() {
+                Ok(Some(s)) => {
+                    self.clutch_pedal = s.clutch;
+                    self.stats.pedal.sample(now);
+                    pedal_sample = Some(s);
+                }
+                Ok(None) => {}
+                Err(_) => {
+                    self.stats.pedal.faults += 1;
+                    self.stats.pedal.last_error = Some("read error");
+                }
+            }
+            self.stats.pedal.check(now, 1_000_000_000);
+        }
+        self.safety.clutch = self.clutch_pedal || self.clutch_key;
+        stage(&mut self.stats, Stage::Inputs);
+
+        // ---- glove → E → D → R_h
+        let mut glove_in = None;
+        self.glove_valid = false;
+        if let Some(s) = &glove {
+            glove_in = Some(Instant::now());
+            self.keypoints = s.keypoints_in_wrist;
+            let mut use_decoded = false;
+            if self.config.latent
+                && self.latent.encode(&s.keypoints_in_wrist, &mut self.psi).is_ok()
+                && self.latent.decode(&self.psi, &mut self.decoded).is_ok()
+            {
+                use_decoded = true;
+            }
+            stage(&mut self.stats, Stage::Latent);
+            let input = if use_decoded {
+                &self.decoded
+            } else {
+                &s.keypoints_in_wrist
+            };
+            match self.retargeter.solve(input) {
+                retarget::solver::Outcome::Solved(_) => {
+                    self.glove_valid = true;
+                    if !self.safety.estop {
+                        self.q_ref.copy_from_slice(self.retargeter.q());
+                    }
+                }
+                retarget::solver::Outcome::Rejected(_) => self.stats.retarget_rejected += 1,
+            }
+            stage(&mut self.stats, Stage::Retarget);
+        } else {
+            stage(&mut self.stats, Stage::Latent);
+            stage(&mut self.stats, Stage::Retarget);
+        }
+        // A timed-out glove leaves q_ref where it was: the last safe command.
+
+        // ---- hand state → G_h → controller → hand
+        self.safety.hand_fault = false;
+        match self.guard.read(&mut self.state) {
+            Ok(()) => self.stats.hand.sample(now),
+            Err(_) => {
+                self.stats.hand.faults += 1;
+                self.stats.hand.last_error = Some("read error");
+                self.safety.hand_fault = true;
+            }
+        }
+        stage(&mut self.stats, Stage::HandRead);
+        let dt_s = 1.0 / self.config.rate_hz;
+        let command: &[f64] = if self.safety.estop || self.safety.hand_fault {
+            if self.safety.estop {
+                &self.safe_pose
+            } else {
+                &self.q_applied
+            }
+        } else {
+            let stepped = match (self.config.torque, self.io.true_torque.as_mut()) {
+                (TorqueSource::Ideal, Some(f)) => {
+                    f(&mut self.tau_true);
+                    self.tick
+                        .step_with_torque(&self.state.q_rad, &self.tau_true, &self.q_ref, dt_s)
+                }
+                _ => self.tick.step(
+                    &self.state.q_rad,
+                    &self.state.q_dot_rad_s,
+                    &self.state.effort_proxy,
+                    &self.q_ref,
+                    dt_s,
+                ),
+            };
+            stepped?
+        };
+        stage(&mut self.stats, Stage::Control);
+        match self.guard.send(command) {
+            Ok(applied) => self.q_applied.copy_from_slice(applied),
+            Err(_) => {
+                self.stats.hand.faults += 1;
+                self.stats.hand.last_error = Some("send error");
+                self.safety.hand_fault = true;
+            }
+        }
+        self.stats.clamped_commands = self.guard.clamped_commands();
+        stage(&mut self.stats, Stage::HandSend);
+        if let Some(t) = glove_in {
+            self.stats
+                .glove_to_command_us
+                .push(t.elapsed().as_secs_f32() * 1e6);
+        }
+
+        // ---- tracker → clutch → arm
+        if self.safety.estop || self.safety.tracker_timeout {
+            self.hold_arm();
+            self.reanchor = true;
+        } else if let Some(tr) = &tracker {
+            if (self.reanchor || tracker_was_out)
+                && let Some(a) = &self.arm
+            {
+                // Back from a hold: continue from where the arm is.
+                self.relay.anchor(&tr.wrist_in_tracker, &a.ee_in_world);
+                self.reanchor = false;
+            }
+            let target = self.relay.update(&tr.wrist_in_tracker, self.safety.clutch);
+            if self.io.arm.command(&target).is_ok() {
+                self.arm_holding = false;
+            }
+        }
+        match self.io.arm.read() {
+            Ok(a) => self.arm = Some(a),
+            Err(_) => self.safety.hand_fault = true,
+        }
+        stage(&mut self.stats, Stage::Arm);
+
+        // ---- record (queued, never waited for)
+        self.hand
+            .model
+            .forward_unchecked(&self.state.q_rad, &mut self.poses);
+        self.tips_in_root.clear();
+        for f in &self.hand.fingers {
+            let p = self.poses.root_from_link[f.tip_link]
+                .transform_point(&Vector3::from(f.tip_in_link));
+            self.tips_in_root.push(p);
+        }
+        if self.recording.is_some() {
+            self.log_tick(now, glove.as_ref(), tracker.as_ref(), pedal_sample.as_ref());
+        }
+        stage(&mut self.stats, Stage::Record);
+        self.stats.ticks += 1;
+        let total = t0.elapsed();
+        self.stats.tick_us.push(total.as_secs_f32() * 1e6);
+        if self.clock.is_realtime() && total.as_secs_f64() > dt_s {
+            self.stats.overruns += 1;
+        }
+        Ok(())
+    }
+
+    fn log_tick(
+        &mut self,
+        now: u64,
+        glove: Option<&devices::GloveSample>,
+        tracker: Option<&devices::TrackerSample>,
+        pedal: Option<&devices::PedalSample>,
+    ) {
+        let Some(rec) = self.recording.as_mut() else {
+            return;
+        };
+        let r = &rec.recorder;
+        let mut dropped = 0;
+        let mut log = |record: Record| {
+            if !r.log(record) {
+                dropped += 1;
+            }
+        };
+        if let Some(g) = glove {
+            log(Record::glove(g, self.glove_valid));
+            if self.config.latent {
+                let mut psi = [0f32; recorder::record::LATENT_DIM];
+                for (d, s) in psi.iter_mut().zip(&self.psi) {
+                    *d = *s as f32;
+                }
+                log(Record::Latent { t_ns: g.t_ns, psi });
+            }
+        }
+        if let Some(t) = tracker {
+            log(Record::tracker(t));
+        }
+        if let Some(p) = pedal {
+            log(Record::pedal(p));
+        }
+        log(Record::hand_joints(&self.state, &self.q_ref, &self.q_applied));
+        let out = self.tick.output();
+        log(Record::torque(now, out));
+        log(Record::contact(now, out));
+        let mode = if self.safety.estop {
+            ControlMode::EStop
+        } else if self.safety.glove_timeout || self.safety.hand_fault {
+            ControlMode::Hold
+        } else {
+            ControlMode::Compliant
+        };
+        log(Record::controller(
+            now,
+            mode,
+            self.tick.params().compliant.force_target_n,
+            out,
+        ));
+        log(Record::Faults {
+            t_ns: now,
+            fault: out.fault,
+            glove_timeout: self.safety.glove_timeout,
+            tracker_timeout: self.safety.tracker_timeout,
+        });
+        log(Record::fingertips(now, &self.tips_in_root));
+        if let Some(a) = &self.arm {
+            log(Record::end_effector(a));
+        }
+        if let Some(ft) = self.io.wrist_ft.as_mut()
+            && let Ok(Some(w)) = ft.poll()
+        {
+            log(Record::wrist_wrench(&w));
+        }
+        for (i, slot) in rec.slots.iter().enumerate() {
+            if let (Some(k), Some(p)) = (slot, self.poses.root_from_link.get(i)) {
+                rec.links[*k] = p.to_isometry();
+            }
+        }
+        log(Record::link_poses(now, &rec.links));
+        if let Some(phase_of) = self.io.phase.as_mut()
+            && let Some(phase) = phase_of()
+            && rec.last_phase != Some(phase)
+        {
+            log(Record::Phase { t_ns: now, phase });
+            rec.last_phase = Some(phase);
+        }
+        self.stats.recorder_dropped += dropped;
+    }
+
+    /// Drains the cameras (between ticks): the newest frame of each is kept
+    /// for display and queued to the recorder.
+    pub fn service_cameras(&mut self) {
+        for (cam, slot) in self
+            .io
+            .cameras
+            .iter_mut()
+            .zip(self.camera_frames.iter_mut())
+        {
+            if let Ok(Some(frame)) = cam.poll() {
+                if let Some(rec) = &self.recording
+                    && !rec.recorder.log(Record::Camera(frame.clone()))
+                {
+                    self.stats.recorder_dropped += 1;
+                }
+                *slot = Some(frame);
+            }
+        }
+    }
+
+    /// Starts recording an episode into `path` (which must not exist).
+    pub fn start_recording(&mut self, path: &std::path::Path, mut meta: EpisodeMeta) -> Result<()> {
+        if self.recording.is_some() {
+            bail!("already recording");
+        }
+        let names: Vec<String> = self
+            .io
+            .cameras
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect();
+        let cams: Vec<&str> = names.iter().map(String::as_str).collect();
+        let layout = EpisodeLayout::for_hand(&self.hand_name, &self.hand, &cams, &self.calibration_id);
+        meta.calibration_id = self.calibration_id.clone();
+        meta.start_ns = self.clock.now_ns();
+        let slots = EpisodeLayout::link_slots(&self.hand);
+        let links = vec![Isometry3::identity(); layout.links.len()];
+        let recorder = Recorder::start(path, meta, layout, RecorderConfig::default())
+            .with_context(|| format!("starting the recording {}", path.display()))?;
+        self.recording = Some(ActiveRecording {
+            recorder,
+            links,
+            slots,
+            last_phase: None,
+        });
+        Ok(())
+    }
+
+    /// Takes the recorder out of the loop; the caller finishes or discards
+    /// it (on another thread when the loop must keep its rate).
+    pub fn take_recording(&mut self) -> Option<Recorder> {
+        self.recording.take().map(|r| r.recorder)
+    }
+}

@@ -1,0 +1,225 @@
+//! The simulated world as a session's devices: a scripted task (hand, task,
+//! object, seed), the operator's glove / tracker / pedal or manual input,
+//! the hand, the arm, the wrist F/T and the cameras — all through the device
+//! traits, exactly as real drivers would be wired.
+
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use devices::sim::{
+    CameraConfig, ObjectKind, OperatorConfig, ScriptedOperator, Sim, SimCamera, SimWorld,
+    SyncSimCamera, TaskKind, WorldConfig,
+};
+
+use super::SessionDevices;
+use super::manual::{ManualInput, ManualState};
+use crate::hands::{HandSource, load};
+
+/// A simulated task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimTask {
+    /// A bundled hand name, or a URDF path (with an optional mapping).
+    pub hand: String,
+    pub mapping: Option<std::path::PathBuf>,
+    pub task: TaskKind,
+    pub object: ObjectKind,
+    pub seed: u64,
+    pub squeeze: f64,
+}
+
+impl Default for SimTask {
+    fn default() -> Self {
+        Self {
+            hand: retarget::bundled::DEFAULT_HAND.to_owned(),
+            mapping: None,
+            task: TaskKind::PickPlace,
+            object: ObjectKind::Mango,
+            seed: 0,
+            squeeze: 1.0,
+        }
+    }
+}
+
+impl SimTask {
+    /// The hand's name in records: the bundled name or the URDF's stem.
+    pub fn hand_name(&self) -> String {
+        if retarget::bundled::find(&self.hand).is_some() {
+            self.hand.clone()
+        } else {
+            std::path::Path::new(&self.hand)
+                .file_stem()
+                .map_or_else(|| self.hand.clone(), |s| s.to_string_lossy().into_owned())
+        }
+    }
+
+    /// The task label of the dataset quota ("pick_place · mango").
+    pub fn label(&self) -> String {
+        format!("{} · {}", self.task.name(), self.object.name())
+    }
+
+    pub fn load_hand(&self) -> Result<retarget::Hand> {
+        if retarget::bundled::find(&self.hand).is_some() {
+            load(&HandSource::Bundled(&self.hand))
+        } else if self.hand.ends_with(".urdf") {
+            load(&HandSource::Urdf {
+                urdf: std::path::Path::new(&self.hand),
+                mapping: self.mapping.as_deref(),
+            })
+        } else {
+            load(&HandSource::Bundled(&self.hand))
+        }
+    }
+
+    pub fn operator_config(&self) -> OperatorConfig {
+        OperatorConfig {
+            task: self.task,
+            object: self.object,
+            squeeze: self.squeeze,
+            seed: self.seed,
+            ..OperatorConfig::default()
+        }
+    }
+}
+
+/// A built simulated world with its scripted operator.
+#[derive(Clone, Debug)]
+pub struct SimSetup {
+    pub task: SimTask,
+    pub hand_name: String,
+    pub hand: retarget::Hand,
+    pub sim: Sim,
+    /// The task object's index in the world.
+    pub object: usize,
+    /// How long the operator's script runs, s.
+    pub duration_s: f64,
+}
+
+/// Where the session's glove, tracker and pedal come from.
+#[derive(Clone, Debug)]
+pub enum InputSource {
+    /// The scripted operator.
+    Scripted,
+    /// Keys, mouse and sliders.
+    Manual(ManualInput),
+}
+
+/// Which cameras and how they run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cameras {
+    None,
+    /// Rendered on their own threads at wall speed (live).
+    Threaded,
+    /// Rendered on the loop's thread when due (headless: every frame).
+    Synchronous,
+}
+
+impl SimSetup {
+    pub fn build(task: &SimTask) -> Result<Self> {
+        let hand_name = task.hand_name();
+        let hand = task.load_hand()?;
+        let mut world = SimWorld::new(
+            &hand_name,
+            hand.clone(),
+            WorldConfig {
+                seed: task.seed,
+                ..WorldConfig::default()
+            },
+        )
+        .with_context(|| format!("building the simulated world for {hand_name}"))?;
+        let config = task.operator_config();
+        let object = world.add_object(config.object, config.object_xy_m[0], config.object_xy_m[1]);
+        let operator = ScriptedOperator::new(&hand_name, &hand, config.clone())
+            .with_context(|| format!("planning the scripted operator for {hand_name}"))?;
+        world.teleport_arm(&config.start_root_in_world);
+        let duration_s = operator.duration_s();
+        let sim = Sim::new(world, Some(operator), Some(object));
+        Ok(Self {
+            task: task.clone(),
+            hand_name,
+            hand,
+            sim,
+            object,
+            duration_s,
+        })
+    }
+
+    /// The devices of this world for a session.
+    pub fn devices(&self, input: &InputSource, cameras: Cameras) -> Result<SessionDevices> {
+        let sim = &self.sim;
+        let (glove, tracker, pedal): (
+            Box<dyn devices::Glove>,
+            Box<dyn devices::Tracker>,
+            Option<Box<dyn devices::Pedal>>,
+        ) = match input {
+            InputSource::Scripted => (
+                Box::new(sim.glove()),
+                Box::new(sim.tracker()),
+                Some(Box::new(sim.pedal())),
+            ),
+            InputSource::Manual(m) => {
+                let s = sim.clone();
+                let now: Arc<dyn Fn() -> u64 + Send + Sync> = Arc::new(move || s.time_ns());
+                (
+                    Box::new(m.glove(now.clone())),
+                    Box::new(m.tracker(now)),
+                    None,
+                )
+            }
+        };
+        let mut cams: Vec<Box<dyn devices::RgbdCamera>> = Vec::new();
+        let configs = [CameraConfig::scene(Some(self.object)), CameraConfig::wrist()];
+        for c in configs {
+            match cameras {
+                Cameras::None => {}
+                Cameras::Threaded => cams.push(Box::new(
+                    SimCamera::start(sim, c).context("starting a simulated camera")?,
+                )),
+                Cameras::Synchronous => cams.push(Box::new(
+                    SyncSimCamera::new(sim, c).context("creating a simulated camera")?,
+                )),
+            }
+        }
+        let phase_sim = sim.clone();
+        let torque_sim = sim.clone();
+        Ok(SessionDevices {
+            glove,
+            tracker,
+            pedal,
+            hand: Box::new(sim.hand()),
+            arm: Box::new(sim.arm()),
+            wrist_ft: Some(Box::new(sim.wrist_ft())),
+            cameras: cams,
+            phase: matches!(input, InputSource::Scripted).then(|| {
+                Box::new(move || {
+                    phase_sim.with_shared(|s| {
+                        let t = s.world.time_s();
+                        s.operator.as_ref().map(|o| o.phase(t).name())
+                    })
+                }) as Box<dyn FnMut() -> Option<&'static str> + Send>
+            }),
+            true_torque: Some(Box::new(move |out: &mut [f64]| {
+                torque_sim.with_world(|w| out.copy_from_slice(w.true_torque_nm()));
+            })),
+        })
+    }
+
+    /// Manual input starting where the scripted operator would start.
+    pub fn manual_input(&self) -> ManualInput {
+        ManualInput::new(ManualState::at(
+            self.task.operator_config().start_root_in_world,
+        ))
+    }
+
+    /// What the physics shows: (carried above the table at the end of the
+    /// transport in m, crushed).
+    pub fn judge(&self) -> (f64, bool) {
+        let rest = self.task.object.spec().rest_height_m;
+        self.sim.with_world(|w| {
+            let z = w
+                .object_pose(self.object)
+                .map_or(0.0, |p| p.translation.vector.z);
+            let crushed = w.crush_events().iter().any(|c| c.object == self.object);
+            ((z - rest).max(0.0), crushed)
+        })
+    }
+}
