@@ -3,12 +3,7 @@
 //! With no arguments it opens the GUI on the default hand; every feature has
 //! a headless subcommand as well.
 
-mod cli;
-mod gui;
-mod hands;
-mod plot;
-mod session;
-mod sim_recording;
+use dexstudio::{cli, gui};
 
 use clap::{Parser, Subcommand};
 

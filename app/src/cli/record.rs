@@ -85,7 +85,11 @@ pub struct RecordReport {
 pub fn run(args: &RecordArgs) -> Result<RecordReport> {
     let object = ObjectKind::from_name(&args.object).with_context(|| {
         let names: Vec<_> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
-        format!("unknown object {:?}; one of {}", args.object, names.join(", "))
+        format!(
+            "unknown object {:?}; one of {}",
+            args.object,
+            names.join(", ")
+        )
     })?;
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");

@@ -1,29 +1,159 @@
-//! The eframe application: owns the scene and the persisted view state,
-//! lays out the panels and applies the commands they return.
+//! The eframe application: owns the live session's handle, the playback,
+//! the hand-model inspector and the view state; lays out the panels and
+//! applies the commands they return. Keys: Esc e-stop, Space clutch (held),
+//! R start / save unlabelled, S save success, F save failure, D discard;
+//! with manual input, arrows / PgUp / PgDn move the wrist, Q / E turn it,
+//! 1–4 pick open / power / pinch / tripod.
 
+use std::path::PathBuf;
+
+use recorder::Outcome;
+use retarget::LinkPoses;
+
+use crate::gui::live::{LiveCommand, LiveHandle, Snapshot};
+use crate::gui::playback::Playback;
 use crate::gui::scene::HandScene;
+use crate::gui::ui::playback::PlaybackCommand;
+use crate::gui::ui::settings::{ManualAction, SettingsForm};
 use crate::gui::ui::{self, UiCommand};
+use crate::session::SessionCommand;
+use crate::session::sim::SimTask;
+use crate::session::workflow::{RecCommand, RecState};
+
+/// Which screen is shown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum View {
+    Live,
+    Playback,
+    Model,
+}
+
+/// The hand the live or played-back snapshot shows, with its link poses.
+struct DrawnHand {
+    name: String,
+    hand: retarget::Hand,
+    poses: LinkPoses,
+}
 
 pub struct DexApp {
+    pub view: View,
     pub scene: HandScene,
     pub camera: ui::hand_view::OrbitCamera,
+    pub world_camera: ui::hand_view::OrbitCamera,
+    pub live: Option<LiveHandle>,
+    pub snap: Snapshot,
+    drawn: Option<DrawnHand>,
+    pub form: SettingsForm,
+    pub finger: usize,
+    textures: ui::cameras::CameraTextures,
+    pub playback: Option<Playback>,
+    pub episode_path: String,
     pub last_error: Option<String>,
+    clutch_key: bool,
+    last_frame: Option<std::time::Instant>,
+    /// Save a screenshot after this many frames, then close (the window
+    /// test).
+    pub screenshot: Option<Screenshot>,
+}
+
+/// A screenshot to take of the real window.
+#[derive(Clone, Debug)]
+pub struct Screenshot {
+    pub path: PathBuf,
+    pub after_frames: u32,
+    frames: u32,
+    requested: bool,
+    done: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Screenshot {
+    pub fn new(path: PathBuf, after_frames: u32) -> Self {
+        Self {
+            path,
+            after_frames,
+            frames: 0,
+            requested: false,
+            done: Default::default(),
+        }
+    }
+}
+
+fn save_png(path: &std::path::Path, image: &egui::ColorImage) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let [w, h] = image.size;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
+    enc.set_color(png::ColorType::Rgba);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header()?;
+    let bytes: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
+    writer.write_image_data(&bytes)?;
+    Ok(())
 }
 
 impl std::fmt::Debug for DexApp {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DexApp")
+            .field("view", &self.view)
             .field("hand", &self.scene.hand_name)
             .finish()
     }
 }
 
 impl DexApp {
+    /// The hand-model inspector only (no session).
     pub fn new(scene: HandScene) -> Self {
         Self {
+            view: View::Model,
+            form: SettingsForm::new(
+                SimTask {
+                    hand: scene.hand_name.clone(),
+                    ..SimTask::default()
+                },
+                true,
+            ),
             scene,
             camera: ui::hand_view::OrbitCamera::default(),
+            world_camera: ui::scene_view::default_camera(),
+            live: None,
+            snap: Snapshot::default(),
+            drawn: None,
+            finger: 1,
+            textures: ui::cameras::CameraTextures::default(),
+            playback: None,
+            episode_path: String::new(),
             last_error: None,
+            clutch_key: false,
+            last_frame: None,
+            screenshot: None,
+        }
+    }
+
+    /// The live session on the simulated world.
+    pub fn live(task: SimTask, out_dir: PathBuf, cameras: bool) -> anyhow::Result<Self> {
+        let scene = HandScene::new(task.hand_name(), task.load_hand()?);
+        let mut app = Self::new(scene);
+        app.form = SettingsForm::new(task.clone(), cameras);
+        app.live = Some(LiveHandle::start(task, out_dir, cameras)?);
+        app.view = View::Live;
+        Ok(app)
+    }
+
+    /// A fixed live snapshot (tests: panels drawn without a running loop).
+    pub fn with_snapshot(snap: Snapshot) -> anyhow::Result<Self> {
+        let scene = HandScene::new(snap.hand_name.clone(), snap.task.load_hand()?);
+        let mut app = Self::new(scene);
+        app.form = SettingsForm::new(snap.task.clone(), true);
+        app.snap = snap;
+        app.view = View::Live;
+        Ok(app)
+    }
+
+    fn send(&mut self, c: LiveCommand) {
+        match &self.live {
+            Some(l) => l.send(c),
+            None => self.last_error = Some("no live session".into()),
         }
     }
 
@@ -47,12 +177,320 @@ impl DexApp {
                 self.scene.q = self.scene.hand.model.rest_configuration();
                 self.scene.update();
             }
+            UiCommand::Live(c) => self.send(c),
+            UiCommand::SelectFinger(i) => self.finger = i,
+            UiCommand::Manual(a) => {
+                if let Some(m) = &self.snap.manual {
+                    m.update(|s| match a {
+                        ManualAction::Blend { pose, weight } => s.set_blend(pose, weight),
+                        ManualAction::Nudge(d) => s.nudge(nalgebra::Vector3::from(d)),
+                        ManualAction::Yaw(a) => s.yaw(a),
+                    });
+                }
+            }
+            UiCommand::Playback(c) => self.apply_playback(c),
         }
     }
 
-    /// Draws one frame into `ui`; shared by eframe and the tests.
-    pub fn show(&mut self, ui: &mut egui::Ui) {
-        let mut commands = Vec::new();
+    fn apply_playback(&mut self, c: PlaybackCommand) {
+        if let PlaybackCommand::Open(path) = &c {
+            match Playback::open(path) {
+                Ok(p) => {
+                    self.playback = Some(p);
+                    self.view = View::Playback;
+                    self.last_error = None;
+                }
+                Err(e) => self.last_error = Some(format!("{e:#}")),
+            }
+            return;
+        }
+        let Some(p) = self.playback.as_mut() else {
+            return;
+        };
+        let now = p.now_ns();
+        match c {
+            PlaybackCommand::Open(_) => {}
+            PlaybackCommand::Close => self.playback = None,
+            PlaybackCommand::Seek(t) => p.seek(t),
+            PlaybackCommand::Play(on) => {
+                if on && p.now_ns() >= p.end_ns {
+                    p.seek(p.start_ns);
+                }
+                p.playing = on;
+            }
+            PlaybackCommand::Speed(s) => p.speed = s.clamp(0.1, 4.0),
+            PlaybackCommand::SetOutcome(o) => p.annotations.outcome = o,
+            PlaybackCommand::SetSegmentLabel(l) => p.segment_label = l,
+            PlaybackCommand::MarkSegment => p.mark_segment(),
+            PlaybackCommand::RemoveSegment(i) => {
+                if i < p.annotations.segments.len() {
+                    p.annotations.segments.remove(i);
+                }
+            }
+            PlaybackCommand::TrimIn => p.annotations.trim_in_ns = Some(now),
+            PlaybackCommand::TrimOut => p.annotations.trim_out_ns = Some(now),
+            PlaybackCommand::ClearTrim => {
+                p.annotations.trim_in_ns = None;
+                p.annotations.trim_out_ns = None;
+            }
+            PlaybackCommand::SetNote(n) => p.annotations.note = n,
+            PlaybackCommand::Save => {
+                if let Err(e) = p.save() {
+                    p.message = Some(format!("{e:#}"));
+                }
+            }
+        }
+    }
+
+    /// Keyboard shortcuts of the live view, as commands.
+    fn keys(&mut self, ctx: &egui::Context) -> Vec<UiCommand> {
+        use egui::Key;
+        let mut out = Vec::new();
+        if ctx.egui_wants_keyboard_input() {
+            return out;
+        }
+        let recording = matches!(self.snap.recording.state, Some(RecState::Recording { .. }));
+        let live = |c| UiCommand::Live(c);
+        ctx.input(|i| {
+            if i.key_pressed(Key::Escape) {
+                out.push(live(LiveCommand::Session(SessionCommand::EStop)));
+            }
+            let space = i.key_down(Key::Space);
+            if space != self.clutch_key {
+                self.clutch_key = space;
+                out.push(live(LiveCommand::Session(SessionCommand::Clutch(space))));
+            }
+            if i.key_pressed(Key::R) {
+                out.push(live(LiveCommand::Record(if recording {
+                    RecCommand::Save(Outcome::Unlabelled)
+                } else {
+                    RecCommand::Start
+                })));
+            }
+            if recording && i.key_pressed(Key::S) {
+                out.push(live(LiveCommand::Record(RecCommand::Save(
+                    Outcome::Success,
+                ))));
+            }
+            if recording && i.key_pressed(Key::F) {
+                out.push(live(LiveCommand::Record(RecCommand::Save(
+                    Outcome::Failure,
+                ))));
+            }
+            if recording && (i.key_pressed(Key::D) || i.key_pressed(Key::Backspace)) {
+                out.push(live(LiveCommand::Record(RecCommand::Discard)));
+            }
+            if self.snap.manual.is_some() {
+                let step = 0.004;
+                for (k, d) in [
+                    (Key::ArrowUp, [step, 0.0, 0.0]),
+                    (Key::ArrowDown, [-step, 0.0, 0.0]),
+                    (Key::ArrowLeft, [0.0, step, 0.0]),
+                    (Key::ArrowRight, [0.0, -step, 0.0]),
+                    (Key::PageUp, [0.0, 0.0, step]),
+                    (Key::PageDown, [0.0, 0.0, -step]),
+                ] {
+                    if i.key_down(k) {
+                        out.push(UiCommand::Manual(ManualAction::Nudge(d)));
+                    }
+                }
+                if i.key_down(Key::Q) {
+                    out.push(UiCommand::Manual(ManualAction::Yaw(0.02)));
+                }
+                if i.key_down(Key::E) {
+                    out.push(UiCommand::Manual(ManualAction::Yaw(-0.02)));
+                }
+                for (k, pose) in [
+                    (Key::Num1, None),
+                    (Key::Num2, Some(0)),
+                    (Key::Num3, Some(1)),
+                    (Key::Num4, Some(2)),
+                ] {
+                    if i.key_pressed(k) {
+                        for p in 0..3 {
+                            out.push(UiCommand::Manual(ManualAction::Blend {
+                                pose: p,
+                                weight: if Some(p) == pose { 1.0 } else { 0.0 },
+                            }));
+                        }
+                    }
+                }
+            }
+        });
+        out
+    }
+
+    /// Loads the hand a snapshot shows (when it changed) and its poses.
+    fn drawn_hand(&mut self) -> Option<&DrawnHand> {
+        let name = &self.snap.hand_name;
+        if self.drawn.as_ref().is_none_or(|d| &d.name != name) {
+            let hand = if self.view == View::Playback {
+                retarget::bundled::find(name).and_then(|b| b.load().ok())
+            } else {
+                self.snap.task.load_hand().ok()
+            };
+            self.drawn = hand.map(|hand| DrawnHand {
+                name: name.clone(),
+                poses: LinkPoses::new(&hand.model),
+                hand,
+            });
+        }
+        let d = self.drawn.as_mut()?;
+        if self.snap.q_rad.len() == d.hand.model.dof_count() {
+            d.hand
+                .model
+                .forward_unchecked(&self.snap.q_rad, &mut d.poses);
+        }
+        Some(d)
+    }
+
+    fn top_bar(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) {
+        egui::Panel::top("top").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                ui.strong("dexstudio");
+                for (v, name) in [
+                    (View::Live, "live"),
+                    (View::Playback, "playback"),
+                    (View::Model, "hand model"),
+                ] {
+                    if ui.selectable_label(self.view == v, name).clicked() {
+                        self.view = v;
+                    }
+                }
+                ui.separator();
+                if self.view == View::Live {
+                    ui.label(&self.snap.recording.quota_label);
+                    if matches!(self.snap.recording.state, Some(RecState::Recording { .. })) {
+                        ui.colored_label(egui::Color32::from_rgb(240, 90, 90), "REC");
+                    }
+                    if self.snap.safety.estop {
+                        ui.colored_label(egui::Color32::LIGHT_RED, "E-STOP");
+                    } else if ui.button("E-STOP").clicked() {
+                        commands.push(UiCommand::Live(LiveCommand::Session(SessionCommand::EStop)));
+                    }
+                }
+                if let Some(e) = self.last_error.as_ref().or(self.snap.messages.last()) {
+                    ui.colored_label(egui::Color32::from_rgb(255, 180, 60), e);
+                }
+            });
+        });
+    }
+
+    fn live_view(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) {
+        if let Some(l) = &self.live {
+            l.snapshot_into(&mut self.snap);
+        }
+        let snap = std::mem::take(&mut self.snap);
+        egui::Panel::left("controls")
+            .resizable(true)
+            .default_size(340.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    egui::CollapsingHeader::new("recording")
+                        .default_open(true)
+                        .show(ui, |ui| commands.extend(ui::recording::show(ui, &snap)));
+                    egui::CollapsingHeader::new("settings")
+                        .default_open(true)
+                        .show(ui, |ui| {
+                            commands.extend(ui::settings::show(ui, &snap, &mut self.form));
+                        });
+                    egui::CollapsingHeader::new("devices and timing")
+                        .default_open(true)
+                        .show(ui, |ui| commands.extend(ui::status::show(ui, &snap)));
+                });
+            });
+        self.snap = snap;
+        let hand_ok = self.drawn_hand().is_some();
+        let snap = std::mem::take(&mut self.snap);
+        egui::Panel::right("plots")
+            .resizable(true)
+            .default_size(420.0)
+            .show(ui, |ui| {
+                commands.extend(ui::latent::show(ui, &snap.psi));
+                if let Some(d) = &self.drawn {
+                    commands.extend(ui::plots::show(ui, &snap, &d.hand, self.finger));
+                }
+            });
+        egui::Panel::bottom("cameras")
+            .resizable(true)
+            .default_size(170.0)
+            .show(ui, |ui| {
+                commands.extend(ui::cameras::show(ui, &snap.cameras, &mut self.textures));
+            });
+        egui::CentralPanel::no_frame().show(ui, |ui| {
+            if let (true, Some(d)) = (hand_ok, &self.drawn) {
+                commands.extend(ui::scene_view::show(
+                    ui,
+                    &d.hand,
+                    &d.poses,
+                    &snap,
+                    &mut self.world_camera,
+                ));
+            } else {
+                ui.label("starting the session…");
+            }
+        });
+        self.snap = snap;
+    }
+
+    fn playback_view(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) {
+        let now = std::time::Instant::now();
+        let dt = self
+            .last_frame
+            .map_or(0.0, |t| now.duration_since(t).as_secs_f64().min(0.1));
+        self.last_frame = Some(now);
+        if let Some(p) = self.playback.as_mut() {
+            p.advance(dt);
+            let mut s = Snapshot::default();
+            p.snapshot(&mut s);
+            self.snap.hand_name = s.hand_name;
+            self.snap.t_s = s.t_s;
+            self.snap.q_rad = s.q_rad;
+            self.snap.tau_nm = s.tau_nm;
+            self.snap.psi = s.psi;
+            self.snap.fingers = s.fingers;
+            self.snap.root_in_world = s.root_in_world;
+            self.snap.target_in_world = s.target_in_world;
+            self.snap.scene.clear();
+        }
+        egui::Panel::left("playback")
+            .resizable(true)
+            .default_size(520.0)
+            .show(ui, |ui| {
+                commands.extend(ui::playback::open_row(ui, &mut self.episode_path));
+                match &self.playback {
+                    Some(p) => {
+                        commands.extend(ui::latent::show(ui, &self.snap.psi));
+                        commands.extend(ui::playback::show(ui, p));
+                    }
+                    None => {
+                        ui.label("open an episode (.mcap) to scrub, play and annotate it");
+                    }
+                }
+            });
+        let snap = std::mem::take(&mut self.snap);
+        let has_playback = self.playback.is_some();
+        self.snap = snap;
+        if has_playback && self.drawn_hand().is_some() {
+            let snap = std::mem::take(&mut self.snap);
+            egui::CentralPanel::no_frame().show(ui, |ui| {
+                if let Some(d) = &self.drawn {
+                    commands.extend(ui::scene_view::show(
+                        ui,
+                        &d.hand,
+                        &d.poses,
+                        &snap,
+                        &mut self.world_camera,
+                    ));
+                }
+            });
+            self.snap = snap;
+        } else {
+            egui::CentralPanel::default().show(ui, |_| {});
+        }
+    }
+
+    fn model_view(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) {
         egui::Panel::left("hand_panel")
             .resizable(true)
             .default_size(300.0)
@@ -65,9 +503,54 @@ impl DexApp {
         egui::CentralPanel::no_frame().show(ui, |ui| {
             commands.extend(ui::hand_view::show(ui, &self.scene, &mut self.camera));
         });
+    }
+
+    /// Draws one frame into `ui`; shared by eframe and the tests.
+    pub fn show(&mut self, ui: &mut egui::Ui) {
+        let mut commands = Vec::new();
+        if self.view != View::Model {
+            self.top_bar(ui, &mut commands);
+        }
+        match self.view {
+            View::Live => {
+                let keys = self.keys(ui.ctx());
+                commands.extend(keys);
+                self.live_view(ui, &mut commands);
+            }
+            View::Playback => self.playback_view(ui, &mut commands),
+            View::Model => self.model_view(ui, &mut commands),
+        }
         for c in commands {
             self.apply(c);
         }
+        self.take_screenshot(ui.ctx());
+        if self.live.is_some() || self.playback.as_ref().is_some_and(|p| p.playing) {
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(30));
+        }
+    }
+}
+
+impl DexApp {
+    fn take_screenshot(&mut self, ctx: &egui::Context) {
+        let Some(shot) = self.screenshot.as_mut() else {
+            return;
+        };
+        shot.frames += 1;
+        if shot.frames >= shot.after_frames && !shot.requested {
+            shot.requested = true;
+            let (path, done) = (shot.path.clone(), shot.done.clone());
+            ctx.request_screenshot(move |image| {
+                if let Err(e) = save_png(&path, &image) {
+                    eprintln!("dexstudio: {e:#}");
+                }
+                done.store(true, std::sync::atomic::Ordering::SeqCst);
+            });
+        }
+        if shot.done.load(std::sync::atomic::Ordering::SeqCst) {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        }
+        ctx.request_repaint();
     }
 }
 

@@ -1,39 +1,82 @@
 //! The egui GUI. `app.rs` implements `eframe::App`; panels live in `ui/`,
-//! one file each: they draw from a read-only scene and return commands.
+//! one file each: they draw from read-only state and return commands. The
+//! live session runs on its own thread (`live.rs`).
 
 pub mod app;
+pub mod live;
+pub mod playback;
+pub mod replay_input;
 pub mod scene;
 pub mod ui;
+
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
 
+use crate::session::sim::SimTask;
+
 #[derive(Debug, Args, Default)]
 pub struct GuiArgs {
-    /// Bundled hand to open with (default: the default hand).
+    /// Bundled hand (or a URDF file) to open with.
     #[arg(long)]
     pub hand: Option<String>,
+    /// The task object.
+    #[arg(long)]
+    pub object: Option<String>,
+    /// Where recorded episodes go.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Start without the simulated RGB-D cameras (lighter on slow machines).
+    #[arg(long)]
+    pub no_cameras: bool,
+    /// Open this episode in playback.
+    #[arg(long)]
+    pub episode: Option<PathBuf>,
+    /// Save a PNG of the window after `--frames` frames, then exit (tests).
+    #[arg(long, hide = true)]
+    pub screenshot: Option<PathBuf>,
+    #[arg(long, hide = true, default_value_t = 60)]
+    pub frames: u32,
+}
+
+/// The default dataset directory: `./dexstudio-data`.
+pub fn default_out_dir() -> PathBuf {
+    PathBuf::from("dexstudio-data")
 }
 
 pub fn run(args: GuiArgs) -> Result<()> {
-    let name = args
-        .hand
-        .unwrap_or_else(|| retarget::bundled::DEFAULT_HAND.to_owned());
-    let scene = scene::HandScene::bundled(&name)?;
+    let mut task = SimTask {
+        object: devices::sim::ObjectKind::Guava,
+        ..SimTask::default()
+    };
+    if let Some(h) = args.hand {
+        task.hand = h;
+    }
+    if let Some(o) = &args.object {
+        task.object = devices::sim::ObjectKind::from_name(o)
+            .with_context(|| format!("unknown object {o:?}"))?;
+    }
+    let out = args.out.unwrap_or_else(default_out_dir);
+    let mut app = app::DexApp::live(task, out, !args.no_cameras)?;
+    if let Some(path) = args.screenshot {
+        app.screenshot = Some(app::Screenshot::new(path, args.frames));
+    }
+    if let Some(e) = args.episode {
+        app.apply(ui::UiCommand::Playback(
+            ui::playback::PlaybackCommand::Open(e),
+        ));
+    }
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("dexstudio")
-            .with_inner_size([1200.0, 800.0]),
+            .with_inner_size([1500.0, 900.0]),
         ..Default::default()
     };
-    eframe::run_native(
-        "dexstudio",
-        options,
-        Box::new(move |_cc| Ok(Box::new(app::DexApp::new(scene)))),
-    )
-    .map_err(|e| anyhow!("{e}"))
-    .context(
-        "could not open the dexstudio window (is there a display? on a machine without one, \
-         run under `xvfb-run`, or use the headless subcommands: `dexstudio --help`)",
-    )
+    eframe::run_native("dexstudio", options, Box::new(move |_cc| Ok(Box::new(app))))
+        .map_err(|e| anyhow!("{e}"))
+        .context(
+            "could not open the dexstudio window (is there a display? on a machine without one, \
+             run under `xvfb-run`, or use the headless subcommands: `dexstudio --help`)",
+        )
 }

@@ -63,7 +63,12 @@ impl ManualState {
 /// The manual controls shared between the GUI and the devices.
 #[derive(Clone, Debug)]
 pub struct ManualInput {
-    state: Arc<Mutex<ManualState>>,
+    shared: Arc<Shared>,
+}
+
+#[derive(Debug)]
+struct Shared {
+    state: Mutex<ManualState>,
     human: HumanHand,
     poses: [HandPose; 4],
 }
@@ -84,9 +89,11 @@ impl ManualInput {
             find(Gesture::Tripod),
         ];
         Self {
-            state: Arc::new(Mutex::new(start)),
-            human,
-            poses,
+            shared: Arc::new(Shared {
+                state: Mutex::new(start),
+                human,
+                poses,
+            }),
         }
     }
 
@@ -99,7 +106,8 @@ impl ManualInput {
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, ManualState> {
-        self.state
+        self.shared
+            .state
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
@@ -116,14 +124,14 @@ impl ManualInput {
             blend[2] * scale,
         ];
         let mut pose: HandPose = [[0.0; 4]; 5];
-        for (p, wi) in self.poses.iter().zip(w) {
+        for (p, wi) in self.shared.poses.iter().zip(w) {
             for f in 0..5 {
                 for j in 0..4 {
                     pose[f][j] += wi * p[f][j];
                 }
             }
         }
-        self.human.keypoints(&pose)
+        self.shared.human.keypoints(&pose)
     }
 
     pub fn glove(&self, time_ns: Arc<dyn Fn() -> u64 + Send + Sync>) -> ManualGlove {

@@ -30,10 +30,10 @@ use devices::{
 use nalgebra::{Isometry3, Vector3};
 use recorder::record::{ControlMode, Record};
 use recorder::{EpisodeLayout, EpisodeMeta, Recorder, RecorderConfig};
+use retarget::LinkPoses;
 use retarget::keypoints::Keypoints;
 use retarget::latent::LatentModel;
 use retarget::solver::{RetargetConfig, Retargeter};
-use retarget::LinkPoses;
 
 pub use clock::{Clock, SimClock};
 pub use stats::{SessionStats, Stage};
@@ -82,6 +82,11 @@ impl Default for SessionConfig {
     }
 }
 
+/// Reports the task phase, where something knows it.
+pub type PhaseFn = Box<dyn FnMut() -> Option<&'static str> + Send>;
+/// Writes the true joint torque into the buffer (simulator ground truth).
+pub type TorqueFn = Box<dyn FnMut(&mut [f64]) + Send>;
+
 /// The devices a session drives.
 pub struct SessionDevices {
     pub glove: Box<dyn Glove>,
@@ -92,9 +97,9 @@ pub struct SessionDevices {
     pub wrist_ft: Option<Box<dyn WristFt>>,
     pub cameras: Vec<Box<dyn RgbdCamera>>,
     /// The task phase, where something knows it (the scripted operator).
-    pub phase: Option<Box<dyn FnMut() -> Option<&'static str> + Send>>,
+    pub phase: Option<PhaseFn>,
     /// The true joint torque (simulator ground truth) into the buffer.
-    pub true_torque: Option<Box<dyn FnMut(&mut [f64]) + Send>>,
+    pub true_torque: Option<TorqueFn>,
 }
 
 impl std::fmt::Debug for SessionDevices {
@@ -143,8 +148,8 @@ struct Io {
     arm: Box<dyn Arm>,
     wrist_ft: Option<Box<dyn WristFt>>,
     cameras: Vec<Box<dyn RgbdCamera>>,
-    phase: Option<Box<dyn FnMut() -> Option<&'static str> + Send>>,
-    true_torque: Option<Box<dyn FnMut(&mut [f64]) + Send>>,
+    phase: Option<PhaseFn>,
+    true_torque: Option<TorqueFn>,
 }
 
 /// A recording in progress: the recorder and the tick's scratch buffers.
@@ -217,8 +222,7 @@ impl Session {
         clock: Box<dyn Clock>,
         config: SessionConfig,
     ) -> Result<Self> {
-        if !(config.rate_hz.is_finite() && config.rate_hz >= 1.0 && config.rate_hz <= MAX_RATE_HZ)
-        {
+        if !(config.rate_hz.is_finite() && config.rate_hz >= 1.0 && config.rate_hz <= MAX_RATE_HZ) {
             bail!(
                 "control rate {} Hz must be in [1, {MAX_RATE_HZ}]",
                 config.rate_hz
@@ -309,7 +313,10 @@ impl Session {
             safety: SafetyState::default(),
             glove_valid: false,
             next_tick_ns: now,
-            stats: SessionStats::default(),
+            stats: SessionStats {
+                cameras: vec![Default::default(); cameras],
+                ..SessionStats::default()
+            },
             recording: None,
             camera_frames: vec![None; cameras],
             hand,
@@ -465,7 +472,9 @@ impl Session {
         }
     }
 
-    /// One tick now, then waits on the clock for the next one.
+    /// One tick now, then waits on the clock for the next one, draining
+    /// the cameras every 10 ms of the wait (they run faster than a 20 Hz
+    /// loop; each poll returns only the newest frame).
     pub fn step(&mut self) -> Result<()> {
         self.tick_once()?;
         self.service_cameras();
@@ -477,7 +486,19 @@ impl Session {
             self.stats.overruns += 1;
             self.next_tick_ns = now;
         }
-        self.clock.wait_until(self.next_tick_ns);
+        const SLICE_NS: u64 = 10_000_000;
+        loop {
+            let now = self.clock.now_ns();
+            if now >= self.next_tick_ns {
+                break;
+            }
+            if self.io.cameras.is_empty() {
+                self.clock.wait_until(self.next_tick_ns);
+                break;
+            }
+            self.clock.wait_until(self.next_tick_ns.min(now + SLICE_NS));
+            self.service_cameras();
+        }
         Ok(())
     }
 
@@ -524,8 +545,16 @@ impl Session {
         self.safety.glove_timeout = self.stats.glove.check(now, watchdog_ns);
         let tracker = match self.io.tracker.poll() {
             Ok(Some(s))
-                if s.wrist_in_tracker.translation.vector.iter().all(|v| v.is_finite())
-                    && s.wrist_in_tracker.rotation.coords.iter().all(|v| v.is_finite()) =>
+                if s.wrist_in_tracker
+                    .translation
+                    .vector
+                    .iter()
+                    .all(|v| v.is_finite())
+                    && s.wrist_in_tracker
+                        .rotation
+                        .coords
+                        .iter()
+                        .all(|v| v.is_finite()) =>
             {
                 Some(s)
             }
@@ -573,7 +602,10 @@ impl Session {
             self.keypoints = s.keypoints_in_wrist;
             let mut use_decoded = false;
             if self.config.latent
-                && self.latent.encode(&s.keypoints_in_wrist, &mut self.psi).is_ok()
+                && self
+                    .latent
+                    .encode(&s.keypoints_in_wrist, &mut self.psi)
+                    .is_ok()
                 && self.latent.decode(&self.psi, &mut self.decoded).is_ok()
             {
                 use_decoded = true;
@@ -670,8 +702,14 @@ impl Session {
             }
         }
         match self.io.arm.read() {
-            Ok(a) => self.arm = Some(a),
-            Err(_) => self.safety.hand_fault = true,
+            Ok(a) => {
+                self.arm = Some(a);
+                self.stats.arm.sample(now);
+            }
+            Err(_) => {
+                self.stats.arm.faults += 1;
+                self.stats.arm.last_error = Some("read error");
+            }
         }
         stage(&mut self.stats, Stage::Arm);
 
@@ -731,7 +769,11 @@ impl Session {
         if let Some(p) = pedal {
             log(Record::pedal(p));
         }
-        log(Record::hand_joints(&self.state, &self.q_ref, &self.q_applied));
+        log(Record::hand_joints(
+            &self.state,
+            &self.q_ref,
+            &self.q_applied,
+        ));
         let out = self.tick.output();
         log(Record::torque(now, out));
         log(Record::contact(now, out));
@@ -782,13 +824,22 @@ impl Session {
     /// Drains the cameras (between ticks): the newest frame of each is kept
     /// for display and queued to the recorder.
     pub fn service_cameras(&mut self) {
-        for (cam, slot) in self
+        let now = self.clock.now_ns();
+        for ((cam, slot), status) in self
             .io
             .cameras
             .iter_mut()
             .zip(self.camera_frames.iter_mut())
+            .zip(self.stats.cameras.iter_mut())
         {
-            if let Ok(Some(frame)) = cam.poll() {
+            status.check(now, 1_000_000_000);
+            let polled = cam.poll();
+            if polled.is_err() {
+                status.faults += 1;
+                status.last_error = Some("camera error");
+            }
+            if let Ok(Some(frame)) = polled {
+                status.sample(now);
                 if let Some(rec) = &self.recording
                     && !rec.recorder.log(Record::Camera(frame.clone()))
                 {
@@ -811,7 +862,8 @@ impl Session {
             .map(|c| c.name().to_owned())
             .collect();
         let cams: Vec<&str> = names.iter().map(String::as_str).collect();
-        let layout = EpisodeLayout::for_hand(&self.hand_name, &self.hand, &cams, &self.calibration_id);
+        let layout =
+            EpisodeLayout::for_hand(&self.hand_name, &self.hand, &cams, &self.calibration_id);
         meta.calibration_id = self.calibration_id.clone();
         meta.start_ns = self.clock.now_ns();
         let slots = EpisodeLayout::link_slots(&self.hand);

@@ -146,11 +146,12 @@ impl SimSetup {
     /// The devices of this world for a session.
     pub fn devices(&self, input: &InputSource, cameras: Cameras) -> Result<SessionDevices> {
         let sim = &self.sim;
-        let (glove, tracker, pedal): (
+        type Inputs = (
             Box<dyn devices::Glove>,
             Box<dyn devices::Tracker>,
             Option<Box<dyn devices::Pedal>>,
-        ) = match input {
+        );
+        let (glove, tracker, pedal): Inputs = match input {
             InputSource::Scripted => (
                 Box::new(sim.glove()),
                 Box::new(sim.tracker()),
@@ -167,7 +168,10 @@ impl SimSetup {
             }
         };
         let mut cams: Vec<Box<dyn devices::RgbdCamera>> = Vec::new();
-        let configs = [CameraConfig::scene(Some(self.object)), CameraConfig::wrist()];
+        let configs = [
+            CameraConfig::scene(Some(self.object)),
+            CameraConfig::wrist(),
+        ];
         for c in configs {
             match cameras {
                 Cameras::None => {}
@@ -195,7 +199,7 @@ impl SimSetup {
                         let t = s.world.time_s();
                         s.operator.as_ref().map(|o| o.phase(t).name())
                     })
-                }) as Box<dyn FnMut() -> Option<&'static str> + Send>
+                }) as super::PhaseFn
             }),
             true_torque: Some(Box::new(move |out: &mut [f64]| {
                 torque_sim.with_world(|w| out.copy_from_slice(w.true_torque_nm()));

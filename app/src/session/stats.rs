@@ -38,7 +38,7 @@ impl Stage {
     pub fn name(self) -> &'static str {
         match self {
             Stage::Inputs => "inputs",
-            Stage::Latent => "latent E→D",
+            Stage::Latent => "latent E, D",
             Stage::Retarget => "retarget R_h",
             Stage::HandRead => "hand read",
             Stage::Control => "G_h + control",
@@ -185,6 +185,8 @@ pub struct SessionStats {
     pub tracker: DeviceStatus,
     pub pedal: DeviceStatus,
     pub hand: DeviceStatus,
+    pub arm: DeviceStatus,
+    pub cameras: Vec<DeviceStatus>,
     /// Glove frames the retargeter refused (bad bone lengths, all zero).
     pub retarget_rejected: u64,
     /// Commands the joint-limit guard clamped.

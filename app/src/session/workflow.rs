@@ -15,9 +15,13 @@ use super::Session;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RecState {
     Idle,
-    Recording { started_ns: u64 },
+    Recording {
+        started_ns: u64,
+    },
     /// Waiting `until_ns` (session time) before the next episode may start.
-    Resetting { until_ns: u64 },
+    Resetting {
+        until_ns: u64,
+    },
 }
 
 /// What the operator asks of the workflow (keys, pedal, buttons).
@@ -61,13 +65,7 @@ pub struct Workflow {
 
 impl Workflow {
     /// A workflow into `out_dir` (created if missing); counts what is there.
-    pub fn new(
-        out_dir: &Path,
-        hand: &str,
-        task: &str,
-        object: &str,
-        quota: usize,
-    ) -> Result<Self> {
+    pub fn new(out_dir: &Path, hand: &str, task: &str, object: &str, quota: usize) -> Result<Self> {
         std::fs::create_dir_all(out_dir)
             .with_context(|| format!("creating the dataset directory {}", out_dir.display()))?;
         let mut w = Self {

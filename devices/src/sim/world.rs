@@ -890,6 +890,12 @@ impl SimWorld {
         });
     }
 
+    /// How many parts at the end of [`Self::scene`] are the hand and its
+    /// forearm (a viewer that draws the hand itself drops them).
+    pub fn hand_part_count(&self) -> usize {
+        self.shapes.len() + 1
+    }
+
     /// The world-frame bounding box (min, max) of an object's parts.
     pub fn object_bounds(&self, object: usize) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let o = self.objects.get(object)?;

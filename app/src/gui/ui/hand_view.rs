@@ -30,7 +30,7 @@ impl Default for OrbitCamera {
     }
 }
 
-struct Projector {
+pub(crate) struct Projector {
     eye: Vector3<f64>,
     right: Vector3<f64>,
     up: Vector3<f64>,
@@ -40,7 +40,7 @@ struct Projector {
 }
 
 impl Projector {
-    fn new(cam: &OrbitCamera, rect: egui::Rect) -> Self {
+    pub(crate) fn new(cam: &OrbitCamera, rect: egui::Rect) -> Self {
         let (sy, cy) = cam.yaw_rad.sin_cos();
         let (sp, cp) = cam.pitch_rad.sin_cos();
         let eye = cam.target_in_root + cam.distance_m * Vector3::new(cp * cy, cp * sy, sp);
@@ -58,7 +58,7 @@ impl Projector {
     }
 
     /// Screen position and depth (m); `None` behind the camera.
-    fn project(&self, p: &Vector3<f64>) -> Option<(Pos2, f64)> {
+    pub(crate) fn project(&self, p: &Vector3<f64>) -> Option<(Pos2, f64)> {
         let v = p - self.eye;
         let z = v.dot(&self.forward);
         if z < 1e-3 {
@@ -70,7 +70,7 @@ impl Projector {
     }
 }
 
-fn finger_color(name: Option<FingerName>) -> Color32 {
+pub(crate) fn finger_color(name: Option<FingerName>) -> Color32 {
     match name {
         Some(FingerName::Thumb) => Color32::from_rgb(230, 120, 80),
         Some(FingerName::Index) => Color32::from_rgb(90, 170, 230),
@@ -186,7 +186,7 @@ pub fn show(ui: &mut Ui, scene: &HandScene, camera: &mut OrbitCamera) -> Vec<UiC
     Vec::new()
 }
 
-fn push_geometry(
+pub(crate) fn push_geometry(
     out: &mut Vec<(f64, Shape)>,
     proj: &Projector,
     root_from_shape: &Transform3,

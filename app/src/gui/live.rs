@@ -1,0 +1,631 @@
+//! The live session behind the GUI: a [`Session`] on its own thread, paced
+//! to the wall clock on the simulated world. The GUI never calls a device:
+//! it sends [`LiveCommand`]s over a channel (drained between ticks) and
+//! draws the [`Snapshot`] the thread publishes after each tick (with
+//! `try_lock`, so the loop never waits for the GUI).
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use anyhow::Result;
+use control::params::CompliantParams;
+use devices::RgbdFrame;
+use devices::sim::ScenePart;
+use nalgebra::Isometry3;
+use recorder::Outcome;
+
+use crate::session::manual::ManualInput;
+use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+use crate::session::stats::{DeviceStatus, Summary};
+use crate::session::workflow::{RecCommand, RecState, Saved, Workflow, finish_recorder};
+use crate::session::{SafetyState, Session, SessionCommand, SessionConfig, SimClock, Stage};
+
+/// Which input drives the session.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputKind {
+    Scripted,
+    Manual,
+    Replay,
+}
+
+impl InputKind {
+    pub const ALL: [InputKind; 3] = [InputKind::Scripted, InputKind::Manual, InputKind::Replay];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            InputKind::Scripted => "scripted operator",
+            InputKind::Manual => "manual (keys / sliders)",
+            InputKind::Replay => "replayed recording",
+        }
+    }
+}
+
+/// What the GUI asks of the live session.
+#[derive(Clone, Debug)]
+pub enum LiveCommand {
+    Session(SessionCommand),
+    Record(RecCommand),
+    /// Rebuild the world and session (hand, task, object, seed, input).
+    Restart {
+        task: SimTask,
+        input: InputKind,
+        /// The recording a replayed input plays.
+        replay: Option<PathBuf>,
+        cameras: bool,
+    },
+    /// Restart the scripted task from the beginning (same settings).
+    Reset,
+    Pause(bool),
+    Speed(f64),
+    SetQuota(usize),
+    SetResetPeriod(f64),
+    Stop,
+}
+
+/// One row of the device table.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DeviceRow {
+    pub kind: &'static str,
+    pub name: String,
+    pub status: DeviceStatus,
+}
+
+/// One finger's contact state for display.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FingerView {
+    pub name: &'static str,
+    pub force_in_root_n: [f64; 3],
+    pub force_n: f64,
+    pub c: f64,
+    pub rho: f64,
+    pub lateral: f64,
+}
+
+/// One history row for the plots.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HistoryRow {
+    pub t_s: f64,
+    pub tau_nm: Vec<f64>,
+    pub q_ref_rad: Vec<f64>,
+    pub q_cmd_rad: Vec<f64>,
+    pub force_n: Vec<f64>,
+    pub c: Vec<f64>,
+    pub rho: Vec<f64>,
+    pub lateral: Vec<f64>,
+}
+
+/// The recording panel's view.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecordingView {
+    pub state: Option<RecState>,
+    pub quota_label: String,
+    pub out_dir: PathBuf,
+    pub current: Option<PathBuf>,
+    pub written: u64,
+    pub dropped: u64,
+    pub queued: u64,
+    pub saved: Vec<Saved>,
+    pub discarded: usize,
+    pub reset_s: f64,
+    pub finishing: usize,
+}
+
+/// Everything the GUI draws of the live session.
+#[derive(Clone, Debug, Default)]
+pub struct Snapshot {
+    pub hand_name: String,
+    pub task: SimTask,
+    pub input: Option<InputKind>,
+    pub paused: bool,
+    pub speed: f64,
+    pub t_s: f64,
+    pub rate_hz: f64,
+    pub dof_names: Vec<String>,
+    pub q_rad: Vec<f64>,
+    pub q_ref_rad: Vec<f64>,
+    pub q_cmd_rad: Vec<f64>,
+    pub tau_nm: Vec<f64>,
+    pub tau_des_nm: Vec<f64>,
+    pub fingers: Vec<FingerView>,
+    pub psi: Vec<f64>,
+    pub safety: SafetyState,
+    pub root_in_world: Option<Isometry3<f64>>,
+    pub target_in_world: Option<Isometry3<f64>>,
+    /// The world's parts (table, objects) — not the hand, drawn from q.
+    pub scene: Vec<ScenePart>,
+    pub cameras: Vec<Arc<RgbdFrame>>,
+    pub stages: Vec<(&'static str, Summary)>,
+    pub tick: Option<Summary>,
+    pub glove_to_command: Option<Summary>,
+    pub overruns: u64,
+    pub ticks: u64,
+    pub retarget_rejected: u64,
+    pub clamped_commands: u64,
+    pub devices: Vec<DeviceRow>,
+    pub recording: RecordingView,
+    pub params: Option<CompliantParams>,
+    pub calibration_id: String,
+    pub history: VecDeque<HistoryRow>,
+    pub messages: Vec<String>,
+    pub manual: Option<ManualInput>,
+}
+
+/// The GUI's end of the live session.
+#[derive(Debug)]
+pub struct LiveHandle {
+    tx: Sender<LiveCommand>,
+    shared: Arc<Mutex<Snapshot>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl LiveHandle {
+    /// Builds the world and the session, then starts the loop's thread.
+    pub fn start(task: SimTask, out_dir: PathBuf, cameras: bool) -> Result<Self> {
+        let (tx, rx) = channel();
+        let shared = Arc::new(Mutex::new(Snapshot::default()));
+        let mut live = Live::new(task, InputKind::Scripted, None, cameras, out_dir, true)?;
+        live.publish_into(&shared, true);
+        let s = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("session".into())
+            .spawn(move || live.run(rx, s))?;
+        Ok(Self {
+            tx,
+            shared,
+            thread: Some(thread),
+        })
+    }
+
+    pub fn send(&self, command: LiveCommand) {
+        let _ = self.tx.send(command);
+    }
+
+    /// A copy of the newest snapshot.
+    pub fn snapshot_into(&self, out: &mut Snapshot) {
+        let g = self
+            .shared
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        out.clone_from(&g);
+    }
+}
+
+impl Drop for LiveHandle {
+    fn drop(&mut self) {
+        let _ = self.tx.send(LiveCommand::Stop);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The session thread's state.
+pub struct Live {
+    setup: SimSetup,
+    session: Session,
+    workflow: Workflow,
+    input: InputKind,
+    replay: Option<PathBuf>,
+    manual: Option<ManualInput>,
+    cameras: bool,
+    paced: bool,
+    paused: bool,
+    speed: f64,
+    history: VecDeque<HistoryRow>,
+    messages: Vec<String>,
+    finishing: Vec<std::thread::JoinHandle<Result<Saved>>>,
+    stopped: bool,
+}
+
+impl std::fmt::Debug for Live {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Live")
+            .field("hand", &self.setup.hand_name)
+            .finish()
+    }
+}
+
+fn build_session(
+    setup: &SimSetup,
+    input: InputKind,
+    replay: Option<&PathBuf>,
+    manual: Option<&ManualInput>,
+    cameras: bool,
+    paced: bool,
+) -> Result<Session> {
+    let source = match (input, manual) {
+        (InputKind::Manual, Some(m)) => InputSource::Manual(m.clone()),
+        _ => InputSource::Scripted,
+    };
+    let cams = match (cameras, paced) {
+        (false, _) => Cameras::None,
+        (true, true) => Cameras::Threaded,
+        (true, false) => Cameras::Synchronous,
+    };
+    let mut devices = setup.devices(&source, cams)?;
+    if input == InputKind::Replay {
+        let path = replay.ok_or_else(|| anyhow::anyhow!("choose a recording to replay"))?;
+        crate::gui::replay_input::attach(&mut devices, path, &setup.sim)?;
+    }
+    let clock: Box<dyn crate::session::Clock> = if paced {
+        Box::new(SimClock::paced(setup.sim.clone()))
+    } else {
+        Box::new(SimClock::fast(setup.sim.clone()))
+    };
+    Session::new(
+        &setup.hand_name,
+        setup.hand.clone(),
+        devices,
+        clock,
+        SessionConfig {
+            retarget: devices::sim::operator::deterministic_retarget_config(),
+            ..SessionConfig::default()
+        },
+    )
+}
+
+impl Live {
+    /// `paced`: follow the wall clock (the GUI) or run flat out (tests).
+    pub fn new(
+        task: SimTask,
+        input: InputKind,
+        replay: Option<PathBuf>,
+        cameras: bool,
+        out_dir: PathBuf,
+        paced: bool,
+    ) -> Result<Self> {
+        let setup = SimSetup::build(&task)?;
+        let manual = (input == InputKind::Manual).then(|| setup.manual_input());
+        let session = build_session(
+            &setup,
+            input,
+            replay.as_ref(),
+            manual.as_ref(),
+            cameras,
+            paced,
+        )?;
+        let mut workflow = Workflow::new(
+            &out_dir,
+            &setup.hand_name,
+            task.task.name(),
+            task.object.name(),
+            50,
+        )?;
+        workflow.seed = Some(task.seed);
+        Ok(Self {
+            setup,
+            session,
+            workflow,
+            input,
+            replay,
+            manual,
+            cameras,
+            paced,
+            paused: false,
+            speed: 1.0,
+            history: VecDeque::new(),
+            messages: Vec::new(),
+            finishing: Vec::new(),
+            stopped: false,
+        })
+    }
+
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    fn note(&mut self, message: String) {
+        self.messages.push(message);
+        if self.messages.len() > 6 {
+            self.messages.remove(0);
+        }
+    }
+
+    /// Applies one command (between ticks).
+    pub fn handle(&mut self, command: LiveCommand) {
+        let result: Result<()> = match command {
+            LiveCommand::Session(c) => self.session.apply(&c),
+            LiveCommand::Record(RecCommand::Save(outcome)) => self.save(outcome),
+            LiveCommand::Record(c) => self.workflow.apply(&mut self.session, c).map(|_| ()),
+            LiveCommand::Restart {
+                task,
+                input,
+                replay,
+                cameras,
+            } => self.restart(task, input, replay, cameras),
+            LiveCommand::Reset => {
+                let (task, input, replay, cameras) = (
+                    self.setup.task.clone(),
+                    self.input,
+                    self.replay.clone(),
+                    self.cameras,
+                );
+                self.restart(task, input, replay, cameras)
+            }
+            LiveCommand::Pause(p) => {
+                self.paused = p;
+                Ok(())
+            }
+            LiveCommand::Speed(s) => {
+                self.speed = s.clamp(0.1, 4.0);
+                Ok(())
+            }
+            LiveCommand::SetQuota(q) => {
+                self.workflow.quota = q.max(1);
+                Ok(())
+            }
+            LiveCommand::SetResetPeriod(s) => {
+                self.workflow.reset_s = s.clamp(0.0, 60.0);
+                Ok(())
+            }
+            LiveCommand::Stop => {
+                self.stopped = true;
+                Ok(())
+            }
+        };
+        if let Err(e) = result {
+            self.note(format!("{e:#}"));
+        }
+    }
+
+    /// Stop-and-save: the file is finished on a helper thread so the loop
+    /// keeps its rate.
+    fn save(&mut self, outcome: Outcome) -> Result<()> {
+        let Some(recorder) = self.workflow.stop(&mut self.session)? else {
+            anyhow::bail!("not recording");
+        };
+        if self.paced {
+            self.finishing.push(std::thread::spawn(move || {
+                finish_recorder(recorder, outcome)
+            }));
+        } else {
+            let saved = finish_recorder(recorder, outcome)?;
+            self.workflow.note_saved(saved);
+        }
+        Ok(())
+    }
+
+    fn collect_finished(&mut self) {
+        let mut i = 0;
+        while i < self.finishing.len() {
+            if self.finishing[i].is_finished() {
+                let h = self.finishing.remove(i);
+                match h.join() {
+                    Ok(Ok(saved)) => {
+                        let msg =
+                            format!("saved {} [{}]", saved.path.display(), saved.outcome.name());
+                        self.workflow.note_saved(saved);
+                        self.note(msg);
+                    }
+                    Ok(Err(e)) => self.note(format!("{e:#}")),
+                    Err(_) => self.note("the episode writer panicked".into()),
+                }
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    fn restart(
+        &mut self,
+        task: SimTask,
+        input: InputKind,
+        replay: Option<PathBuf>,
+        cameras: bool,
+    ) -> Result<()> {
+        if self.session.is_recording() {
+            anyhow::bail!("stop the recording before changing the hand, task or input");
+        }
+        let setup = SimSetup::build(&task)?;
+        let manual = (input == InputKind::Manual).then(|| setup.manual_input());
+        let session = build_session(
+            &setup,
+            input,
+            replay.as_ref(),
+            manual.as_ref(),
+            cameras,
+            self.paced,
+        )?;
+        let mut workflow = Workflow::new(
+            &self.workflow.out_dir,
+            &setup.hand_name,
+            task.task.name(),
+            task.object.name(),
+            self.workflow.quota,
+        )?;
+        workflow.reset_s = self.workflow.reset_s;
+        workflow.seed = Some(task.seed);
+        self.setup = setup;
+        self.session = session;
+        self.workflow = workflow;
+        self.input = input;
+        self.replay = replay;
+        self.manual = manual;
+        self.cameras = cameras;
+        self.history.clear();
+        Ok(())
+    }
+
+    /// One loop iteration: a tick and its history row.
+    pub fn step(&mut self) -> Result<()> {
+        self.session.step()?;
+        let s = &self.session;
+        let out = s.output();
+        let cap = (s.config().rate_hz * 10.0).round() as usize;
+        let mut row = if self.history.len() >= cap.max(2) {
+            self.history.pop_front().unwrap_or_default()
+        } else {
+            HistoryRow::default()
+        };
+        row.t_s = s.now_ns() as f64 * 1e-9;
+        row.tau_nm.clone_from(&out.tau_nm);
+        row.q_ref_rad.clone_from(&out.q_ref_rad);
+        row.q_cmd_rad.clone_from(&s.q_cmd().to_vec());
+        row.force_n.clear();
+        row.c.clear();
+        row.rho.clear();
+        row.lateral.clear();
+        for f in &out.fingers {
+            row.force_n.push(f.tip.force_n.norm());
+            row.c.push(f.descriptors.c);
+            row.rho.push(f.descriptors.rho);
+            row.lateral.push(f.descriptors.lateral);
+        }
+        self.history.push_back(row);
+        Ok(())
+    }
+
+    fn run(mut self, rx: Receiver<LiveCommand>, shared: Arc<Mutex<Snapshot>>) {
+        let mut last_full = std::time::Instant::now();
+        while !self.stopped {
+            loop {
+                match rx.try_recv() {
+                    Ok(c) => self.handle(c),
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => return,
+                }
+            }
+            self.collect_finished();
+            if self.paused {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            } else if let Err(e) = self.step() {
+                self.note(format!("{e:#}"));
+                self.paused = true;
+            }
+            // Summaries (sorting the rings) a few times a second.
+            let full = last_full.elapsed().as_millis() > 250;
+            if full {
+                last_full = std::time::Instant::now();
+            }
+            self.publish_into(&shared, full);
+        }
+        for h in self.finishing.drain(..) {
+            let _ = h.join();
+        }
+        if let Some(r) = self.session.take_recording() {
+            let _ = r.finish(Outcome::Unlabelled, None);
+        }
+    }
+
+    /// Copies the state into the shared snapshot without waiting for it.
+    pub fn publish_into(&mut self, shared: &Mutex<Snapshot>, full: bool) {
+        let Ok(mut g) = shared.try_lock() else {
+            return;
+        };
+        self.fill(&mut g, full);
+    }
+
+    /// Fills a snapshot (the GUI's and the tests').
+    pub fn fill(&mut self, g: &mut Snapshot, full: bool) {
+        let s = &self.session;
+        let out = s.output();
+        let hand = s.hand();
+        g.hand_name.clone_from(&self.setup.hand_name);
+        g.task.clone_from(&self.setup.task);
+        g.input = Some(self.input);
+        g.paused = self.paused;
+        g.speed = self.speed;
+        g.t_s = s.now_ns() as f64 * 1e-9;
+        g.rate_hz = s.config().rate_hz;
+        if g.dof_names.len() != hand.model.dofs.len() {
+            g.dof_names = hand.model.dofs.iter().map(|d| d.name.clone()).collect();
+        }
+        g.q_rad.clone_from(&s.hand_state().q_rad);
+        g.q_ref_rad.clone_from(&out.q_ref_rad);
+        g.q_cmd_rad.clear();
+        g.q_cmd_rad.extend_from_slice(s.q_cmd());
+        g.tau_nm.clone_from(&out.tau_nm);
+        g.tau_des_nm.clone_from(&out.tau_des_nm);
+        g.fingers.clear();
+        for f in &out.fingers {
+            let v = f.tip.force_n;
+            g.fingers.push(FingerView {
+                name: f.name.map_or("?", |n| n.as_str()),
+                force_in_root_n: [v.x, v.y, v.z],
+                force_n: v.norm(),
+                c: f.descriptors.c,
+                rho: f.descriptors.rho,
+                lateral: f.descriptors.lateral,
+            });
+        }
+        g.psi.clear();
+        g.psi.extend_from_slice(s.psi());
+        g.safety = s.safety();
+        g.root_in_world = s.arm_state().map(|a| a.ee_in_world);
+        g.target_in_world = s.arm_state().map(|a| a.target_in_world);
+        let mut scene = devices::sim::Scene::default();
+        self.setup.sim.with_world(|w| w.scene(&mut scene));
+        // The hand's own parts come last in the scene; the GUI draws the
+        // hand from q, so keep the table and the objects.
+        let n_hand = self.setup.sim.with_world(|w| w.hand_part_count());
+        scene
+            .parts
+            .truncate(scene.parts.len().saturating_sub(n_hand));
+        g.scene = scene.parts;
+        g.cameras = s
+            .camera_frames()
+            .iter()
+            .flatten()
+            .map(|f| Arc::new(f.clone()))
+            .collect();
+        let st = s.stats();
+        g.ticks = st.ticks;
+        g.overruns = st.overruns;
+        g.retarget_rejected = st.retarget_rejected;
+        g.clamped_commands = st.clamped_commands;
+        if full || g.stages.is_empty() {
+            g.stages = Stage::ALL
+                .iter()
+                .filter_map(|&k| st.stage_us[k as usize].summary().map(|x| (k.name(), x)))
+                .collect();
+            g.tick = st.tick_us.summary();
+            g.glove_to_command = st.glove_to_command_us.summary();
+        }
+        let names = s.device_names();
+        g.devices.clear();
+        let mut cam_i = 0;
+        for (kind, name) in names {
+            let status = match kind {
+                "glove" => st.glove,
+                "tracker" => st.tracker,
+                "pedal" => st.pedal,
+                "hand" => st.hand,
+                "arm" => st.arm,
+                "camera" => {
+                    st.cameras
+                        .get(cam_i)
+                        .cloned()
+                        .map_or_else(DeviceStatus::default, |c| {
+                            cam_i += 1;
+                            c
+                        })
+                }
+                _ => DeviceStatus::default(),
+            };
+            g.devices.push(DeviceRow { kind, name, status });
+        }
+        let rs = s.recorder_stats();
+        g.recording = RecordingView {
+            state: Some(self.workflow.state),
+            quota_label: self.workflow.quota_label(),
+            out_dir: self.workflow.out_dir.clone(),
+            current: s.recording_path().map(|p| p.to_path_buf()),
+            written: rs.as_ref().map_or(0, |r| r.written),
+            dropped: rs.as_ref().map_or(0, |r| r.dropped()) + st.recorder_dropped,
+            queued: rs.as_ref().map_or(0, |r| r.queued),
+            saved: self.workflow.saved.clone(),
+            discarded: self.workflow.discarded,
+            reset_s: self.workflow.reset_s,
+            finishing: self.finishing.len(),
+        };
+        g.params = Some(s.compliant_params());
+        g.calibration_id.clear();
+        g.calibration_id.push_str(s.calibration_id());
+        g.history.clone_from(&self.history);
+        g.messages.clone_from(&self.messages);
+        g.manual.clone_from(&self.manual);
+    }
+}

@@ -1,0 +1,112 @@
+//! The recording panel: the quota with progress, start / save (success,
+//! failure, unlabelled) / discard-and-redo, the reset period, what the
+//! recorder wrote and dropped, and this session's episodes.
+
+use egui::{Color32, RichText, Ui};
+use recorder::Outcome;
+
+use super::UiCommand;
+use crate::gui::live::{LiveCommand, Snapshot};
+use crate::session::workflow::{RecCommand, RecState};
+
+pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
+    let mut commands = Vec::new();
+    let r = &snap.recording;
+    let mut send = |c: RecCommand| commands.push(UiCommand::Live(LiveCommand::Record(c)));
+    ui.strong(&r.quota_label);
+    let quota = r
+        .quota_label
+        .split(" / ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse::<f32>().ok())
+        .unwrap_or(50.0);
+    let done = r
+        .quota_label
+        .split(" / ")
+        .next()
+        .and_then(|s| s.parse::<f32>().ok())
+        .unwrap_or(0.0);
+    ui.add(egui::ProgressBar::new((done / quota.max(1.0)).min(1.0)).show_percentage());
+    ui.label(format!("into {}", r.out_dir.display()));
+    match r.state {
+        Some(RecState::Recording { started_ns }) => {
+            let secs = snap.t_s - started_ns as f64 * 1e-9;
+            ui.colored_label(
+                Color32::from_rgb(240, 90, 90),
+                RichText::new(format!("REC {secs:.1} s")).strong(),
+            );
+            if let Some(p) = &r.current {
+                ui.label(
+                    p.file_name()
+                        .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+                );
+            }
+            ui.label(format!(
+                "{} written · {} queued · {} dropped",
+                r.written, r.queued, r.dropped
+            ));
+            ui.horizontal(|ui| {
+                if ui.button("save: success (S)").clicked() {
+                    send(RecCommand::Save(Outcome::Success));
+                }
+                if ui.button("save: failure (F)").clicked() {
+                    send(RecCommand::Save(Outcome::Failure));
+                }
+            });
+            ui.horizontal(|ui| {
+                if ui.button("save unlabelled (R)").clicked() {
+                    send(RecCommand::Save(Outcome::Unlabelled));
+                }
+                if ui.button("discard and redo (D)").clicked() {
+                    send(RecCommand::Discard);
+                }
+            });
+        }
+        Some(RecState::Resetting { until_ns }) => {
+            ui.label(format!(
+                "resetting the scene: {:.1} s",
+                (until_ns as f64 * 1e-9 - snap.t_s).max(0.0)
+            ));
+        }
+        _ => {
+            if ui
+                .button(RichText::new("start recording (R)").strong())
+                .clicked()
+            {
+                send(RecCommand::Start);
+            }
+        }
+    }
+    let mut reset = r.reset_s;
+    if ui
+        .add(egui::Slider::new(&mut reset, 0.0..=30.0).text("reset period s"))
+        .changed()
+    {
+        commands.push(UiCommand::Live(LiveCommand::SetResetPeriod(reset)));
+    }
+    if r.finishing > 0 {
+        ui.label(format!("finishing {} file(s)…", r.finishing));
+    }
+    ui.label(format!(
+        "this session: {} saved, {} discarded",
+        r.saved.len(),
+        r.discarded
+    ));
+    for s in r.saved.iter().rev().take(5) {
+        ui.label(format!(
+            "{} [{}] {} msgs{}",
+            s.path
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            s.outcome.name(),
+            s.messages,
+            if s.dropped > 0 {
+                format!(", {} dropped", s.dropped)
+            } else {
+                String::new()
+            }
+        ));
+    }
+    commands
+}

@@ -1,0 +1,208 @@
+//! Settings: hand (bundled or a URDF file), task, object, seed, input source
+//! and cameras (applied by restarting the world — no app restart); the force
+//! target f_d and the controller gains live, inside the ranges the
+//! controller validates; speed, pause, reset; the manual input's controls.
+
+use devices::sim::{ObjectKind, TaskKind};
+use egui::Ui;
+
+use super::UiCommand;
+use crate::gui::live::{InputKind, LiveCommand, Snapshot};
+use crate::session::SessionCommand;
+use crate::session::manual::POSES;
+use crate::session::sim::SimTask;
+
+/// The form being edited (applied with "apply").
+#[derive(Clone, Debug, PartialEq)]
+pub struct SettingsForm {
+    pub task: SimTask,
+    pub input: InputKind,
+    pub replay_path: String,
+    pub cameras: bool,
+}
+
+impl SettingsForm {
+    pub fn new(task: SimTask, cameras: bool) -> Self {
+        Self {
+            task,
+            input: InputKind::Scripted,
+            replay_path: String::new(),
+            cameras,
+        }
+    }
+}
+
+/// What the manual controls ask.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ManualAction {
+    Blend { pose: usize, weight: f64 },
+    Nudge([f64; 3]),
+    Yaw(f64),
+}
+
+pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiCommand> {
+    let mut commands = Vec::new();
+    egui::Grid::new("settings").num_columns(2).show(ui, |ui| {
+        ui.label("hand");
+        egui::ComboBox::from_id_salt("hand")
+            .selected_text(&form.task.hand)
+            .show_ui(ui, |ui| {
+                for b in retarget::bundled::HANDS {
+                    ui.selectable_value(&mut form.task.hand, b.name.to_owned(), b.name)
+                        .on_hover_text(b.description);
+                }
+            });
+        ui.end_row();
+        ui.label("or URDF file");
+        let mut urdf = if form.task.hand.ends_with(".urdf") {
+            form.task.hand.clone()
+        } else {
+            String::new()
+        };
+        if ui
+            .add(egui::TextEdit::singleline(&mut urdf).hint_text("/path/to/hand.urdf"))
+            .changed()
+            && !urdf.is_empty()
+        {
+            form.task.hand = urdf;
+        }
+        ui.end_row();
+        ui.label("task");
+        egui::ComboBox::from_id_salt("task")
+            .selected_text(form.task.task.name())
+            .show_ui(ui, |ui| {
+                for t in [TaskKind::PickPlace, TaskKind::Handover] {
+                    ui.selectable_value(&mut form.task.task, t, t.name());
+                }
+            });
+        ui.end_row();
+        ui.label("object");
+        egui::ComboBox::from_id_salt("object")
+            .selected_text(form.task.object.name())
+            .show_ui(ui, |ui| {
+                for o in ObjectKind::ALL {
+                    ui.selectable_value(&mut form.task.object, o, o.name());
+                }
+            });
+        ui.end_row();
+        ui.label("seed");
+        ui.add(egui::DragValue::new(&mut form.task.seed));
+        ui.end_row();
+        ui.label("input");
+        egui::ComboBox::from_id_salt("input")
+            .selected_text(form.input.name())
+            .show_ui(ui, |ui| {
+                for k in InputKind::ALL {
+                    ui.selectable_value(&mut form.input, k, k.name());
+                }
+            });
+        ui.end_row();
+        if form.input == InputKind::Replay {
+            ui.label("recording");
+            ui.add(egui::TextEdit::singleline(&mut form.replay_path).hint_text("episode.mcap"));
+            ui.end_row();
+        }
+        ui.label("cameras");
+        ui.checkbox(&mut form.cameras, "scene + wrist RGB-D");
+        ui.end_row();
+    });
+    ui.horizontal(|ui| {
+        if ui.button("apply (restarts the world)").clicked() {
+            commands.push(UiCommand::Live(LiveCommand::Restart {
+                task: form.task.clone(),
+                input: form.input,
+                replay: (form.input == InputKind::Replay && !form.replay_path.is_empty())
+                    .then(|| form.replay_path.clone().into()),
+                cameras: form.cameras,
+            }));
+        }
+        if ui.button("reset task").clicked() {
+            commands.push(UiCommand::Live(LiveCommand::Reset));
+        }
+        let label = if snap.paused { "resume" } else { "pause" };
+        if ui.button(label).clicked() {
+            commands.push(UiCommand::Live(LiveCommand::Pause(!snap.paused)));
+        }
+    });
+    let mut speed = snap.speed;
+    if ui
+        .add(
+            egui::Slider::new(&mut speed, 0.1..=4.0)
+                .text("speed ×")
+                .logarithmic(true),
+        )
+        .changed()
+    {
+        commands.push(UiCommand::Live(LiveCommand::Speed(speed)));
+    }
+    ui.separator();
+    ui.strong("compliant controller (live)");
+    if let Some(p) = snap.params {
+        let mut f = p.force_target_n;
+        if ui
+            .add(egui::Slider::new(&mut f, 0.0..=20.0).text("f_d N"))
+            .changed()
+        {
+            commands.push(UiCommand::Live(LiveCommand::Session(
+                SessionCommand::SetForceTarget(f),
+            )));
+        }
+        let (mut kp, mut ki, mut kd) = (p.kp_rad_per_nm, p.ki_rad_per_nm_s, p.kd_rad_s_per_nm);
+        let mut changed = false;
+        changed |= ui
+            .add(egui::Slider::new(&mut kp, 0.0..=50.0).text("K_p rad/N·m"))
+            .changed();
+        changed |= ui
+            .add(
+                egui::Slider::new(&mut ki, 1e-3..=500.0)
+                    .logarithmic(true)
+                    .text("K_i rad/(N·m·s)"),
+            )
+            .changed();
+        changed |= ui
+            .add(egui::Slider::new(&mut kd, 0.0..=5.0).text("K_d rad·s/N·m"))
+            .changed();
+        if changed {
+            commands.push(UiCommand::Live(LiveCommand::Session(
+                SessionCommand::SetGains {
+                    kp_rad_per_nm: kp,
+                    ki_rad_per_nm_s: ki,
+                    kd_rad_s_per_nm: kd,
+                },
+            )));
+        }
+    }
+    if let Some(m) = &snap.manual {
+        ui.separator();
+        ui.strong("manual input");
+        ui.label("arrows / PgUp PgDn move the wrist, Q / E turn it, 1–4 pick a pose");
+        let state = m.state();
+        for (i, name) in POSES.iter().enumerate().skip(1) {
+            let mut w = state.blend[i - 1];
+            if ui
+                .add(egui::Slider::new(&mut w, 0.0..=1.0).text(*name))
+                .changed()
+            {
+                commands.push(UiCommand::Manual(ManualAction::Blend {
+                    pose: i - 1,
+                    weight: w,
+                }));
+            }
+        }
+        ui.horizontal(|ui| {
+            for (label, d) in [
+                ("−x", [-0.01, 0.0, 0.0]),
+                ("+x", [0.01, 0.0, 0.0]),
+                ("−y", [0.0, -0.01, 0.0]),
+                ("+y", [0.0, 0.01, 0.0]),
+                ("down", [0.0, 0.0, -0.01]),
+                ("up", [0.0, 0.0, 0.01]),
+            ] {
+                if ui.button(label).clicked() {
+                    commands.push(UiCommand::Manual(ManualAction::Nudge(d)));
+                }
+            }
+        });
+    }
+    commands
+}

@@ -1,0 +1,10 @@
+//! dexstudio as a library: the session loop, the GUI, the headless
+//! subcommands. The `dexstudio` binary (`main.rs`) parses the command line
+//! and calls into these; benchmarks and cross-crate scenarios use them too.
+
+pub mod cli;
+pub mod gui;
+pub mod hands;
+pub mod plot;
+pub mod session;
+pub mod sim_recording;
