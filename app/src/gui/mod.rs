@@ -80,3 +80,6 @@ pub fn run(args: GuiArgs) -> Result<()> {
              run under `xvfb-run`, or use the headless subcommands: `dexstudio --help`)",
         )
 }
+
+#[cfg(test)]
+mod tests;

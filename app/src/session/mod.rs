@@ -885,3 +885,6 @@ impl Session {
         self.recording.take().map(|r| r.recorder)
     }
 }
+
+#[cfg(test)]
+mod tests;

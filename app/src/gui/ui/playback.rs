@@ -76,7 +76,7 @@ pub fn show(ui: &mut Ui, p: &Playback) -> Vec<UiCommand> {
             .add(
                 egui::Slider::new(&mut speed, 0.1..=4.0)
                     .logarithmic(true)
-                    .text("×"),
+                    .text("speed ×"),
             )
             .changed()
         {
@@ -86,12 +86,13 @@ pub fn show(ui: &mut Ui, p: &Playback) -> Vec<UiCommand> {
             send(PlaybackCommand::Close);
         }
     });
-    ui.spacing_mut().slider_width = (ui.available_width() - 80.0).max(100.0);
+    ui.spacing_mut().slider_width = (ui.available_width() - 100.0).max(100.0);
     if ui
         .add(
             egui::Slider::new(&mut t, 0.0..=span_s)
                 .suffix(" s")
-                .fixed_decimals(2),
+                .fixed_decimals(2)
+                .text("t"),
         )
         .changed()
     {
@@ -155,8 +156,10 @@ pub fn show(ui: &mut Ui, p: &Playback) -> Vec<UiCommand> {
     });
     ui.horizontal(|ui| {
         let mut label = p.segment_label.clone();
+        let l = ui.label("segment");
         if ui
             .add(egui::TextEdit::singleline(&mut label).desired_width(100.0))
+            .labelled_by(l.id)
             .changed()
         {
             send(PlaybackCommand::SetSegmentLabel(label));
@@ -200,8 +203,10 @@ pub fn show(ui: &mut Ui, p: &Playback) -> Vec<UiCommand> {
         });
     }
     let mut note = a.note.clone();
+    let l = ui.label("note");
     if ui
         .add(egui::TextEdit::singleline(&mut note).hint_text("note"))
+        .labelled_by(l.id)
         .changed()
     {
         send(PlaybackCommand::SetNote(note));

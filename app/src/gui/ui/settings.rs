@@ -43,7 +43,7 @@ pub enum ManualAction {
 pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiCommand> {
     let mut commands = Vec::new();
     egui::Grid::new("settings").num_columns(2).show(ui, |ui| {
-        ui.label("hand");
+        let l = ui.label("hand");
         egui::ComboBox::from_id_salt("hand")
             .selected_text(&form.task.hand)
             .show_ui(ui, |ui| {
@@ -51,9 +51,11 @@ pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiComm
                     ui.selectable_value(&mut form.task.hand, b.name.to_owned(), b.name)
                         .on_hover_text(b.description);
                 }
-            });
+            })
+            .response
+            .labelled_by(l.id);
         ui.end_row();
-        ui.label("or URDF file");
+        let l = ui.label("or URDF file");
         let mut urdf = if form.task.hand.ends_with(".urdf") {
             form.task.hand.clone()
         } else {
@@ -61,45 +63,54 @@ pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiComm
         };
         if ui
             .add(egui::TextEdit::singleline(&mut urdf).hint_text("/path/to/hand.urdf"))
+            .labelled_by(l.id)
             .changed()
             && !urdf.is_empty()
         {
             form.task.hand = urdf;
         }
         ui.end_row();
-        ui.label("task");
+        let l = ui.label("task");
         egui::ComboBox::from_id_salt("task")
             .selected_text(form.task.task.name())
             .show_ui(ui, |ui| {
                 for t in [TaskKind::PickPlace, TaskKind::Handover] {
                     ui.selectable_value(&mut form.task.task, t, t.name());
                 }
-            });
+            })
+            .response
+            .labelled_by(l.id);
         ui.end_row();
-        ui.label("object");
+        let l = ui.label("object");
         egui::ComboBox::from_id_salt("object")
             .selected_text(form.task.object.name())
             .show_ui(ui, |ui| {
                 for o in ObjectKind::ALL {
                     ui.selectable_value(&mut form.task.object, o, o.name());
                 }
-            });
+            })
+            .response
+            .labelled_by(l.id);
         ui.end_row();
-        ui.label("seed");
-        ui.add(egui::DragValue::new(&mut form.task.seed));
+        let l = ui.label("seed");
+        ui.add(egui::DragValue::new(&mut form.task.seed))
+            .labelled_by(l.id);
         ui.end_row();
-        ui.label("input");
+        let l = ui.label("input");
         egui::ComboBox::from_id_salt("input")
             .selected_text(form.input.name())
             .show_ui(ui, |ui| {
                 for k in InputKind::ALL {
                     ui.selectable_value(&mut form.input, k, k.name());
                 }
-            });
+            })
+            .response
+            .labelled_by(l.id);
         ui.end_row();
         if form.input == InputKind::Replay {
-            ui.label("recording");
-            ui.add(egui::TextEdit::singleline(&mut form.replay_path).hint_text("episode.mcap"));
+            let l = ui.label("recording");
+            ui.add(egui::TextEdit::singleline(&mut form.replay_path).hint_text("episode.mcap"))
+                .labelled_by(l.id);
             ui.end_row();
         }
         ui.label("cameras");

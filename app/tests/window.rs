@@ -1,0 +1,73 @@
+//! The real window under Xvfb: starts `dexstudio gui` on the simulated
+//! world, lets it draw, saves a screenshot through eframe and checks it is a
+//! full, non-blank frame. A copy stays in `target/window-screenshot.png`
+//! for a person to look at. Skipped without `xvfb-run` unless
+//! `DEXSTUDIO_REQUIRE_XVFB=1` (set by `./x test`).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+#[test]
+fn the_real_window_opens_draws_and_screenshots() {
+    let have_xvfb = Command::new("sh")
+        .args(["-c", "command -v xvfb-run"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have_xvfb {
+        assert!(
+            std::env::var("DEXSTUDIO_REQUIRE_XVFB").is_err(),
+            "xvfb-run is missing (apt install xvfb)"
+        );
+        eprintln!("skipped: no xvfb-run");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("dexstudio-window-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let shot = dir.join("window.png");
+    let xdg = dir.join("xdg");
+    std::fs::create_dir_all(&xdg).unwrap();
+    let out = Command::new("timeout")
+        .arg("300")
+        .arg("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1500x900x24"])
+        .arg(env!("CARGO_BIN_EXE_dexstudio"))
+        .arg("gui")
+        .arg("--out")
+        .arg(dir.join("data"))
+        .arg("--screenshot")
+        .arg(&shot)
+        .args(["--frames", "45"])
+        .env("XDG_RUNTIME_DIR", &xdg)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success() && shot.exists(),
+        "status {:?}\nstdout {}\nstderr {}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&shot).unwrap();
+    let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size().unwrap()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    assert!(
+        info.width >= 1200 && info.height >= 700,
+        "{}×{}",
+        info.width,
+        info.height
+    );
+    // Not blank: many distinct colours (panels, plots, the scene, cameras).
+    let mut colours = std::collections::HashSet::new();
+    for px in buf[..info.buffer_size()].chunks(4) {
+        colours.insert([px[0] >> 3, px[1] >> 3, px[2] >> 3]);
+    }
+    assert!(colours.len() > 300, "{} colours", colours.len());
+    let keep =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/window-screenshot.png");
+    let _ = std::fs::copy(&shot, keep);
+    let _ = std::fs::remove_dir_all(&dir);
+}
