@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 
 # Packages each command needs at build, run or test time.
-BUILD_PKGS=(pkg-config gcc)
+BUILD_PKGS=(pkg-config gcc libudev-dev)
 # wgpu on software Vulkan (lavapipe) and X11 client libraries for the window.
 RUN_PKGS=(mesa-vulkan-drivers libvulkan1 libx11-6 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0 libgl1 libegl1)
 # Headless rendering for GUI snapshot tests; xvfb for real-window tests.
@@ -65,6 +65,11 @@ ensure_python_venv() {
     export DEXSTUDIO_REQUIRE_PYTHON=1
 }
 
+# The real-window test (app/tests/window.rs) must run, not skip.
+require_xvfb() {
+    export DEXSTUDIO_REQUIRE_XVFB=1
+}
+
 cmd="${1:-}"
 shift || true
 case "$cmd" in
@@ -79,6 +84,7 @@ case "$cmd" in
         ensure_rust
         ensure_runtime_dir
         ensure_python_venv
+        require_xvfb
         start=$(date +%s)
         echo "x: cargo fmt --check"
         cargo fmt --all -- --check

@@ -16,6 +16,7 @@
 
 pub mod clutch;
 pub mod error;
+pub mod gamepad;
 pub mod limits;
 pub mod sim;
 pub mod traits;

@@ -578,7 +578,10 @@ impl Session {
         let mut pedal_sample = None;
         if let Some(p) = self.io.pedal.as_mut() {
             match p.poll() {
-                Ok(Some(s)) => {
+                Ok(Some(mut s)) => {
+                    // A pedal is an event source: it is stamped when read
+                    // (a USB pedal's clock is not the session's).
+                    s.t_ns = now;
                     self.clutch_pedal = s.clutch;
                     self.stats.pedal.sample(now);
                     pedal_sample = Some(s);

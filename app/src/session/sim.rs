@@ -160,10 +160,15 @@ impl SimSetup {
             InputSource::Manual(m) => {
                 let s = sim.clone();
                 let now: Arc<dyn Fn() -> u64 + Send + Sync> = Arc::new(move || s.time_ns());
+                // A USB foot pedal when one is plugged in; the keyboard's
+                // Space is the clutch either way.
+                let pedal = devices::gamepad::GamepadPedal::open(Default::default())
+                    .ok()
+                    .map(|p| Box::new(p) as Box<dyn devices::Pedal>);
                 (
                     Box::new(m.glove(now.clone())),
                     Box::new(m.tracker(now)),
-                    None,
+                    pedal,
                 )
             }
         };
