@@ -328,7 +328,13 @@ impl Live {
     pub fn handle(&mut self, command: LiveCommand) {
         let result: Result<()> = match command {
             LiveCommand::Session(c) => self.session.apply(&c),
-            LiveCommand::Record(RecCommand::Save(outcome)) => self.save(outcome),
+            LiveCommand::Record(RecCommand::Save(outcome)) => {
+                self.save(outcome).and_then(|()| self.next_episode())
+            }
+            LiveCommand::Record(RecCommand::Discard) => self
+                .workflow
+                .apply(&mut self.session, RecCommand::Discard)
+                .and_then(|_| self.next_episode()),
             LiveCommand::Record(c) => self.workflow.apply(&mut self.session, c).map(|_| ()),
             LiveCommand::Restart {
                 task,
@@ -388,6 +394,20 @@ impl Live {
         Ok(())
     }
 
+    /// With the scripted operator, the next episode is the same task with
+    /// the next seed, from the start (after the reset period).
+    fn next_episode(&mut self) -> Result<()> {
+        if self.input != InputKind::Scripted {
+            return Ok(());
+        }
+        let task = SimTask {
+            seed: self.setup.task.seed + 1,
+            ..self.setup.task.clone()
+        };
+        let (input, replay, cameras) = (self.input, self.replay.clone(), self.cameras);
+        self.restart(task, input, replay, cameras)
+    }
+
     fn collect_finished(&mut self) {
         let mut i = 0;
         while i < self.finishing.len() {
@@ -429,18 +449,31 @@ impl Live {
             cameras,
             self.paced,
         )?;
-        let mut workflow = Workflow::new(
-            &self.workflow.out_dir,
-            &setup.hand_name,
-            task.task.name(),
-            task.object.name(),
-            self.workflow.quota,
-        )?;
-        workflow.reset_s = self.workflow.reset_s;
-        workflow.seed = Some(task.seed);
+        let same = setup.hand_name == self.workflow.hand
+            && task.task.name() == self.workflow.task
+            && task.object.name() == self.workflow.object;
+        if !same {
+            let mut workflow = Workflow::new(
+                &self.workflow.out_dir,
+                &setup.hand_name,
+                task.task.name(),
+                task.object.name(),
+                self.workflow.quota,
+            )?;
+            workflow.reset_s = self.workflow.reset_s;
+            self.workflow = workflow;
+        }
+        // The new world starts at t = 0: the reset period starts again.
+        self.workflow.state = if self.workflow.reset_s > 0.0 && same {
+            RecState::Resetting {
+                until_ns: (self.workflow.reset_s * 1e9) as u64,
+            }
+        } else {
+            RecState::Idle
+        };
+        self.workflow.seed = Some(task.seed);
         self.setup = setup;
         self.session = session;
-        self.workflow = workflow;
         self.input = input;
         self.replay = replay;
         self.manual = manual;
@@ -565,12 +598,9 @@ impl Live {
             .parts
             .truncate(scene.parts.len().saturating_sub(n_hand));
         g.scene = scene.parts;
-        g.cameras = s
-            .camera_frames()
-            .iter()
-            .flatten()
-            .map(|f| Arc::new(f.clone()))
-            .collect();
+        g.cameras.clear();
+        g.cameras
+            .extend(s.camera_frames().iter().flatten().cloned());
         let st = s.stats();
         g.ticks = st.ticks;
         g.overruns = st.overruns;

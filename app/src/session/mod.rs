@@ -18,6 +18,7 @@ pub mod sim;
 pub mod stats;
 pub mod workflow;
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -195,7 +196,7 @@ pub struct Session {
     stats: SessionStats,
     recording: Option<ActiveRecording>,
     /// The newest frame of each camera (for the GUI).
-    camera_frames: Vec<Option<RgbdFrame>>,
+    camera_frames: Vec<Option<Arc<RgbdFrame>>>,
 }
 
 impl std::fmt::Debug for Session {
@@ -389,7 +390,7 @@ impl Session {
         &self.poses
     }
 
-    pub fn camera_frames(&self) -> &[Option<RgbdFrame>] {
+    pub fn camera_frames(&self) -> &[Option<Arc<RgbdFrame>>] {
         &self.camera_frames
     }
 
@@ -848,7 +849,7 @@ impl Session {
                 {
                     self.stats.recorder_dropped += 1;
                 }
-                *slot = Some(frame);
+                *slot = Some(Arc::new(frame));
             }
         }
     }
