@@ -23,6 +23,7 @@ fn three_recorded_episodes_read_back_complete() {
         cameras: CameraMode::Sync,
         ideal_torque: false,
         raw_keypoints: false,
+        force_n: None,
         quota: 50,
         json: true,
     })

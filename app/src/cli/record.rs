@@ -50,6 +50,10 @@ pub struct RecordArgs {
     /// τ from the shipped calibration (G_h) or the simulator's truth.
     #[arg(long)]
     pub ideal_torque: bool,
+    /// Fingertip force target f_d of the compliant controller, N (default:
+    /// the hand family's, `assets/control/`).
+    #[arg(long)]
+    pub force_n: Option<f64>,
     /// Retarget the glove keypoints directly, not through the latent E → D.
     #[arg(long)]
     pub raw_keypoints: bool,
@@ -150,6 +154,7 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
                 TorqueSource::Calibrated
             },
             latent: !args.raw_keypoints,
+            force_target_n: args.force_n,
             ..SessionConfig::default()
         };
         let mut session = Session::new(

@@ -280,6 +280,7 @@ fn recorded_episode(name: &str) -> PathBuf {
         cameras: crate::cli::record::CameraMode::None,
         ideal_torque: false,
         raw_keypoints: false,
+        force_n: None,
         quota: 50,
         json: true,
     })
