@@ -4,6 +4,8 @@
 //! tick. Each iteration is one 20 Hz tick; the world steps 50 ms between
 //! ticks (outside the measurement, as on the real loop's clock).
 
+#![allow(clippy::expect_used)]
+
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -120,6 +120,16 @@ fn three_recorded_episodes_read_back_complete() {
         let rec = recorder::replay::Recording::load(&mut r).unwrap();
         assert_eq!(rec.hand.dof_count(), 6);
     }
+    // Playback shows the recorded colour frames at the playhead.
+    let mut p = dexstudio::gui::playback::Playback::open(&report.episodes[0].path).unwrap();
+    p.seek(p.start_ns + 5_000_000_000);
+    let mut snap = dexstudio::gui::live::Snapshot::default();
+    p.snapshot(&mut snap);
+    assert_eq!(snap.cameras.len(), 2);
+    for f in &snap.cameras {
+        assert_eq!(f.rgb.len(), 320 * 240 * 3, "{}", f.camera);
+        assert!(f.t_ns <= p.now_ns() && f.t_ns + 40_000_000 > p.now_ns());
+    }
     let catalog = recorder::catalog::Catalog::scan(&dir, |_, _| {}).unwrap();
     assert_eq!(catalog.episodes.len(), 3);
     assert!(catalog.problems.is_empty());

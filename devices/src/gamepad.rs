@@ -35,9 +35,10 @@ pub enum PedalInput {
 }
 
 /// Which input is the clutch.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub enum PedalMapping {
     /// Any digital button (most USB foot switches report one).
+    #[default]
     AnyButton,
     Button(u32),
     /// An axis or analog button past `threshold` (pressure pedals).
@@ -45,12 +46,6 @@ pub enum PedalMapping {
         index: u32,
         threshold: f32,
     },
-}
-
-impl Default for PedalMapping {
-    fn default() -> Self {
-        Self::AnyButton
-    }
 }
 
 impl PedalMapping {

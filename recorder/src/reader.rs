@@ -224,6 +224,31 @@ impl EpisodeReader {
         })
     }
 
+    /// The cameras recorded (from their `/camera/<name>/color` channels).
+    pub fn camera_names(&self) -> Vec<String> {
+        self.channels()
+            .into_iter()
+            .filter_map(|c| {
+                c.topic
+                    .strip_prefix("/camera/")
+                    .and_then(|t| t.strip_suffix("/color"))
+                    .map(str::to_owned)
+            })
+            .collect()
+    }
+
+    /// A camera's colour frames as recorded (PNG bytes, decode with
+    /// [`crate::image::decode_png_rgb8`]), with their capture times.
+    pub fn camera_color_png(&mut self, camera: &str) -> Result<Vec<(u64, Vec<u8>)>> {
+        Ok(self
+            .read_topic::<foxglove::messages::CompressedImage>(
+                &crate::schema::topic::camera_color(camera),
+            )?
+            .into_iter()
+            .map(|(t, m)| (t, m.data.to_vec()))
+            .collect())
+    }
+
     /// Decodes every message of one topic as `M`.
     pub fn read_topic<M: prost::Message + Default>(
         &mut self,

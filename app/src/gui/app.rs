@@ -451,6 +451,7 @@ impl DexApp {
             self.snap.fingers = s.fingers;
             self.snap.root_in_world = s.root_in_world;
             self.snap.target_in_world = s.target_in_world;
+            self.snap.cameras = s.cameras;
             self.snap.scene.clear();
         }
         egui::Panel::left("playback")
@@ -458,15 +459,21 @@ impl DexApp {
             .default_size(520.0)
             .show(ui, |ui| {
                 commands.extend(ui::playback::open_row(ui, &mut self.episode_path));
-                match &self.playback {
+                egui::ScrollArea::vertical().show(ui, |ui| match &self.playback {
                     Some(p) => {
                         commands.extend(ui::latent::show(ui, &self.snap.psi));
                         commands.extend(ui::playback::show(ui, p));
+                        ui.separator();
+                        commands.extend(ui::cameras::show(
+                            ui,
+                            &self.snap.cameras,
+                            &mut self.textures,
+                        ));
                     }
                     None => {
                         ui.label("open an episode (.mcap) to scrub, play and annotate it");
                     }
-                }
+                });
             });
         let snap = std::mem::take(&mut self.snap);
         let has_playback = self.playback.is_some();

@@ -218,7 +218,14 @@ pub struct Live {
     messages: Vec<String>,
     finishing: Vec<std::thread::JoinHandle<Result<Saved>>>,
     stopped: bool,
+    /// Clutch edges for the pedal's double tap (start / save recording).
+    clutch_was: bool,
+    last_tap_ns: Option<u64>,
 }
+
+/// Two clutch presses closer than this start a recording, or save the
+/// running one unlabelled (a single foot switch's recording control).
+pub const DOUBLE_TAP_NS: u64 = 400_000_000;
 
 impl std::fmt::Debug for Live {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -310,6 +317,8 @@ impl Live {
             messages: Vec::new(),
             finishing: Vec::new(),
             stopped: false,
+            clutch_was: false,
+            last_tap_ns: None,
         })
     }
 
@@ -508,7 +517,29 @@ impl Live {
             row.lateral.push(f.descriptors.lateral);
         }
         self.history.push_back(row);
+        self.pedal_taps();
         Ok(())
+    }
+
+    /// A double tap of the clutch (pedal or Space) toggles recording.
+    fn pedal_taps(&mut self) {
+        let clutch = self.session.safety().clutch;
+        let now = self.session.now_ns();
+        if clutch && !self.clutch_was {
+            match self.last_tap_ns {
+                Some(t) if now.saturating_sub(t) <= DOUBLE_TAP_NS => {
+                    self.last_tap_ns = None;
+                    let c = if self.session.is_recording() {
+                        RecCommand::Save(Outcome::Unlabelled)
+                    } else {
+                        RecCommand::Start
+                    };
+                    self.handle(LiveCommand::Record(c));
+                }
+                _ => self.last_tap_ns = Some(now),
+            }
+        }
+        self.clutch_was = clutch;
     }
 
     fn run(mut self, rx: Receiver<LiveCommand>, shared: Arc<Mutex<Snapshot>>) {

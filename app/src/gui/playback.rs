@@ -14,7 +14,14 @@ use recorder::schema::{topic, v1};
 use recorder::{Annotations, EpisodeMeta, EpisodeReader, Segment};
 use retarget::LinkPoses;
 
+use std::sync::Arc;
+
+use devices::RgbdFrame;
+
 use crate::gui::live::{FingerView, Snapshot};
+
+/// A camera's recorded colour frames: (capture time, PNG bytes).
+pub type PngFrames = Vec<(u64, Vec<u8>)>;
 
 /// The end effector and its target, world frame.
 pub type EePoses = (Isometry3<f64>, Isometry3<f64>);
@@ -43,6 +50,10 @@ pub struct Playback {
     /// (end effector, its target) in the world.
     pub ee: Vec<(u64, EePoses)>,
     pub finger_names: Vec<String>,
+    /// Per camera: its PNG colour frames, and the frame decoded at the
+    /// playhead (index, frame).
+    pub cameras: Vec<(String, PngFrames)>,
+    decoded: Vec<Option<(usize, Arc<RgbdFrame>)>>,
     pub message: Option<String>,
 }
 
@@ -143,6 +154,11 @@ impl Playback {
                 )
             })
             .collect::<Vec<_>>();
+        let mut cameras = Vec::new();
+        for name in reader.camera_names() {
+            let frames = reader.camera_color_png(&name)?;
+            cameras.push((name, frames));
+        }
         let annotations = reader.annotations()?.unwrap_or(Annotations {
             outcome: meta.outcome,
             ..Default::default()
@@ -167,6 +183,8 @@ impl Playback {
             latent,
             ee,
             finger_names,
+            decoded: vec![None; cameras.len()],
+            cameras,
             message: None,
             meta,
             hand,
@@ -187,6 +205,34 @@ impl Playback {
         self.refresh();
     }
 
+    /// Decodes each camera's frame at the playhead (when it changed).
+    fn decode_cameras(&mut self) {
+        let t = self.clock.now();
+        for ((name, frames), slot) in self.cameras.iter().zip(self.decoded.iter_mut()) {
+            let Some(i) = frames.partition_point(|(s, _)| *s <= t).checked_sub(1) else {
+                *slot = None;
+                continue;
+            };
+            if slot.as_ref().is_some_and(|(k, _)| *k == i) {
+                continue;
+            }
+            let (ts, png) = &frames[i];
+            if let Ok((w, h, rgb)) = recorder::image::decode_png_rgb8(png) {
+                *slot = Some((
+                    i,
+                    Arc::new(RgbdFrame {
+                        t_ns: *ts,
+                        camera: name.clone(),
+                        intrinsics: devices::Intrinsics::from_fov(w, h, 1.2),
+                        camera_in_world: Isometry3::identity(),
+                        rgb,
+                        depth_mm: Vec::new(),
+                    }),
+                ));
+            }
+        }
+    }
+
     fn refresh(&mut self) {
         if self.hand_dev.read(&mut self.state).is_ok() {
             self.hand
@@ -194,6 +240,7 @@ impl Playback {
                 .forward_unchecked(&self.state.q_rad, &mut self.poses);
         }
         let _ = self.glove_dev.poll();
+        self.decode_cameras();
     }
 
     /// Advances the playhead by `dt_s` of wall time when playing.
@@ -228,6 +275,12 @@ impl Playback {
                     .collect()
             })
             .unwrap_or_default();
+        out.cameras = self
+            .decoded
+            .iter()
+            .flatten()
+            .map(|(_, f)| f.clone())
+            .collect();
         if let Some((a, b)) = at(&self.ee, t) {
             out.root_in_world = Some(*a);
             out.target_in_world = Some(*b);

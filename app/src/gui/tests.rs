@@ -366,3 +366,38 @@ fn snapshot_playback_panel_and_annotation_round_trip() {
             .contains("/no/such/episode.mcap")
     );
 }
+
+#[test]
+fn a_double_tap_of_the_clutch_starts_and_saves_a_recording() {
+    let dir = temp("tap");
+    let mut live = Live::new(task(), InputKind::Manual, None, false, dir.clone(), false).unwrap();
+    let tap = |live: &mut Live| {
+        live.handle(LiveCommand::Session(SessionCommand::Clutch(true)));
+        live.step().unwrap();
+        live.handle(LiveCommand::Session(SessionCommand::Clutch(false)));
+        live.step().unwrap();
+    };
+    tap(&mut live);
+    assert!(!live.session().is_recording(), "one tap is the clutch");
+    for _ in 0..20 {
+        live.step().unwrap();
+    }
+    tap(&mut live);
+    assert!(
+        !live.session().is_recording(),
+        "taps 1 s apart are two clutches"
+    );
+    tap(&mut live);
+    assert!(live.session().is_recording());
+    for _ in 0..20 {
+        live.step().unwrap();
+    }
+    tap(&mut live);
+    tap(&mut live);
+    assert!(!live.session().is_recording());
+    let mut s = Snapshot::default();
+    live.fill(&mut s, true);
+    assert_eq!(s.recording.saved.len(), 1, "{:?}", s.messages);
+    assert_eq!(s.recording.saved[0].outcome, recorder::Outcome::Unlabelled);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -56,14 +56,19 @@ pub fn show(
     ui.horizontal_wrapped(|ui| {
         for f in frames {
             let (w, h) = (f.intrinsics.width as usize, f.intrinsics.height as usize);
-            if f.rgb.len() != w * h * 3 || f.depth_mm.len() != w * h {
+            // Depth may be absent (playback shows the recorded colour).
+            if f.rgb.len() != w * h * 3 || !(f.depth_mm.is_empty() || f.depth_mm.len() == w * h) {
                 ui.label(format!("{}: malformed frame", f.camera));
                 continue;
             }
             let entry = textures.by_camera.get(&f.camera);
             if entry.is_none_or(|(t, _, _)| *t != f.t_ns) {
                 let color = ColorImage::from_rgb([w, h], &f.rgb);
-                let depth = depth_image(f);
+                let depth = if f.depth_mm.is_empty() {
+                    ColorImage::new([1, 1], vec![egui::Color32::BLACK])
+                } else {
+                    depth_image(f)
+                };
                 match textures.by_camera.get_mut(&f.camera) {
                     Some((t, c, d)) => {
                         c.set(color, TextureOptions::LINEAR);
@@ -90,7 +95,9 @@ pub fn show(
                 ui.vertical(|ui| {
                     ui.label(format!("{} · {:.2} s", f.camera, f.t_ns as f64 * 1e-9));
                     ui.image((c.id(), size));
-                    ui.image((d.id(), size));
+                    if !f.depth_mm.is_empty() {
+                        ui.image((d.id(), size));
+                    }
                 });
             }
         }

@@ -58,7 +58,22 @@ pub fn show(
     camera: &mut OrbitCamera,
 ) -> Vec<UiCommand> {
     let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
-    if response.dragged() {
+    let mut commands = Vec::new();
+    let shift = ui.input(|i| i.modifiers.shift);
+    if response.dragged() && shift && snap.manual.is_some() {
+        // Shift-drag moves the manual wrist in the table plane, in the
+        // view's directions (1 mm per pixel).
+        let d = response.drag_delta();
+        let (sy, cy) = camera.yaw_rad.sin_cos();
+        let right = [-sy, cy];
+        let away = [-cy, -sy];
+        let (dx, dy) = (f64::from(d.x) * 1e-3, -f64::from(d.y) * 1e-3);
+        commands.push(UiCommand::Manual(super::settings::ManualAction::Nudge([
+            right[0] * dx + away[0] * dy,
+            right[1] * dx + away[1] * dy,
+            0.0,
+        ])));
+    } else if response.dragged() {
         let d = response.drag_delta();
         camera.yaw_rad -= f64::from(d.x) * 0.01;
         camera.pitch_rad = (camera.pitch_rad + f64::from(d.y) * 0.01).clamp(-1.5, 1.5);
@@ -192,5 +207,14 @@ pub fn show(
         egui::FontId::proportional(13.0),
         Color32::from_gray(200),
     );
-    Vec::new()
+    if snap.manual.is_some() {
+        painter.text(
+            rect.left_top() + Vec2::new(8.0, 26.0),
+            egui::Align2::LEFT_TOP,
+            "manual input: shift-drag moves the wrist, PgUp/PgDn raise and lower it",
+            egui::FontId::proportional(13.0),
+            Color32::from_gray(200),
+        );
+    }
+    commands
 }
