@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
-use dexstudio::session::{Session, SessionConfig, SimClock};
+use dexstudio::session::{Session, SessionConfig};
 
 fn session(hand: &str) -> Session {
     let setup = SimSetup::build(&SimTask {
@@ -22,17 +22,9 @@ fn session(hand: &str) -> Session {
     let devices = setup
         .devices(&InputSource::Scripted, Cameras::None)
         .expect("devices");
-    Session::new(
-        &setup.hand_name,
-        setup.hand.clone(),
-        devices,
-        Box::new(SimClock::fast(setup.sim.clone())),
-        SessionConfig {
-            retarget: devices::sim::operator::deterministic_retarget_config(),
-            ..SessionConfig::default()
-        },
-    )
-    .expect("session")
+    setup
+        .session(devices, false, SessionConfig::default())
+        .expect("session")
 }
 
 fn bench(c: &mut Criterion) {

@@ -11,8 +11,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use dexstudio::session::SessionConfig;
 use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
-use dexstudio::session::{Session, SessionConfig, SimClock};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -58,17 +58,9 @@ fn a_recorded_tick_allocates_nothing() {
         let devices = setup
             .devices(&InputSource::Scripted, Cameras::None)
             .unwrap();
-        let mut s = Session::new(
-            &setup.hand_name,
-            setup.hand.clone(),
-            devices,
-            Box::new(SimClock::fast(setup.sim.clone())),
-            SessionConfig {
-                retarget: devices::sim::operator::deterministic_retarget_config(),
-                ..SessionConfig::default()
-            },
-        )
-        .unwrap();
+        let mut s = setup
+            .session(devices, false, SessionConfig::default())
+            .unwrap();
         let dir =
             std::env::temp_dir().join(format!("dexstudio-alloc-{}-{hand}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);

@@ -7,14 +7,14 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use devices::sim::{ObjectKind, Phase};
+use devices::sim::Phase;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::cli::sim::Task;
-use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
 use crate::session::workflow::{RecCommand, Workflow};
-use crate::session::{Session, SessionConfig, SimClock, TorqueSource};
+use crate::session::{SessionConfig, TorqueSource};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum CameraMode {
@@ -87,14 +87,7 @@ pub struct RecordReport {
 }
 
 pub fn run(args: &RecordArgs) -> Result<RecordReport> {
-    let object = ObjectKind::from_name(&args.object).with_context(|| {
-        let names: Vec<_> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
-        format!(
-            "unknown object {:?}; one of {}",
-            args.object,
-            names.join(", ")
-        )
-    })?;
+    let object = object_named(&args.object)?;
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -147,7 +140,6 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
         let devices = setup.devices(&InputSource::Scripted, cameras)?;
         let config = SessionConfig {
             rate_hz: args.rate_hz,
-            retarget: devices::sim::operator::deterministic_retarget_config(),
             torque: if args.ideal_torque {
                 TorqueSource::Ideal
             } else {
@@ -157,13 +149,7 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
             force_target_n: args.force_n,
             ..SessionConfig::default()
         };
-        let mut session = Session::new(
-            &setup.hand_name,
-            setup.hand.clone(),
-            devices,
-            Box::new(SimClock::fast(setup.sim.clone())),
-            config,
-        )?;
+        let mut session = setup.session(devices, false, config)?;
         workflow.seed = Some(task.seed);
         workflow.apply(&mut session, RecCommand::Start)?;
         let t0 = session.now_ns();

@@ -6,7 +6,7 @@ use control::episode::{Controller, run_episode_observed};
 use std::path::PathBuf;
 
 use crate::sim_recording::SimRecording;
-use devices::sim::{ObjectKind, OperatorConfig, Phase, TaskKind, WorldConfig};
+use devices::sim::{OperatorConfig, Phase, TaskKind, WorldConfig};
 use serde::Serialize;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -82,14 +82,7 @@ struct Report {
 }
 
 pub fn run(args: &SimArgs) -> Result<()> {
-    let object = ObjectKind::from_name(&args.object).with_context(|| {
-        let names: Vec<_> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
-        format!(
-            "unknown object {:?}; one of {}",
-            args.object,
-            names.join(", ")
-        )
-    })?;
+    let object = crate::session::sim::object_named(&args.object)?;
     if !(args.rate_hz.is_finite() && args.rate_hz >= 1.0 && args.rate_hz <= 1000.0) {
         bail!("--rate-hz must be in [1, 1000]");
     }

@@ -21,7 +21,7 @@ use crate::session::manual::ManualInput;
 use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask};
 use crate::session::stats::{DeviceStatus, Summary};
 use crate::session::workflow::{RecCommand, RecState, Saved, Workflow, finish_recorder};
-use crate::session::{SafetyState, Session, SessionCommand, SessionConfig, SimClock, Stage};
+use crate::session::{SafetyState, Session, SessionCommand, SessionConfig, Stage};
 
 /// Which input drives the session.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -257,21 +257,7 @@ fn build_session(
         let path = replay.ok_or_else(|| anyhow::anyhow!("choose a recording to replay"))?;
         crate::gui::replay_input::attach(&mut devices, path, &setup.sim)?;
     }
-    let clock: Box<dyn crate::session::Clock> = if paced {
-        Box::new(SimClock::paced(setup.sim.clone()))
-    } else {
-        Box::new(SimClock::fast(setup.sim.clone()))
-    };
-    Session::new(
-        &setup.hand_name,
-        setup.hand.clone(),
-        devices,
-        clock,
-        SessionConfig {
-            retarget: devices::sim::operator::deterministic_retarget_config(),
-            ..SessionConfig::default()
-        },
-    )
+    setup.session(devices, paced, SessionConfig::default())
 }
 
 impl Live {

@@ -15,6 +15,14 @@ use super::SessionDevices;
 use super::manual::{ManualInput, ManualState};
 use crate::hands::{HandSource, load};
 
+/// An object by name, or an error listing the ten.
+pub fn object_named(name: &str) -> Result<ObjectKind> {
+    ObjectKind::from_name(name).with_context(|| {
+        let names: Vec<_> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
+        format!("unknown object {name:?}; one of {}", names.join(", "))
+    })
+}
+
 /// A simulated task.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimTask {
@@ -210,6 +218,32 @@ impl SimSetup {
                 torque_sim.with_world(|w| out.copy_from_slice(w.true_torque_nm()));
             })),
         })
+    }
+
+    /// A session on this world with the scripted operator's retargeting
+    /// settings, on its simulated clock (`paced` to the wall clock, or flat
+    /// out).
+    pub fn session(
+        &self,
+        devices: SessionDevices,
+        paced: bool,
+        config: super::SessionConfig,
+    ) -> Result<super::Session> {
+        let clock: Box<dyn super::Clock> = if paced {
+            Box::new(super::SimClock::paced(self.sim.clone()))
+        } else {
+            Box::new(super::SimClock::fast(self.sim.clone()))
+        };
+        super::Session::new(
+            &self.hand_name,
+            self.hand.clone(),
+            devices,
+            clock,
+            super::SessionConfig {
+                retarget: devices::sim::operator::deterministic_retarget_config(),
+                ..config
+            },
+        )
     }
 
     /// Manual input starting where the scripted operator would start.

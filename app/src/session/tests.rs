@@ -77,17 +77,9 @@ fn rig(hand: &str) -> Rig {
         inner: devices.tracker,
         mode: tracker.clone(),
     });
-    let session = Session::new(
-        &setup.hand_name,
-        setup.hand.clone(),
-        devices,
-        Box::new(SimClock::fast(setup.sim.clone())),
-        SessionConfig {
-            retarget: devices::sim::operator::deterministic_retarget_config(),
-            ..SessionConfig::default()
-        },
-    )
-    .unwrap();
+    let session = setup
+        .session(devices, false, SessionConfig::default())
+        .unwrap();
     Rig {
         session,
         glove,

@@ -70,6 +70,51 @@ impl Projector {
     }
 }
 
+/// Drag orbits (when `drag_orbits`), scroll zooms inside `zoom_m`,
+/// double-click resets to `reset`.
+pub(crate) fn orbit(
+    ui: &Ui,
+    response: &egui::Response,
+    camera: &mut OrbitCamera,
+    drag_orbits: bool,
+    reset: OrbitCamera,
+    zoom_m: (f64, f64),
+) {
+    if drag_orbits && response.dragged() {
+        let d = response.drag_delta();
+        camera.yaw_rad -= f64::from(d.x) * 0.01;
+        camera.pitch_rad = (camera.pitch_rad + f64::from(d.y) * 0.01).clamp(-1.5, 1.5);
+    }
+    if response.hovered() {
+        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+        camera.distance_m =
+            (camera.distance_m * (-f64::from(scroll) * 0.002).exp()).clamp(zoom_m.0, zoom_m.1);
+    }
+    if response.double_clicked() {
+        *camera = reset;
+    }
+}
+
+/// Which finger owns each link (for colour); `None` for the palm.
+pub(crate) fn link_owners(hand: &retarget::Hand) -> Vec<Option<FingerName>> {
+    let m = &hand.model;
+    let mut owner = vec![None; m.links.len()];
+    for f in &hand.fingers {
+        let mut l = f.tip_link;
+        loop {
+            owner[l] = Some(f.name);
+            if l == f.base_link {
+                break;
+            }
+            match m.links[l].parent_link {
+                Some(p) if p != hand.palm_link => l = p,
+                _ => break,
+            }
+        }
+    }
+    owner
+}
+
 pub(crate) fn finger_color(name: Option<FingerName>) -> Color32 {
     match name {
         Some(FingerName::Thumb) => Color32::from_rgb(230, 120, 80),
@@ -92,40 +137,21 @@ fn shade(c: Color32, k: f64) -> Color32 {
 
 pub fn show(ui: &mut Ui, scene: &HandScene, camera: &mut OrbitCamera) -> Vec<UiCommand> {
     let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
-    if response.dragged() {
-        let d = response.drag_delta();
-        camera.yaw_rad -= f64::from(d.x) * 0.01;
-        camera.pitch_rad = (camera.pitch_rad + f64::from(d.y) * 0.01).clamp(-1.5, 1.5);
-    }
-    if response.hovered() {
-        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-        camera.distance_m =
-            (camera.distance_m * (-f64::from(scroll) * 0.002).exp()).clamp(0.1, 3.0);
-    }
-    if response.double_clicked() {
-        *camera = OrbitCamera::default();
-    }
+    orbit(
+        ui,
+        &response,
+        camera,
+        true,
+        OrbitCamera::default(),
+        (0.1, 3.0),
+    );
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 0.0, Color32::from_rgb(28, 30, 36));
     let proj = Projector::new(camera, rect);
     let light = Vector3::new(0.4, 0.3, 0.85).normalize();
     let m = &scene.hand.model;
 
-    // Which finger owns each link, for colour.
-    let mut owner: Vec<Option<FingerName>> = vec![None; m.links.len()];
-    for f in &scene.hand.fingers {
-        let mut l = f.tip_link;
-        loop {
-            owner[l] = Some(f.name);
-            if l == f.base_link {
-                break;
-            }
-            match m.links[l].parent_link {
-                Some(p) if p != scene.hand.palm_link => l = p,
-                _ => break,
-            }
-        }
-    }
+    let owner = link_owners(&scene.hand);
 
     let mut shapes: Vec<(f64, Shape)> = Vec::new();
     // Ground grid under the wrist, for orientation.

@@ -9,7 +9,7 @@ use retarget::model::Shape as Geometry;
 use retarget::{Hand, LinkPoses, Transform3};
 
 use super::UiCommand;
-use super::hand_view::{OrbitCamera, Projector, finger_color, push_geometry};
+use super::hand_view::{OrbitCamera, Projector, finger_color, link_owners, orbit, push_geometry};
 use crate::gui::live::Snapshot;
 use devices::sim::Primitive;
 
@@ -59,8 +59,8 @@ pub fn show(
 ) -> Vec<UiCommand> {
     let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
     let mut commands = Vec::new();
-    let shift = ui.input(|i| i.modifiers.shift);
-    if response.dragged() && shift && snap.manual.is_some() {
+    let moving_wrist = snap.manual.is_some() && ui.input(|i| i.modifiers.shift);
+    if moving_wrist && response.dragged() {
         // Shift-drag moves the manual wrist in the table plane, in the
         // view's directions (1 mm per pixel).
         let d = response.drag_delta();
@@ -73,19 +73,15 @@ pub fn show(
             right[1] * dx + away[1] * dy,
             0.0,
         ])));
-    } else if response.dragged() {
-        let d = response.drag_delta();
-        camera.yaw_rad -= f64::from(d.x) * 0.01;
-        camera.pitch_rad = (camera.pitch_rad + f64::from(d.y) * 0.01).clamp(-1.5, 1.5);
     }
-    if response.hovered() {
-        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-        camera.distance_m =
-            (camera.distance_m * (-f64::from(scroll) * 0.002).exp()).clamp(0.15, 4.0);
-    }
-    if response.double_clicked() {
-        *camera = default_camera();
-    }
+    orbit(
+        ui,
+        &response,
+        camera,
+        !moving_wrist,
+        default_camera(),
+        (0.15, 4.0),
+    );
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 0.0, Color32::from_rgb(28, 30, 36));
     let proj = Projector::new(camera, rect);
@@ -106,20 +102,7 @@ pub fn show(
     let root = snap.root_in_world.unwrap_or_else(Isometry3::identity);
     let world_from_root = Transform3::from_isometry(&root);
     let m = &hand.model;
-    let mut owner = vec![None; m.links.len()];
-    for f in &hand.fingers {
-        let mut l = f.tip_link;
-        loop {
-            owner[l] = Some(f.name);
-            if l == f.base_link {
-                break;
-            }
-            match m.links[l].parent_link {
-                Some(p) if p != hand.palm_link => l = p,
-                _ => break,
-            }
-        }
-    }
+    let owner = link_owners(hand);
     for (li, link) in m.links.iter().enumerate() {
         let Some(root_from_link) = poses.root_from_link.get(li) else {
             continue;
