@@ -8,7 +8,8 @@
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use control::params::ControlParams;
 use control::predictor::{Group, ModelKind, ModelWriter, TorqueModel, TorquePredictor};
@@ -18,12 +19,16 @@ use proptest::prelude::*;
 use retarget::{LinkPoses, bundled};
 
 struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
+// Counted per thread: the other tests of this binary run beside this one
+// and allocate freely.
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(Cell::get) {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(layout) }
@@ -181,11 +186,11 @@ fn a_tick_allocates_nothing() {
             t.step(&q, &qd, &proxy, &q, 0.05).unwrap();
         }
         ALLOCS.store(0, Ordering::Relaxed);
-        COUNTING.store(true, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
         for _ in 0..20 {
             t.step(&q, &qd, &proxy, &q, 0.05).unwrap();
         }
-        COUNTING.store(false, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(false));
         assert_eq!(
             ALLOCS.load(Ordering::Relaxed),
             0,
