@@ -102,6 +102,8 @@ pub struct HistoryRow {
 pub struct RecordingView {
     pub state: Option<RecState>,
     pub quota_label: String,
+    /// Successful episodes of this hand and task in the directory.
+    pub successes: usize,
     pub out_dir: PathBuf,
     pub current: Option<PathBuf>,
     pub written: u64,
@@ -110,6 +112,7 @@ pub struct RecordingView {
     pub saved: Vec<Saved>,
     pub discarded: usize,
     pub reset_s: f64,
+    pub quota: usize,
     pub finishing: usize,
 }
 
@@ -356,7 +359,7 @@ impl Live {
             }
             LiveCommand::SetQuota(q) => {
                 self.workflow.quota = q.max(1);
-                Ok(())
+                self.workflow.recount()
             }
             LiveCommand::SetResetPeriod(s) => {
                 self.workflow.reset_s = s.clamp(0.0, 60.0);
@@ -658,6 +661,7 @@ impl Live {
         g.recording = RecordingView {
             state: Some(self.workflow.state),
             quota_label: self.workflow.quota_label(),
+            successes: self.workflow.successes,
             out_dir: self.workflow.out_dir.clone(),
             current: s.recording_path().map(|p| p.to_path_buf()),
             written: rs.as_ref().map_or(0, |r| r.written),
@@ -666,6 +670,7 @@ impl Live {
             saved: self.workflow.saved.clone(),
             discarded: self.workflow.discarded,
             reset_s: self.workflow.reset_s,
+            quota: self.workflow.quota,
             finishing: self.finishing.len(),
         };
         g.params = Some(s.compliant_params());

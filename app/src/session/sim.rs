@@ -252,17 +252,4 @@ impl SimSetup {
             self.task.operator_config().start_root_in_world,
         ))
     }
-
-    /// What the physics shows: (carried above the table at the end of the
-    /// transport in m, crushed).
-    pub fn judge(&self) -> (f64, bool) {
-        let rest = self.task.object.spec().rest_height_m;
-        self.sim.with_world(|w| {
-            let z = w
-                .object_pose(self.object)
-                .map_or(0.0, |p| p.translation.vector.z);
-            let crushed = w.crush_events().iter().any(|c| c.object == self.object);
-            ((z - rest).max(0.0), crushed)
-        })
-    }
 }

@@ -14,19 +14,8 @@ pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
     let r = &snap.recording;
     let mut send = |c: RecCommand| commands.push(UiCommand::Live(LiveCommand::Record(c)));
     ui.strong(&r.quota_label);
-    let quota = r
-        .quota_label
-        .split(" / ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse::<f32>().ok())
-        .unwrap_or(50.0);
-    let done = r
-        .quota_label
-        .split(" / ")
-        .next()
-        .and_then(|s| s.parse::<f32>().ok())
-        .unwrap_or(0.0);
+    let done = r.successes as f32;
+    let quota = r.quota.max(1) as f32;
     ui.add(egui::ProgressBar::new((done / quota.max(1.0)).min(1.0)).show_percentage());
     ui.label(format!("into {}", r.out_dir.display()));
     match r.state {
@@ -78,6 +67,17 @@ pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
             }
         }
     }
+    let mut q = r.quota;
+    ui.horizontal(|ui| {
+        let l = ui.label("quota");
+        if ui
+            .add(egui::DragValue::new(&mut q).range(1..=10_000))
+            .labelled_by(l.id)
+            .changed()
+        {
+            commands.push(UiCommand::Live(LiveCommand::SetQuota(q)));
+        }
+    });
     let mut reset = r.reset_s;
     if ui
         .add(egui::Slider::new(&mut reset, 0.0..=30.0).text("reset period s"))
