@@ -263,6 +263,21 @@ fn build_session(
     setup.session(devices, paced, SessionConfig::default())
 }
 
+/// The world of `task`, the manual input (when that is the input) and a
+/// session on them.
+fn build_world(
+    task: &SimTask,
+    input: InputKind,
+    replay: Option<&PathBuf>,
+    cameras: bool,
+    paced: bool,
+) -> Result<(SimSetup, Option<ManualInput>, Session)> {
+    let setup = SimSetup::build(task)?;
+    let manual = (input == InputKind::Manual).then(|| setup.manual_input());
+    let session = build_session(&setup, input, replay, manual.as_ref(), cameras, paced)?;
+    Ok((setup, manual, session))
+}
+
 impl Live {
     /// `paced`: follow the wall clock (the GUI) or run flat out (tests).
     pub fn new(
@@ -273,16 +288,7 @@ impl Live {
         out_dir: PathBuf,
         paced: bool,
     ) -> Result<Self> {
-        let setup = SimSetup::build(&task)?;
-        let manual = (input == InputKind::Manual).then(|| setup.manual_input());
-        let session = build_session(
-            &setup,
-            input,
-            replay.as_ref(),
-            manual.as_ref(),
-            cameras,
-            paced,
-        )?;
+        let (setup, manual, session) = build_world(&task, input, replay.as_ref(), cameras, paced)?;
         let mut workflow = Workflow::new(
             &out_dir,
             &setup.hand_name,
@@ -437,16 +443,8 @@ impl Live {
         if self.session.is_recording() {
             anyhow::bail!("stop the recording before changing the hand, task or input");
         }
-        let setup = SimSetup::build(&task)?;
-        let manual = (input == InputKind::Manual).then(|| setup.manual_input());
-        let session = build_session(
-            &setup,
-            input,
-            replay.as_ref(),
-            manual.as_ref(),
-            cameras,
-            self.paced,
-        )?;
+        let (setup, manual, session) =
+            build_world(&task, input, replay.as_ref(), cameras, self.paced)?;
         let same = setup.hand_name == self.workflow.hand
             && task.task.name() == self.workflow.task
             && task.object.name() == self.workflow.object;
