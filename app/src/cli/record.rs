@@ -182,8 +182,8 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
             recorder::Outcome::Failure
         };
         let stats = session.stats();
-        latency.extend_from_slice(&ring_values(&stats.glove_to_command_us));
-        ticks.extend_from_slice(&ring_values(&stats.tick_us));
+        latency.extend_from_slice(stats.glove_to_command_us.values());
+        ticks.extend_from_slice(stats.tick_us.values());
         dropped += stats.recorder_dropped;
         let saved = workflow
             .apply(&mut session, RecCommand::Save(outcome))?
@@ -238,9 +238,4 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
         );
     }
     Ok(report)
-}
-
-/// Every value a ring holds (for pooling across episodes).
-fn ring_values(r: &crate::session::stats::Ring) -> Vec<f32> {
-    r.values().to_vec()
 }

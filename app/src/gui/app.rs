@@ -380,6 +380,9 @@ impl DexApp {
         if let Some(l) = &self.live {
             l.snapshot_into(&mut self.snap);
         }
+        self.drawn_hand();
+        // The panels read the snapshot while the app's other state is
+        // borrowed mutably: move it out for the frame.
         let snap = std::mem::take(&mut self.snap);
         egui::Panel::left("controls")
             .resizable(true)
@@ -399,9 +402,6 @@ impl DexApp {
                         .show(ui, |ui| commands.extend(ui::status::show(ui, &snap)));
                 });
             });
-        self.snap = snap;
-        let hand_ok = self.drawn_hand().is_some();
-        let snap = std::mem::take(&mut self.snap);
         egui::Panel::right("plots")
             .resizable(true)
             .default_size(420.0)
@@ -417,20 +417,30 @@ impl DexApp {
             .show(ui, |ui| {
                 commands.extend(ui::cameras::show(ui, &snap.cameras, &mut self.textures));
             });
-        egui::CentralPanel::no_frame().show(ui, |ui| {
-            if let (true, Some(d)) = (hand_ok, &self.drawn) {
-                commands.extend(ui::scene_view::show(
-                    ui,
-                    &d.hand,
-                    &d.poses,
-                    &snap,
-                    &mut self.world_camera,
-                ));
-            } else {
-                ui.label("starting the session…");
-            }
-        });
         self.snap = snap;
+        if !self.scene_panel(ui, commands) {
+            egui::CentralPanel::default().show(ui, |ui| {
+                ui.label("starting the session…");
+            });
+        }
+    }
+
+    /// The 3-D scene of the snapshot in the central panel; false when its
+    /// hand could not be loaded (nothing drawn).
+    fn scene_panel(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) -> bool {
+        let Some(d) = &self.drawn else {
+            return false;
+        };
+        egui::CentralPanel::no_frame().show(ui, |ui| {
+            commands.extend(ui::scene_view::show(
+                ui,
+                &d.hand,
+                &d.poses,
+                &self.snap,
+                &mut self.world_camera,
+            ));
+        });
+        true
     }
 
     fn playback_view(&mut self, ui: &mut egui::Ui, commands: &mut Vec<UiCommand>) {
@@ -441,17 +451,7 @@ impl DexApp {
         self.last_frame = Some(now);
         if let Some(p) = self.playback.as_mut() {
             p.advance(dt);
-            let mut s = Snapshot::default();
-            p.snapshot(&mut s);
-            self.snap.hand_name = s.hand_name;
-            self.snap.t_s = s.t_s;
-            self.snap.q_rad = s.q_rad;
-            self.snap.tau_nm = s.tau_nm;
-            self.snap.psi = s.psi;
-            self.snap.fingers = s.fingers;
-            self.snap.root_in_world = s.root_in_world;
-            self.snap.target_in_world = s.target_in_world;
-            self.snap.cameras = s.cameras;
+            p.snapshot(&mut self.snap);
             self.snap.scene.clear();
         }
         egui::Panel::left("playback")
@@ -475,24 +475,10 @@ impl DexApp {
                     }
                 });
             });
-        let snap = std::mem::take(&mut self.snap);
-        let has_playback = self.playback.is_some();
-        self.snap = snap;
-        if has_playback && self.drawn_hand().is_some() {
-            let snap = std::mem::take(&mut self.snap);
-            egui::CentralPanel::no_frame().show(ui, |ui| {
-                if let Some(d) = &self.drawn {
-                    commands.extend(ui::scene_view::show(
-                        ui,
-                        &d.hand,
-                        &d.poses,
-                        &snap,
-                        &mut self.world_camera,
-                    ));
-                }
-            });
-            self.snap = snap;
-        } else {
+        let drawn = self.playback.is_some()
+            && self.drawn_hand().is_some()
+            && self.scene_panel(ui, commands);
+        if !drawn {
             egui::CentralPanel::default().show(ui, |_| {});
         }
     }

@@ -492,7 +492,8 @@ impl Live {
         row.t_s = s.now_ns() as f64 * 1e-9;
         row.tau_nm.clone_from(&out.tau_nm);
         row.q_ref_rad.clone_from(&out.q_ref_rad);
-        row.q_cmd_rad.clone_from(&s.q_cmd().to_vec());
+        row.q_cmd_rad.clear();
+        row.q_cmd_rad.extend_from_slice(s.q_cmd());
         row.force_n.clear();
         row.c.clear();
         row.rho.clear();
@@ -608,13 +609,15 @@ impl Live {
         g.root_in_world = s.arm_state().map(|a| a.ee_in_world);
         g.target_in_world = s.arm_state().map(|a| a.target_in_world);
         let mut scene = devices::sim::Scene::default();
-        self.setup.sim.with_world(|w| w.scene(&mut scene));
         // The hand's own parts come last in the scene; the GUI draws the
         // hand from q, so keep the table and the objects.
-        let n_hand = self.setup.sim.with_world(|w| w.hand_part_count());
-        scene
-            .parts
-            .truncate(scene.parts.len().saturating_sub(n_hand));
+        self.setup.sim.with_world(|w| {
+            w.scene(&mut scene);
+            let n_hand = w.hand_part_count();
+            scene
+                .parts
+                .truncate(scene.parts.len().saturating_sub(n_hand));
+        });
         g.scene = scene.parts;
         g.cameras.clear();
         g.cameras

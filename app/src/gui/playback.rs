@@ -281,10 +281,9 @@ impl Playback {
             .flatten()
             .map(|(_, f)| f.clone())
             .collect();
-        if let Some((a, b)) = at(&self.ee, t) {
-            out.root_in_world = Some(*a);
-            out.target_in_world = Some(*b);
-        }
+        let ee = at(&self.ee, t);
+        out.root_in_world = ee.map(|(a, _)| *a);
+        out.target_in_world = ee.map(|(_, b)| *b);
     }
 
     pub fn mark_segment(&mut self) {
