@@ -28,5 +28,5 @@ pub use limits::JointLimitGuard;
 pub use traits::{Arm, Glove, Hand, LoadCell, Pedal, RgbdCamera, Tether, Tracker, WristFt};
 pub use types::{
     ArmState, GloveSample, HandFamily, HandInfo, HandState, Intrinsics, PedalSample, RgbdFrame,
-    TimeNs, TrackerSample, Wrench, WrenchSample,
+    TetherSetup, TimeNs, TrackerSample, Wrench, WrenchSample,
 };

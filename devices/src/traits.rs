@@ -81,8 +81,8 @@ pub trait Arm: Send {
 /// no-load trials.
 pub trait Tether: Send {
     fn name(&self) -> &str;
-    /// Ties `finger`'s tip to the load cell with `slack_m` of slack.
-    fn attach(&mut self, finger: retarget::FingerName, slack_m: f64) -> Result<()>;
+    /// Ties `finger`'s tip to the load cell as `setup` says.
+    fn attach(&mut self, finger: retarget::FingerName, setup: &crate::TetherSetup) -> Result<()>;
     fn detach(&mut self) -> Result<()>;
 }
 

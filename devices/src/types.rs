@@ -132,6 +132,34 @@ impl Wrench {
     }
 }
 
+/// How a calibration trial ties a fingertip to the load cell (paper Fig. S1:
+/// string and spring to a six-axis load cell, the hand at a known pose).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TetherSetup {
+    /// Slack of the string when it is tied, m.
+    pub slack_m: f64,
+    /// Rate of the spring in series with the string, N/m (`f64::INFINITY`:
+    /// string only). A soft spring lets the finger move under a load that
+    /// builds up gradually instead of stalling at once against the string.
+    pub spring_n_per_m: f64,
+    /// Direction of the pull: the angle from the finger's closing direction
+    /// toward its sideways direction (abduction; a two-joint thumb's swing),
+    /// rad; the arm's pose sets it on a real rig. 0 pulls straight against
+    /// closing.
+    pub lateral_rad: f64,
+}
+
+impl TetherSetup {
+    /// String only, straight behind the fingertip.
+    pub fn string(slack_m: f64) -> Self {
+        Self {
+            slack_m,
+            spring_n_per_m: f64::INFINITY,
+            lateral_rad: 0.0,
+        }
+    }
+}
+
 /// A timestamped wrench (wrist F/T sensor, load cell).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WrenchSample {

@@ -50,7 +50,9 @@ fn tethered_fingertip_torque_is_j_transpose_of_the_load_cell_force() {
             q[d] = 0.3_f64.clamp(w.info().lower_rad[d], w.info().upper_rad[d]);
         }
         w.teleport_hand(&q).unwrap();
-        let tether = w.tether_behind(FingerName::Index, 0.12, 0.0).unwrap();
+        let tether = w
+            .tether_behind(FingerName::Index, 0.12, &devices::TetherSetup::string(0.0))
+            .unwrap();
         w.attach_tether(tether).unwrap();
         // Close further: the string goes taut and the servos stall on it.
         let mut cmd = q.clone();
@@ -105,7 +107,9 @@ fn a_blocked_finger_stops_loads_its_joints_and_is_not_pushed_back() {
     w.teleport_arm(&palm_down_at(0.0, 0.0, 0.35));
     let q0 = w.q_rad().to_vec();
     // A fixed block 12 mm ahead of the index tip along its closing direction.
-    let tether = w.tether_behind(FingerName::Index, 0.1, 0.0).unwrap();
+    let tether = w
+        .tether_behind(FingerName::Index, 0.1, &devices::TetherSetup::string(0.0))
+        .unwrap();
     let tip = w.tip_in_world(FingerName::Index).unwrap();
     let closing = (tip - tether.anchor_in_world).normalize();
     let half = 0.015;
@@ -364,4 +368,70 @@ proptest::proptest! {
             }
         }
     }
+}
+
+/// The rig's spring and pull direction: a soft spring lets the finger close
+/// further under a load that builds up, and a pull turned sideways loads the
+/// abduction joint (grasps load it; a straight pull barely does).
+#[test]
+fn the_tether_spring_and_a_sideways_pull_shape_the_load() {
+    let run = |setup: devices::TetherSetup| {
+        let mut w = world("wuji", false);
+        w.teleport_arm(&palm_down_at(0.0, 0.0, 0.35));
+        let mut q = w.q_rad().to_vec();
+        let flex = flexion_dofs(&w, FingerName::Index);
+        for &d in &flex {
+            q[d] = 0.3;
+        }
+        w.teleport_hand(&q).unwrap();
+        let tether = w.tether_behind(FingerName::Index, 0.12, &setup).unwrap();
+        w.attach_tether(tether).unwrap();
+        let mut cmd = q.clone();
+        for &d in &flex {
+            cmd[d] = 0.5;
+        }
+        w.command_hand(&cmd).unwrap();
+        w.advance(1.5);
+        let abduction = w.hand().finger(FingerName::Index).unwrap().dofs[1];
+        let closed: f64 = flex.iter().map(|&d| w.q_rad()[d] - 0.3).sum();
+        (
+            closed,
+            w.true_torque_nm()[abduction],
+            w.true_torque_nm()[flex[0]],
+            w.tether_tension_n(),
+        )
+    };
+    let string = run(devices::TetherSetup::string(0.0));
+    let spring = run(devices::TetherSetup {
+        spring_n_per_m: 300.0,
+        ..devices::TetherSetup::string(0.0)
+    });
+    let sideways = run(devices::TetherSetup {
+        lateral_rad: 0.6,
+        ..devices::TetherSetup::string(0.0)
+    });
+    eprintln!("string {string:?}\nspring {spring:?}\nsideways {sideways:?}");
+    assert!(
+        spring.0 > string.0 + 0.1,
+        "closed {} vs {}",
+        spring.0,
+        string.0
+    );
+    assert!(spring.3 > 1.0, "the spring carries no load: {} N", spring.3);
+    assert!(
+        sideways.1.abs() > 0.3 * sideways.2.abs(),
+        "abduction {} vs flexion {} N·m",
+        sideways.1,
+        sideways.2
+    );
+    assert!(string.1.abs() < 0.1 * string.2.abs());
+    let bad = devices::TetherSetup {
+        spring_n_per_m: -1.0,
+        ..devices::TetherSetup::string(0.0)
+    };
+    assert!(
+        world("wuji", false)
+            .tether_behind(FingerName::Index, 0.12, &bad)
+            .is_err()
+    );
 }

@@ -23,7 +23,7 @@ pub struct CalibrateArgs {
     /// Directory for the log (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Coarser grid (20°) and 3 trials per angle instead of 10° and 10.
+    /// Coarser grid (20°) and 6 trials per angle instead of 10° and 10.
     #[arg(long)]
     pub quick: bool,
     #[arg(long, default_value_t = 0)]

@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod dataset;
+pub mod grasp_check;
 pub mod hands;
 pub mod keypoints_csv;
 pub mod latent;

@@ -64,6 +64,28 @@ pub struct RecordArgs {
     pub json: bool,
 }
 
+impl RecordArgs {
+    /// `episodes` scripted pick-and-place episodes of `hand` with the guava
+    /// into `out`, no cameras, JSON (for tests).
+    pub fn test_args(hand: &str, out: PathBuf, episodes: usize) -> Self {
+        Self {
+            hand: hand.into(),
+            task: Task::PickPlace,
+            object: "guava".into(),
+            episodes,
+            out,
+            seed: 0,
+            rate_hz: 20.0,
+            cameras: CameraMode::None,
+            ideal_torque: false,
+            force_n: None,
+            raw_keypoints: false,
+            quota: 50,
+            json: true,
+        }
+    }
+}
+
 #[derive(Debug, Serialize)]
 pub struct RecordedEpisode {
     pub path: PathBuf,

@@ -34,6 +34,11 @@ pub struct TrainTorqueArgs {
     pub quick: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also run the trained bundle over grasps: session episodes recorded
+    /// with `dexstudio record --ideal-torque` (a file or a directory), and
+    /// report its error there beside the rig's.
+    #[arg(long)]
+    pub validate: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
 }
@@ -82,6 +87,8 @@ struct Report {
     types: Vec<Row>,
     groups: Vec<GroupReport>,
     bundle: PathBuf,
+    /// The bundle on recorded grasps (`--validate`).
+    grasps: Option<crate::cli::grasp_check::GraspCheck>,
     seconds: f64,
 }
 
@@ -155,6 +162,15 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let started = Instant::now();
     let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
     let samples = load_samples(&args.hand, &args.data)?;
+    // The grasps are read and checked before the long part.
+    let grasps = args
+        .validate
+        .as_deref()
+        .map(|dir| {
+            crate::cli::grasp_check::Grasps::load(&hand, &args.hand, dir)
+                .with_context(|| format!("reading the grasps in {}", dir.display()))
+        })
+        .transpose()?;
     let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
         .context("building the training set")?;
     let trials = set.split.len();
@@ -207,6 +223,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             // same time budget.
             config.batch = 64;
             config.max_windows_per_epoch = 6_000;
+            config.every_step_loss = true;
         }
         let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
             let epoch = epoch * max_epochs / max.max(1);
@@ -258,6 +275,10 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     )
     .context("re-loading the written bundle")?;
 
+    let grasps = grasps
+        .map(|g| g.score(&bundle, &args.out.to_string_lossy(), &hand, &args.hand))
+        .transpose()
+        .context("running the bundle over the grasps")?;
     let mut groups = Vec::new();
     for (g, m) in &finals {
         let plot = plot_path(&args.out, &g.name);
@@ -277,6 +298,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         types: types.iter().map(Row::of).collect(),
         groups,
         bundle: args.out.clone(),
+        grasps,
         seconds: started.elapsed().as_secs_f64(),
     };
     if args.json {
@@ -312,6 +334,17 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             100.0 * g.chosen.test_rms_rel,
             g.chosen.seconds,
             g.plot.display()
+        );
+    }
+    if let Some(c) = &report.grasps {
+        println!(
+            "\nOn grasps ({} episodes with the true torque): RMS err/RMS {:.1}% over {} joint \
+             samples in contact (|τ| > {} N·m); {:.3} N·m RMS without contact",
+            c.episodes,
+            100.0 * c.contact_rms_rel,
+            c.contact_samples,
+            crate::cli::grasp_check::CONTACT_NM,
+            c.free_rms_nm
         );
     }
     println!("\ntrained in {:.0} s", report.seconds);
@@ -376,6 +409,7 @@ mod tests {
             out,
             quick: true,
             seed: 0,
+            validate: None,
             json: false,
         }
     }

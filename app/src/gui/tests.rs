@@ -269,21 +269,9 @@ fn the_live_thread_records_switches_hands_and_stops() {
 
 fn recorded_episode(name: &str) -> PathBuf {
     let dir = temp(name);
-    let report = crate::cli::record::run(&crate::cli::record::RecordArgs {
-        hand: "inspire".into(),
-        task: crate::cli::sim::Task::PickPlace,
-        object: "guava".into(),
-        episodes: 1,
-        out: dir,
-        seed: 0,
-        rate_hz: 20.0,
-        cameras: crate::cli::record::CameraMode::None,
-        ideal_torque: false,
-        raw_keypoints: false,
-        force_n: None,
-        quota: 50,
-        json: true,
-    })
+    let report = crate::cli::record::run(&crate::cli::record::RecordArgs::test_args(
+        "inspire", dir, 1,
+    ))
     .unwrap();
     report.episodes[0].path.clone()
 }

@@ -260,6 +260,13 @@ impl Session {
                     UNCALIBRATED.to_owned(),
                 ),
             };
+        // With the simulator's true torque, the recordings say so (their τ
+        // is then a label G_h can be checked against).
+        let calibration_id = if config.torque == TorqueSource::Ideal {
+            crate::sim_recording::SIM_TRUE_TORQUE.to_owned()
+        } else {
+            calibration_id
+        };
         let tick = ContactTick::new(hand.clone(), params, predictor)?;
         let retargeter = Retargeter::new(hand.clone(), config.retarget.clone())?;
         let rest = hand.model.rest_configuration();

@@ -204,6 +204,10 @@ pub struct Windows {
     pub x: Vec<f32>,
     /// [count × outputs]
     pub y: Vec<f32>,
+    /// The target of every step of each window, [count × history ×
+    /// outputs] (filled only when asked for: recurrent models learn from
+    /// the output after every step, not only the last).
+    pub y_steps: Vec<f32>,
     pub count: usize,
 }
 
@@ -213,6 +217,17 @@ impl Windows {
         split: &BTreeMap<u32, Split>,
         which: Split,
         history: usize,
+    ) -> Self {
+        Self::build_with(group, split, which, history, false)
+    }
+
+    /// As [`Self::build`], with the per-step targets when `steps`.
+    pub fn build_with(
+        group: &GroupData,
+        split: &BTreeMap<u32, Split>,
+        which: Split,
+        history: usize,
+        steps: bool,
     ) -> Self {
         let f = group.features;
         let o = group.outputs;
@@ -231,6 +246,9 @@ impl Windows {
                 for k in 0..history {
                     let src = (t + k + 1).saturating_sub(history);
                     w.x.extend_from_slice(&s.x[src * f..(src + 1) * f]);
+                    if steps {
+                        w.y_steps.extend_from_slice(&s.y[src * o..(src + 1) * o]);
+                    }
                 }
                 w.y.extend_from_slice(&s.y[t * o..(t + 1) * o]);
                 w.count += 1;
@@ -266,6 +284,11 @@ mod tests {
         assert_eq!(&w.x[..6], &[0., 1., 2., 0., 1., 2.]);
         assert_eq!(&w.x[18..24], &[6., 7., 8., 9., 10., 11.]);
         assert_eq!(w.y, vec![10.0, 11.0, 12.0, 13.0]);
+        assert!(w.y_steps.is_empty());
+        let s = Windows::build_with(&g, &split, Split::Train, 2, true);
+        assert_eq!((s.x.clone(), s.y.clone()), (w.x.clone(), w.y.clone()));
+        // t = 0: [y0, y0]; t = 3: [y2, y3].
+        assert_eq!(s.y_steps, vec![10., 10., 10., 11., 11., 12., 12., 13.]);
         assert_eq!(Windows::build(&g, &split, Split::Test, 2).count, 0);
     }
 }

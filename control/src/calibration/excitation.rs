@@ -4,6 +4,7 @@
 //! every 10° of each joint's range (ten trials each), a 2-D grid over the
 //! thumb's first two joints, and no-load trials (string absent).
 
+use devices::TetherSetup;
 use retarget::motion::Rng;
 use retarget::{FingerName, Hand};
 
@@ -179,8 +180,9 @@ pub struct Trial {
     pub held: Vec<(usize, f64)>,
     /// The string is attached (false: a no-load trial).
     pub loaded: bool,
-    /// String slack at attachment, m.
-    pub slack_m: f64,
+    /// How the string is tied: slack, the spring in series, the direction
+    /// of the pull.
+    pub tether: TetherSetup,
     pub duration_s: f64,
 }
 
@@ -215,6 +217,13 @@ pub struct PlanConfig {
     pub no_load_share: f64,
     pub min_amplitude_rad: f64,
     pub max_amplitude_rad: f64,
+    /// Range of the spring rates in series with the string, N/m.
+    pub spring_n_per_m: (f64, f64),
+    /// Largest angle of the pull away from the closing direction, rad.
+    pub max_lateral_rad: f64,
+    /// The same for the thumb, whose grasps load its sideways swing as much
+    /// as its flexion.
+    pub max_lateral_thumb_rad: f64,
     pub seed: u64,
 }
 
@@ -228,6 +237,9 @@ impl PlanConfig {
             no_load_share: 0.1,
             min_amplitude_rad: 2f64.to_radians(),
             max_amplitude_rad: 15f64.to_radians(),
+            spring_n_per_m: (250.0, 3_000.0),
+            max_lateral_rad: 45f64.to_radians(),
+            max_lateral_thumb_rad: 80f64.to_radians(),
             seed,
         }
     }
@@ -237,7 +249,7 @@ impl PlanConfig {
     pub fn quick(seed: u64) -> Self {
         Self {
             spacing_rad: 20f64.to_radians(),
-            trials_per_angle: 3,
+            trials_per_angle: 6,
             ..Self::full(seed)
         }
     }
@@ -291,7 +303,21 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                 excited,
                 held,
                 loaded: rng.uniform() >= config.no_load_share,
-                slack_m: 0.002 * rng.uniform(),
+                tether: TetherSetup {
+                    slack_m: 0.002 * rng.uniform(),
+                    // Log-uniform spring rate, so that loads build up at
+                    // every speed (a stiff string alone stalls the finger
+                    // at once, and then speed would tell the load).
+                    spring_n_per_m: config.spring_n_per_m.0
+                        * (config.spring_n_per_m.1 / config.spring_n_per_m.0).powf(rng.uniform()),
+                    // Pull directions around the closing one, so that the
+                    // sideways joints carry loads too (as in grasps).
+                    lateral_rad: if finger == FingerName::Thumb {
+                        config.max_lateral_thumb_rad
+                    } else {
+                        config.max_lateral_rad
+                    } * (2.0 * rng.uniform() - 1.0),
+                },
                 duration_s: config.trial_s,
             });
         };
@@ -358,7 +384,7 @@ mod tests {
         let full = plan(&hand, &PlanConfig::full(1));
         let quick = plan(&hand, &PlanConfig::quick(1));
         assert!(
-            quick.len() * 5 < full.len(),
+            quick.len() * 3 < full.len(),
             "{} vs {}",
             quick.len(),
             full.len()
@@ -387,6 +413,28 @@ mod tests {
             full.iter()
                 .any(|t| t.finger == FingerName::Thumb && t.excited.len() == 2)
         );
+        // Every trial ties the string with a spring from the configured
+        // range, pulling up to the largest angle sideways; both sides and
+        // both ends of the spring range occur.
+        let c = PlanConfig::full(1);
+        for t in &full {
+            let s = t.tether;
+            assert!(
+                s.spring_n_per_m >= c.spring_n_per_m.0 && s.spring_n_per_m <= c.spring_n_per_m.1
+            );
+            let max = if t.finger == FingerName::Thumb {
+                c.max_lateral_thumb_rad
+            } else {
+                c.max_lateral_rad
+            };
+            assert!(s.lateral_rad.abs() <= max && s.slack_m >= 0.0);
+        }
+        let share =
+            |f: &dyn Fn(&Trial) -> bool| full.iter().filter(|t| f(t)).count() * 10 / full.len();
+        assert!(share(&|t| t.tether.lateral_rad > 0.5 * c.max_lateral_rad) >= 1);
+        assert!(share(&|t| t.tether.lateral_rad < -0.5 * c.max_lateral_rad) >= 1);
+        assert!(share(&|t| t.tether.spring_n_per_m < 500.0) >= 1);
+        assert!(share(&|t| t.tether.spring_n_per_m > 1_500.0) >= 1);
         // Some trials are no-load.
         let unloaded = full.iter().filter(|t| !t.loaded).count();
         assert!(unloaded > full.len() / 20 && unloaded < full.len() / 5);

@@ -104,7 +104,7 @@ pub fn run_rig(
         wait(config.settle_s);
         rig_s += config.settle_s;
         if trial.loaded {
-            devices.tether.attach(trial.finger, trial.slack_m)?;
+            devices.tether.attach(trial.finger, &trial.tether)?;
         }
         if trial.loaded {
             // Drop readings from before the string was attached.

@@ -111,6 +111,11 @@ pub struct TrainConfig {
     pub max_windows_per_epoch: usize,
     /// Wall-clock budget per model.
     pub time_budget: Duration,
+    /// Recurrent models: learn from the output after every step of the
+    /// second half of each window, not only the last (each forward pass
+    /// then supervises n/2 predictions with n/2…n steps of context; the run
+    /// time uses the last, with all n).
+    pub every_step_loss: bool,
     pub seed: u64,
 }
 
@@ -123,6 +128,7 @@ impl Default for TrainConfig {
             learning_rate: 2e-3,
             max_windows_per_epoch: 20_000,
             time_budget: Duration::from_secs(120),
+            every_step_loss: false,
             seed: 0,
         }
     }
@@ -286,6 +292,13 @@ impl Net {
 
     /// x: [B, n, f] normalised → [B, outputs] normalised.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let n = x.dim(1)?;
+        self.forward_from(x, n - 1)?.squeeze(1).map_err(Into::into)
+    }
+
+    /// The outputs after steps `from..n` (the LSTM; the flat models have
+    /// only the last): [B, n − from, outputs].
+    fn forward_from(&self, x: &Tensor, from: usize) -> Result<Tensor> {
         let (b, n, f) = x.dims3()?;
         let linear = |x: &Tensor, w: &str, bias: &str| -> Result<Tensor> {
             Ok(x.matmul(&self.get(w)?.t()?)?
@@ -301,7 +314,7 @@ impl Net {
                         h = h.relu()?;
                     }
                 }
-                Ok(h)
+                Ok(h.unsqueeze(1)?)
             }
             ModelType::Cnn => {
                 let mut h = x.transpose(1, 2)?.contiguous()?; // [B, f, n]
@@ -317,12 +330,12 @@ impl Net {
                         .relu()?;
                 }
                 let c = h.dim(1)?;
-                linear(&h.reshape((b, c * n))?, "head.weight", "head.bias")
+                Ok(linear(&h.reshape((b, c * n))?, "head.weight", "head.bias")?.unsqueeze(1)?)
             }
             ModelType::Lstm => {
                 let hdim = self.spec.hidden;
                 let mut seq = x.clone();
-                let mut last = None;
+                let mut tops = Vec::with_capacity(n - from);
                 for l in 0..self.spec.layers {
                     let n_in = seq.dim(2)?;
                     let w_ih = self.get(&format!("lstm.{l}.weight_ih"))?;
@@ -350,16 +363,22 @@ impl Net {
                         h = (o * c.tanh()?)?;
                         if l + 1 < self.spec.layers {
                             outs.push(h.clone());
+                        } else if t >= from {
+                            tops.push(h.clone());
                         }
                     }
                     if l + 1 < self.spec.layers {
                         seq = Tensor::stack(&outs, 1)?;
                     }
-                    last = Some(h);
                 }
-                let h =
-                    last.ok_or_else(|| CalibrationError::Config("LSTM with no layers".into()))?;
-                linear(&h, "head.weight", "head.bias")
+                if tops.is_empty() {
+                    return Err(CalibrationError::Config("LSTM with no layers".into()));
+                }
+                let k = tops.len();
+                let h = Tensor::stack(&tops, 1)?.reshape((b * k, hdim))?;
+                let o = linear(&h, "head.weight", "head.bias")?;
+                let outputs = o.dim(1)?;
+                Ok(o.reshape((b, k, outputs))?)
             }
         }
     }
@@ -437,6 +456,29 @@ fn predict_norm(
     Ok(out)
 }
 
+/// Validation windows early stopping looks at, at most.
+const MAX_VALIDATION_WINDOWS: usize = 8_192;
+
+/// Every k-th window so that at most `max` remain.
+fn subsample(
+    x: &[f32],
+    y: &[f32],
+    count: usize,
+    x_width: usize,
+    y_width: usize,
+    max: usize,
+) -> (Vec<f32>, Vec<f32>, usize) {
+    let step = count.div_ceil(max.max(1)).max(1);
+    let keep: Vec<usize> = (0..count).step_by(step).collect();
+    let mut sx = Vec::with_capacity(keep.len() * x_width);
+    let mut sy = Vec::with_capacity(keep.len() * y_width);
+    for &i in &keep {
+        sx.extend_from_slice(&x[i * x_width..(i + 1) * x_width]);
+        sy.extend_from_slice(&y[i * y_width..(i + 1) * y_width]);
+    }
+    (sx, sy, keep.len())
+}
+
 fn nmse(pred: &[f32], target: &[f32]) -> f64 {
     if target.is_empty() {
         return f64::NAN;
@@ -464,7 +506,8 @@ pub fn train(
     let n = spec.history;
     let f = group.features;
     let o = group.outputs;
-    let train_w = Windows::build(group, split, Split::Train, n);
+    let every_step = config.every_step_loss && spec.kind == ModelType::Lstm;
+    let train_w = Windows::build_with(group, split, Split::Train, n, every_step);
     let val_w = Windows::build(group, split, Split::Validation, n);
     let test_w = Windows::build(group, split, Split::Test, n);
     if train_w.count < config.batch || val_w.count == 0 || test_w.count == 0 {
@@ -483,7 +526,24 @@ pub fn train(
     };
     let (tx, ty) = normalise(&train_w, &norm);
     let (vx, vy) = normalise(&val_w, &norm);
+    // Per-step targets of the second half of each window.
+    let from = if every_step { n / 2 } else { n - 1 };
+    let k_out = n - from;
+    let ty_steps: Vec<f32> = if every_step {
+        train_w
+            .y_steps
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (v - norm.out_mean[i % o]) / norm.out_std[i % o])
+            .collect()
+    } else {
+        Vec::new()
+    };
     let mut rng = Rng::new(config.seed ^ (n as u64) << 8);
+    // Early stopping looks at a fixed, evenly spaced subset of the
+    // validation windows: the full split costs a recurrent model a third of
+    // its epoch, and neighbouring windows overlap almost entirely.
+    let (vx, vy, val_count) = subsample(&vx, &vy, val_w.count, n * f, o, MAX_VALIDATION_WINDOWS);
     let net = Net::new(spec, f, o, &mut rng, &dev)?;
     let mut opt = AdamW::new(
         net.vars.iter().map(|(_, v)| v.clone()).collect(),
@@ -496,7 +556,7 @@ pub fn train(
     let mut order: Vec<usize> = (0..train_w.count).collect();
     let mut best = (f64::INFINITY, 0usize, net.snapshot()?);
     let mut xb = vec![0f32; config.batch * n * f];
-    let mut yb = vec![0f32; config.batch * o];
+    let mut yb = vec![0f32; config.batch * k_out * o];
     let mut epochs = 0;
     for epoch in 1..=config.max_epochs {
         epochs = epoch;
@@ -504,26 +564,34 @@ pub fn train(
             let j = (rng.uniform() * (i + 1) as f64) as usize % (i + 1);
             order.swap(i, j);
         }
-        let lr = config.learning_rate
-            * if epoch * 2 > config.max_epochs {
-                0.3
-            } else {
-                1.0
-            };
-        opt.set_learning_rate(lr);
         let take = order.len().min(config.max_windows_per_epoch);
         for chunk in order[..take].chunks(config.batch) {
+            // Cosine decay over the run — by epochs or by the time budget,
+            // whichever ends it first (a budget-bound model would otherwise
+            // never reach the small steps).
+            let progress = ((epoch - 1) as f64 / config.max_epochs as f64)
+                .max(started.elapsed().as_secs_f64() / config.time_budget.as_secs_f64().max(1e-3))
+                .min(1.0);
+            opt.set_learning_rate(
+                config.learning_rate
+                    * (0.03 + 0.97 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())),
+            );
             let m = chunk.len();
             for (r, &i) in chunk.iter().enumerate() {
                 xb[r * n * f..(r + 1) * n * f].copy_from_slice(&tx[i * n * f..(i + 1) * n * f]);
-                yb[r * o..(r + 1) * o].copy_from_slice(&ty[i * o..(i + 1) * o]);
+                if every_step {
+                    yb[r * k_out * o..(r + 1) * k_out * o]
+                        .copy_from_slice(&ty_steps[(i * n + from) * o..(i + 1) * n * o]);
+                } else {
+                    yb[r * o..(r + 1) * o].copy_from_slice(&ty[i * o..(i + 1) * o]);
+                }
             }
             let x = Tensor::from_slice(&xb[..m * n * f], (m, n, f), &dev)?;
-            let y = Tensor::from_slice(&yb[..m * o], (m, o), &dev)?;
-            let loss = (net.forward(&x)? - y)?.sqr()?.mean_all()?;
+            let y = Tensor::from_slice(&yb[..m * k_out * o], (m, k_out, o), &dev)?;
+            let loss = (net.forward_from(&x, from)? - y)?.sqr()?.mean_all()?;
             opt.backward_step(&loss)?;
         }
-        let val = nmse(&predict_norm(&net, &vx, val_w.count, n, f, &dev)?, &vy);
+        let val = nmse(&predict_norm(&net, &vx, val_count, n, f, &dev)?, &vy);
         if val < best.0 {
             best = (val, epoch, net.snapshot()?);
         }
@@ -695,7 +763,15 @@ mod tests {
             batch: 64,
             ..Default::default()
         };
-        for spec in [ModelSpec::lstm(5, 8, 2), ModelSpec::mlp(4, &[16, 8])] {
+        for (spec, every_step_loss) in [
+            (ModelSpec::lstm(5, 8, 2), false),
+            (ModelSpec::lstm(6, 8, 2), true),
+            (ModelSpec::mlp(4, &[16, 8]), true),
+        ] {
+            let config = TrainConfig {
+                every_step_loss,
+                ..config.clone()
+            };
             let m = train(&g, &split, &spec, &config, &mut |_, _, _| {}).expect("train");
             assert!(m.test_nmse.is_finite() && m.params > 0);
             let bytes = m
@@ -739,6 +815,44 @@ mod tests {
         )
         .expect("cnn");
         assert!(m.to_safetensors(&[]).expect("export").is_none());
+    }
+
+    /// The toy's τ needs the step before: an LSTM learning from every step
+    /// of its windows fits it on held-out trials, and a flat model that
+    /// sees only the current step cannot.
+    #[test]
+    fn the_lstm_learns_a_one_step_memory_from_every_step() {
+        let (g, split) = toy(40);
+        let config = TrainConfig {
+            max_epochs: 25,
+            patience: 25,
+            batch: 64,
+            learning_rate: 1e-2,
+            every_step_loss: true,
+            ..Default::default()
+        };
+        let lstm = train(
+            &g,
+            &split,
+            &ModelSpec::lstm(4, 16, 2),
+            &config,
+            &mut |_, _, _| {},
+        )
+        .expect("lstm");
+        let flat = train(
+            &g,
+            &split,
+            &ModelSpec::mlp(1, &[16]),
+            &config,
+            &mut |_, _, _| {},
+        )
+        .expect("mlp");
+        assert!(
+            lstm.test_nmse < 0.05 && lstm.test_nmse * 3.0 < flat.test_nmse,
+            "LSTM {} vs MLP n1 {}",
+            lstm.test_nmse,
+            flat.test_nmse
+        );
     }
 
     #[test]

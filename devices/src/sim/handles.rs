@@ -436,9 +436,9 @@ impl Tether for SimTether {
         "sim tether"
     }
 
-    fn attach(&mut self, finger: retarget::FingerName, slack_m: f64) -> Result<()> {
+    fn attach(&mut self, finger: retarget::FingerName, setup: &crate::TetherSetup) -> Result<()> {
         let mut s = lock(&self.shared);
-        let t = s.world.tether_behind(finger, self.distance_m, slack_m)?;
+        let t = s.world.tether_behind(finger, self.distance_m, setup)?;
         s.world.attach_tether(t)
     }
 

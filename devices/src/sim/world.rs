@@ -930,14 +930,25 @@ impl SimWorld {
     }
 
     /// A tether for `finger` whose anchor lies `distance_m` from the tip
-    /// against the finger's closing direction at the current pose, with
-    /// `slack_m` of slack: closing the finger further pulls the string.
+    /// against the finger's closing direction at the current pose (turned
+    /// `setup.lateral_rad` toward its sideways direction), with the setup's
+    /// slack and spring: closing the finger further pulls the string.
     pub fn tether_behind(
         &self,
         finger: FingerName,
         distance_m: f64,
-        slack_m: f64,
+        setup: &crate::TetherSetup,
     ) -> Result<Tether> {
+        let ok = setup.slack_m.is_finite()
+            && setup.slack_m >= 0.0
+            && setup.spring_n_per_m > 0.0
+            && setup.lateral_rad.is_finite();
+        if !ok {
+            return Err(DeviceError::Config {
+                what: "calibration rig".into(),
+                reason: format!("bad tether setup {setup:?}"),
+            });
+        }
         let f = self
             .hand
             .finger(finger)
@@ -952,22 +963,39 @@ impl SimWorld {
         self.hand
             .model
             .point_jacobian_root(&self.poses, f.tip_link, &tip_in_root, &mut jac);
-        // Closing direction: the flexion columns (every dof but abduction).
+        // Closing direction: the flexion columns (every dof but abduction);
+        // sideways: the abduction column (a two-joint thumb: its first,
+        // the swing across the palm), square to it.
+        let abduction = (f.dofs.len() >= 4).then(|| f.dofs[1]);
+        let side_dof = abduction.or_else(|| (f.dofs.len() >= 2).then(|| f.dofs[0]));
         let mut closing = Vector3::zeros();
-        for (k, &d) in f.dofs.iter().enumerate() {
-            if f.dofs.len() >= 4 && k == 1 {
-                continue;
+        for &d in &f.dofs {
+            if Some(d) != abduction {
+                closing += jac.column(d);
             }
-            closing += jac.column(d);
         }
-        let closing_in_world = self.arm.pose.rotation * closing.normalize();
+        let closing = closing.normalize();
+        let pull = match side_dof {
+            Some(d) => {
+                let side = jac.column(d) - closing * closing.dot(&jac.column(d));
+                if side.norm() > 1e-9 {
+                    closing * setup.lateral_rad.cos() + side.normalize() * setup.lateral_rad.sin()
+                } else {
+                    closing
+                }
+            }
+            None => closing,
+        };
+        let pull_in_world = self.arm.pose.rotation * pull;
         let tip = self.arm.pose.transform_point(&tip_in_root.into()).coords;
+        // Dyneema line plus the load cell's own compliance, in series with
+        // the spring.
+        let string_n_per_m = 5_000.0;
         Ok(Tether {
             finger,
-            anchor_in_world: tip - distance_m * closing_in_world,
-            length_m: distance_m + slack_m,
-            // Dyneema line plus the load cell's own compliance.
-            stiffness_n_per_m: 5_000.0,
+            anchor_in_world: tip - distance_m * pull_in_world,
+            length_m: distance_m + setup.slack_m,
+            stiffness_n_per_m: 1.0 / (1.0 / string_n_per_m + 1.0 / setup.spring_n_per_m),
             damping_n_s_per_m: 10.0,
         })
     }
