@@ -5,7 +5,7 @@
 //! grasps load the joints differently (several joints at once, sideways,
 //! held for seconds) — what the contact channel meets in use.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use recorder::replay::Recording;
@@ -31,23 +31,6 @@ pub struct GraspCheck {
     pub free_rms_nm: f64,
 }
 
-/// The `.mcap` files of a directory (or the file itself).
-fn episodes_in(path: &Path) -> Result<Vec<PathBuf>> {
-    if path.is_file() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    let mut out: Vec<PathBuf> = std::fs::read_dir(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    out.sort();
-    if out.is_empty() {
-        bail!("no .mcap episodes in {}", path.display());
-    }
-    Ok(out)
-}
-
 /// One tick of a recorded grasp: what the hand reported and the true τ.
 #[derive(Clone, Debug, PartialEq)]
 struct Tick {
@@ -70,7 +53,7 @@ impl Grasps {
     pub fn load(hand: &retarget::Hand, hand_name: &str, path: &Path) -> Result<Self> {
         let n = hand.model.dof_count();
         let mut episodes = Vec::new();
-        for ep in episodes_in(path)? {
+        for ep in crate::cli::train_torque::mcap_files(path, "an episode")? {
             let mut reader = recorder::EpisodeReader::open(&ep)
                 .with_context(|| format!("reading {}", ep.display()))?;
             let meta = reader.meta()?;

@@ -92,15 +92,14 @@ struct Report {
     seconds: f64,
 }
 
-fn logs(path: &Path) -> Result<Vec<PathBuf>> {
+/// `path` itself, or the `.mcap` files of the directory `path` (sorted);
+/// `what` names one file in errors.
+pub(crate) fn mcap_files(path: &Path, what: &str) -> Result<Vec<PathBuf>> {
     if path.is_file() {
         return Ok(vec![path.to_path_buf()]);
     }
     if !path.is_dir() {
-        bail!(
-            "{} is neither a calibration log nor a directory",
-            path.display()
-        );
+        bail!("{} is neither {what} nor a directory", path.display());
     }
     let mut out: Vec<PathBuf> = std::fs::read_dir(path)
         .with_context(|| format!("reading {}", path.display()))?
@@ -117,7 +116,7 @@ fn logs(path: &Path) -> Result<Vec<PathBuf>> {
 /// Every rig sample of the logs, trials renumbered across files.
 fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
     let mut all = Vec::new();
-    for (k, file) in logs(path)?.iter().enumerate() {
+    for (k, file) in mcap_files(path, "a calibration log")?.iter().enumerate() {
         let meta = recorder::EpisodeReader::open(file)
             .and_then(|r| r.meta())
             .with_context(|| format!("reading {}", file.display()))?;
