@@ -55,6 +55,16 @@ pub fn read_samples(path: &Path) -> Result<(String, Vec<RigSample>)> {
             q_cmd_rad: m.q_cmd_rad,
             force_in_root_n: Vector3::new(f.x, f.y, f.z),
             tau_nm: m.tau_nm,
+            // Logs from before the spring was logged: a string only.
+            tether: devices::TetherSetup {
+                slack_m: m.slack_m,
+                spring_n_per_m: if m.spring_n_per_m > 0.0 {
+                    m.spring_n_per_m
+                } else {
+                    f64::INFINITY
+                },
+                lateral_rad: m.pull_lateral_rad,
+            },
         });
     }
     Ok((hand, out))

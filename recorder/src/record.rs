@@ -197,6 +197,8 @@ pub enum Record {
         q_dot_rad_s: Dofs,
         effort_proxy: Dofs,
         q_cmd_rad: Dofs,
+        /// Spring rate (N/m), pull angle (rad), slack (m) of the trial.
+        tether: [f64; 3],
         force_in_root_n: [f64; 3],
         tau_nm: Dofs,
     },
@@ -268,6 +270,11 @@ impl Record {
             q_dot_rad_s: Dofs::from_slice(&s.q_dot_rad_s),
             effort_proxy: Dofs::from_slice(&s.effort_proxy),
             q_cmd_rad: Dofs::from_slice(&s.q_cmd_rad),
+            tether: [
+                s.tether.spring_n_per_m,
+                s.tether.lateral_rad,
+                s.tether.slack_m,
+            ],
             force_in_root_n: v3(&s.force_in_root_n),
             tau_nm: Dofs::from_slice(&s.tau_nm),
         }

@@ -616,6 +616,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 ref q_dot_rad_s,
                 ref effort_proxy,
                 ref q_cmd_rad,
+                tether,
                 ref force_in_root_n,
                 ref tau_nm,
             } => Proto::Calibration(v1::CalibrationSample {
@@ -634,6 +635,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 q_cmd_rad: q_cmd_rad.as_slice().to_vec(),
                 force_in_root_n: Some(vec3(force_in_root_n)),
                 tau_nm: tau_nm.as_slice().to_vec(),
+                spring_n_per_m: tether[0],
+                pull_lateral_rad: tether[1],
+                slack_m: tether[2],
             }),
             Record::LinkPoses { .. } | Record::Camera(_) => return None,
         })

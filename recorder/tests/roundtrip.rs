@@ -169,6 +169,14 @@ fn every_channel_round_trips() {
     assert_eq!(rig[2].excited, vec![5]);
     assert_eq!(rig[2].force_in_root_n.z, 2.0);
     assert_eq!(rig[2].tau_nm.len(), n_dof);
+    assert_eq!(
+        (
+            rig[2].tether.spring_n_per_m,
+            rig[2].tether.lateral_rad,
+            rig[2].tether.slack_m
+        ),
+        (700.0, -0.3, 0.001)
+    );
 
     // A subset of channels comes back in log-time order.
     let subset: Vec<_> = r

@@ -37,6 +37,8 @@ pub struct RigSample {
     pub force_in_root_n: Vector3<f64>,
     /// τ = J_linᵀ F for the tethered finger's dofs (0 elsewhere), N·m.
     pub tau_nm: Vec<f64>,
+    /// How the string was tied in this trial.
+    pub tether: devices::TetherSetup,
 }
 
 #[derive(Debug, thiserror::Error)]

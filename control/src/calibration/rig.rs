@@ -157,6 +157,7 @@ pub fn run_rig(
                     Vector3::zeros()
                 },
                 tau_nm: tau,
+                tether: trial.tether,
             })?;
         }
         rig_s += trial.duration_s;
@@ -228,6 +229,12 @@ mod tests {
         assert_eq!(samples.len(), 6 * 200);
         let mut loaded = 0;
         for (s, t) in samples.iter().zip(&truth) {
+            // Each sample says how its trial tied the string.
+            let trial = trials
+                .iter()
+                .find(|t| t.index as u32 == s.trial)
+                .expect("trial");
+            assert_eq!(s.tether, trial.tether);
             let f = hand.finger(s.finger).expect("finger");
             for d in 0..t.len() {
                 if f.dofs.contains(&d) {

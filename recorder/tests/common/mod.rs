@@ -178,6 +178,11 @@ pub fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
             q_cmd_rad: vec![0.2; n_dof],
             force_in_root_n: Vector3::new(0.0, 1.0, 2.0),
             tau_nm: vec![0.05; n_dof],
+            tether: devices::TetherSetup {
+                slack_m: 0.001,
+                spring_n_per_m: 700.0,
+                lateral_rad: -0.3,
+            },
         }),
     ]
 }
