@@ -244,6 +244,15 @@ impl PlanConfig {
         }
     }
 
+    /// Largest pull angle away from closing for `finger`'s trials, rad.
+    pub fn max_lateral_for(&self, finger: FingerName) -> f64 {
+        if finger == FingerName::Thumb {
+            self.max_lateral_thumb_rad
+        } else {
+            self.max_lateral_rad
+        }
+    }
+
     /// A short protocol (coarser grid, fewer trials) for the shipped models
     /// and for trying the pipeline.
     pub fn quick(seed: u64) -> Self {
@@ -312,11 +321,7 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                         * (config.spring_n_per_m.1 / config.spring_n_per_m.0).powf(rng.uniform()),
                     // Pull directions around the closing one, so that the
                     // sideways joints carry loads too (as in grasps).
-                    lateral_rad: if finger == FingerName::Thumb {
-                        config.max_lateral_thumb_rad
-                    } else {
-                        config.max_lateral_rad
-                    } * (2.0 * rng.uniform() - 1.0),
+                    lateral_rad: config.max_lateral_for(finger) * (2.0 * rng.uniform() - 1.0),
                 },
                 duration_s: config.trial_s,
             });
@@ -422,12 +427,7 @@ mod tests {
             assert!(
                 s.spring_n_per_m >= c.spring_n_per_m.0 && s.spring_n_per_m <= c.spring_n_per_m.1
             );
-            let max = if t.finger == FingerName::Thumb {
-                c.max_lateral_thumb_rad
-            } else {
-                c.max_lateral_rad
-            };
-            assert!(s.lateral_rad.abs() <= max && s.slack_m >= 0.0);
+            assert!(s.lateral_rad.abs() <= c.max_lateral_for(t.finger) && s.slack_m >= 0.0);
         }
         let share =
             |f: &dyn Fn(&Trial) -> bool| full.iter().filter(|t| f(t)).count() * 10 / full.len();
