@@ -29,6 +29,21 @@ pub struct GraspCheck {
     /// RMS torque error of joints without contact (what G_h reads in free
     /// motion), N·m.
     pub free_rms_nm: f64,
+    /// The same in contact, by motor group (Table S3) and joint.
+    pub groups: Vec<GroupCheck>,
+}
+
+/// The error in contact of one joint of a motor group (e.g. the Inspire
+/// thumb's second joint), over all its queries.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GroupCheck {
+    pub group: String,
+    /// Which joint of the group's queries (0 = the first).
+    pub joint: usize,
+    pub contact_samples: usize,
+    pub contact_rms_rel: f64,
+    /// RMS of the true torque in contact, N·m.
+    pub contact_rms_nm: f64,
 }
 
 /// One tick of a recorded grasp: what the hand reported and the true τ.
@@ -119,7 +134,30 @@ impl Grasps {
         hand: &retarget::Hand,
         hand_name: &str,
     ) -> Result<GraspCheck> {
-        let mut tau = vec![0.0; hand.model.dof_count()];
+        let n = hand.model.dof_count();
+        let mut tau = vec![0.0; n];
+        // Each dof's (group, joint within the group's queries) row.
+        let mut rows: Vec<(String, usize)> = Vec::new();
+        let mut row_of = vec![None; n];
+        for (name, queries) in control::tick::motor_groups(hand, hand_name) {
+            for q in &queries {
+                for (joint, &d) in q.iter().enumerate() {
+                    let key = (name.to_string(), joint);
+                    let r = match rows.iter().position(|k| *k == key) {
+                        Some(r) => r,
+                        None => {
+                            rows.push(key);
+                            rows.len() - 1
+                        }
+                    };
+                    if let Some(slot) = row_of.get_mut(d) {
+                        *slot = Some(r);
+                    }
+                }
+            }
+        }
+        // (err², τ², count) per row.
+        let mut by_row = vec![(0f64, 0f64, 0usize); rows.len()];
         let (mut err2_c, mut true2_c, mut count_c) = (0f64, 0f64, 0usize);
         let (mut err2_f, mut count_f) = (0f64, 0usize);
         for ticks in &self.episodes {
@@ -128,12 +166,17 @@ impl Grasps {
             for t in ticks {
                 predictor.push(&t.q_rad, &t.q_dot_rad_s, &t.effort_proxy)?;
                 predictor.predict(&mut tau);
-                for (p, &truth) in tau.iter().zip(&t.tau_nm) {
+                for (d, (p, &truth)) in tau.iter().zip(&t.tau_nm).enumerate() {
                     let e = p - truth;
                     if truth.abs() > CONTACT_NM {
                         err2_c += e * e;
                         true2_c += truth * truth;
                         count_c += 1;
+                        if let Some(r) = row_of[d] {
+                            by_row[r].0 += e * e;
+                            by_row[r].1 += truth * truth;
+                            by_row[r].2 += 1;
+                        }
                     } else {
                         err2_f += e * e;
                         count_f += 1;
@@ -141,11 +184,23 @@ impl Grasps {
                 }
             }
         }
+        let groups = rows
+            .into_iter()
+            .zip(by_row)
+            .map(|((group, joint), (e2, t2, c))| GroupCheck {
+                group,
+                joint,
+                contact_samples: c,
+                contact_rms_rel: (e2 / t2.max(1e-12)).sqrt(),
+                contact_rms_nm: (t2 / c.max(1) as f64).sqrt(),
+            })
+            .collect();
         Ok(GraspCheck {
             episodes: self.episodes.len(),
             contact_samples: count_c,
             contact_rms_rel: (err2_c / true2_c.max(1e-12)).sqrt(),
             free_rms_nm: (err2_f / count_f.max(1) as f64).sqrt(),
+            groups,
         })
     }
 }
@@ -177,6 +232,17 @@ mod tests {
         assert!(c.contact_samples > 200, "{c:?}");
         assert!(c.contact_rms_rel < 0.8, "{c:?}");
         assert!(c.free_rms_nm < 0.05, "{c:?}");
+        // Both Wuji groups, each joint of the pair: the rows add up.
+        let names: Vec<(&str, usize)> = c
+            .groups
+            .iter()
+            .map(|g| (g.group.as_str(), g.joint))
+            .collect();
+        assert_eq!(names, [("j1j2", 0), ("j1j2", 1), ("j3j4", 0)], "{c:?}");
+        assert_eq!(
+            c.groups.iter().map(|g| g.contact_samples).sum::<usize>(),
+            c.contact_samples
+        );
 
         let args = RecordArgs::test_args("wuji", dir.join("gh"), 1);
         record(&args).unwrap();

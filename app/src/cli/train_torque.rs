@@ -223,6 +223,11 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             config.batch = 64;
             config.max_windows_per_epoch = 6_000;
             config.every_step_loss = true;
+            // The ablation's LSTM gets two thirds of a final's time (the
+            // whole run stays within 15 min for both shipped hands).
+            if what != "final" && !what.starts_with("final:") {
+                config.time_budget = config.time_budget * 2 / 3;
+            }
         }
         let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
             let epoch = epoch * max_epochs / max.max(1);
@@ -345,6 +350,16 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             crate::cli::grasp_check::CONTACT_NM,
             c.free_rms_nm
         );
+        for g in &c.groups {
+            println!(
+                "  {:<10} joint {}: {:>5.1}% of {:.3} N·m RMS over {} samples",
+                g.group,
+                g.joint + 1,
+                100.0 * g.contact_rms_rel,
+                g.contact_rms_nm,
+                g.contact_samples
+            );
+        }
     }
     println!("\ntrained in {:.0} s", report.seconds);
     Ok(())

@@ -224,6 +224,10 @@ pub struct PlanConfig {
     /// The same for the thumb, whose grasps load its sideways swing as much
     /// as its flexion.
     pub max_lateral_thumb_rad: f64,
+    /// A two-joint thumb (Inspire: swing and one flexion actuator): grasps
+    /// load its flexion both ways (−0.3…+0.6 N·m), so the pull goes all
+    /// round (π: with the closing direction too).
+    pub max_lateral_thumb_pair_rad: f64,
     pub seed: u64,
 }
 
@@ -240,16 +244,18 @@ impl PlanConfig {
             spring_n_per_m: (250.0, 3_000.0),
             max_lateral_rad: 45f64.to_radians(),
             max_lateral_thumb_rad: 80f64.to_radians(),
+            max_lateral_thumb_pair_rad: std::f64::consts::PI,
             seed,
         }
     }
 
-    /// Largest pull angle away from closing for `finger`'s trials, rad.
-    pub fn max_lateral_for(&self, finger: FingerName) -> f64 {
-        if finger == FingerName::Thumb {
-            self.max_lateral_thumb_rad
-        } else {
-            self.max_lateral_rad
+    /// Largest pull angle away from closing for the trials of `finger`,
+    /// which has `dofs` joints, rad.
+    pub fn max_lateral_for(&self, finger: FingerName, dofs: usize) -> f64 {
+        match (finger, dofs) {
+            (FingerName::Thumb, 2) => self.max_lateral_thumb_pair_rad,
+            (FingerName::Thumb, _) => self.max_lateral_thumb_rad,
+            _ => self.max_lateral_rad,
         }
     }
 
@@ -321,7 +327,8 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                         * (config.spring_n_per_m.1 / config.spring_n_per_m.0).powf(rng.uniform()),
                     // Pull directions around the closing one, so that the
                     // sideways joints carry loads too (as in grasps).
-                    lateral_rad: config.max_lateral_for(finger) * (2.0 * rng.uniform() - 1.0),
+                    lateral_rad: config.max_lateral_for(finger, finger_dofs.len())
+                        * (2.0 * rng.uniform() - 1.0),
                 },
                 duration_s: config.trial_s,
             });
@@ -381,6 +388,34 @@ mod tests {
         }
     }
 
+    /// The Inspire thumb (two joints) is pulled from every side, with the
+    /// closing direction too; the Wuji thumb within ±80°.
+    #[test]
+    fn a_two_joint_thumb_is_pulled_all_round() {
+        for (name, behind) in [("inspire", true), ("wuji", false)] {
+            let hand = retarget::bundled::find(name)
+                .and_then(|b| b.load().ok())
+                .expect("hand");
+            let trials = plan(&hand, &PlanConfig::full(2));
+            let thumb: Vec<f64> = trials
+                .iter()
+                .filter(|t| t.finger == FingerName::Thumb)
+                .map(|t| t.tether.lateral_rad)
+                .collect();
+            let beyond = thumb
+                .iter()
+                .filter(|a| a.abs() > 0.6 * std::f64::consts::PI)
+                .count();
+            assert_eq!(
+                beyond > thumb.len() / 5,
+                behind,
+                "{name}: {beyond} of {}",
+                thumb.len()
+            );
+            assert!(thumb.iter().all(|a| a.abs() <= std::f64::consts::PI));
+        }
+    }
+
     #[test]
     fn the_plan_covers_every_joint_on_a_grid_and_stays_in_limits() {
         let hand = retarget::bundled::find("wuji")
@@ -427,7 +462,8 @@ mod tests {
             assert!(
                 s.spring_n_per_m >= c.spring_n_per_m.0 && s.spring_n_per_m <= c.spring_n_per_m.1
             );
-            assert!(s.lateral_rad.abs() <= c.max_lateral_for(t.finger) && s.slack_m >= 0.0);
+            let dofs = hand.finger(t.finger).expect("finger").dofs.len();
+            assert!(s.lateral_rad.abs() <= c.max_lateral_for(t.finger, dofs) && s.slack_m >= 0.0);
         }
         let share =
             |f: &dyn Fn(&Trial) -> bool| full.iter().filter(|t| f(t)).count() * 10 / full.len();

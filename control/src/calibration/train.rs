@@ -317,20 +317,36 @@ impl Net {
                 Ok(h.unsqueeze(1)?)
             }
             ModelType::Cnn => {
-                let mut h = x.transpose(1, 2)?.contiguous()?; // [B, f, n]
+                // Two causal kernel-3 convolutions, written as one product
+                // per tap over every (window, step) row: candle's conv1d
+                // trained these layers to a 10–100× worse fit (MLP-level
+                // accuracy came back once the taps were products).
+                let mut h = x.clone(); // [B, n, f]
                 for k in 0..2 {
-                    let w = self.get(&format!("cnn.{k}.weight"))?;
+                    let w = self.get(&format!("cnn.{k}.weight"))?; // [c, f_in, 3]
                     let bias = self.get(&format!("cnn.{k}.bias"))?;
                     let c = bias.dims1()?;
-                    // Causal: pad two steps of zeros on the past side.
-                    let padded = h.pad_with_zeros(2, 2, 0)?;
-                    h = padded
-                        .conv1d(w, 0, 1, 1, 1)?
-                        .broadcast_add(&bias.reshape((1, c, 1))?)?
-                        .relu()?;
+                    let f_in = h.dim(2)?;
+                    // Causal: two steps of zeros on the past side.
+                    let padded = h.pad_with_zeros(1, 2, 0)?; // [B, n + 2, f_in]
+                    let mut acc = bias
+                        .reshape((1, c))?
+                        .broadcast_as((b * n, c))?
+                        .contiguous()?;
+                    for tap in 0..3 {
+                        let xs = padded
+                            .narrow(1, tap, n)?
+                            .contiguous()?
+                            .reshape((b * n, f_in))?;
+                        let wt = w.narrow(2, tap, 1)?.squeeze(2)?.t()?; // [f_in, c]
+                        acc = (acc + xs.matmul(&wt)?)?;
+                    }
+                    h = acc.relu()?.reshape((b, n, c))?;
                 }
-                let c = h.dim(1)?;
-                Ok(linear(&h.reshape((b, c * n))?, "head.weight", "head.bias")?.unsqueeze(1)?)
+                // Head over [c × n], channel-major as before.
+                let c = h.dim(2)?;
+                let flat = h.transpose(1, 2)?.contiguous()?.reshape((b, c * n))?;
+                Ok(linear(&flat, "head.weight", "head.bias")?.unsqueeze(1)?)
             }
             ModelType::Lstm => {
                 let hdim = self.spec.hidden;
@@ -851,6 +867,25 @@ mod tests {
             lstm.test_nmse < 0.05 && lstm.test_nmse * 3.0 < flat.test_nmse,
             "LSTM {} vs MLP n1 {}",
             lstm.test_nmse,
+            flat.test_nmse
+        );
+        // The causal CNN sees the step before through its kernel (its taps
+        // are products; candle's conv1d fitted it 10–100× worse).
+        let cnn = train(
+            &g,
+            &split,
+            &ModelSpec::cnn(4, 8),
+            &TrainConfig {
+                every_step_loss: false,
+                ..config
+            },
+            &mut |_, _, _| {},
+        )
+        .expect("cnn");
+        assert!(
+            cnn.test_nmse < 0.05 && cnn.test_nmse * 3.0 < flat.test_nmse,
+            "CNN {} vs MLP n1 {}",
+            cnn.test_nmse,
             flat.test_nmse
         );
     }
