@@ -253,4 +253,33 @@ mod tests {
         assert!(e.contains("--ideal-torque"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    /// Inspire grasps: the shipped model reads the thumb's flexion too (the
+    /// rig pulls a two-joint thumb from every side; pulled only against
+    /// closing, the model read it 142 % off).
+    #[test]
+    fn the_shipped_inspire_model_on_recorded_grasps() {
+        let dir = std::env::temp_dir().join(format!("dexstudio-grasp-i-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut args = RecordArgs::test_args("inspire", dir.clone(), 2);
+        args.ideal_torque = true;
+        record(&args).unwrap();
+        let hand = crate::hands::load(&crate::hands::HandSource::Bundled("inspire")).unwrap();
+        let (file, bytes) = control::calibration::shipped_bundle("inspire").unwrap();
+        let c = Grasps::load(&hand, "inspire", &dir)
+            .unwrap()
+            .score(bytes, file, &hand, "inspire")
+            .unwrap();
+        eprintln!("{c:?}");
+        assert!(c.contact_samples > 200, "{c:?}");
+        assert!(c.contact_rms_rel < 0.3, "{c:?}");
+        let flexion = c
+            .groups
+            .iter()
+            .find(|g| g.group == "thumb" && g.joint == 1)
+            .expect("thumb flexion");
+        assert!(flexion.contact_samples > 50, "{c:?}");
+        assert!(flexion.contact_rms_rel < 0.8, "{c:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
