@@ -834,10 +834,10 @@ mod tests {
     }
 
     /// The toy's τ needs the step before: an LSTM learning from every step
-    /// of its windows fits it on held-out trials, and a flat model that
-    /// sees only the current step cannot.
+    /// of its windows and a causal CNN fit it on held-out trials, and a flat
+    /// model that sees only the current step cannot.
     #[test]
-    fn the_lstm_learns_a_one_step_memory_from_every_step() {
+    fn the_lstm_and_the_cnn_learn_a_one_step_memory() {
         let (g, split) = toy(40);
         let config = TrainConfig {
             max_epochs: 25,
@@ -863,12 +863,6 @@ mod tests {
             &mut |_, _, _| {},
         )
         .expect("mlp");
-        assert!(
-            lstm.test_nmse < 0.05 && lstm.test_nmse * 3.0 < flat.test_nmse,
-            "LSTM {} vs MLP n1 {}",
-            lstm.test_nmse,
-            flat.test_nmse
-        );
         // The causal CNN sees the step before through its kernel (its taps
         // are products; candle's conv1d fitted it 10–100× worse).
         let cnn = train(
@@ -882,12 +876,14 @@ mod tests {
             &mut |_, _, _| {},
         )
         .expect("cnn");
-        assert!(
-            cnn.test_nmse < 0.05 && cnn.test_nmse * 3.0 < flat.test_nmse,
-            "CNN {} vs MLP n1 {}",
-            cnn.test_nmse,
-            flat.test_nmse
-        );
+        for (name, m) in [("LSTM", &lstm), ("CNN", &cnn)] {
+            assert!(
+                m.test_nmse < 0.05 && m.test_nmse * 3.0 < flat.test_nmse,
+                "{name} {} vs MLP n1 {}",
+                m.test_nmse,
+                flat.test_nmse
+            );
+        }
     }
 
     #[test]
