@@ -211,6 +211,23 @@ mod tests {
     use super::*;
     use crate::cli::record::{RecordArgs, run as record};
 
+    /// Two grasps of `hand_name` recorded with the true torque into `dir`
+    /// (emptied first), scored with the shipped bundle.
+    fn shipped_on_ideal_grasps(hand_name: &str, dir: &Path) -> (retarget::Hand, GraspCheck) {
+        let _ = std::fs::remove_dir_all(dir);
+        let mut args = RecordArgs::test_args(hand_name, dir.to_path_buf(), 2);
+        args.ideal_torque = true;
+        record(&args).unwrap();
+        let hand = crate::hands::load(&crate::hands::HandSource::Bundled(hand_name)).unwrap();
+        let (file, bytes) = control::calibration::shipped_bundle(hand_name).unwrap();
+        let c = Grasps::load(&hand, hand_name, dir)
+            .unwrap()
+            .score(bytes, file, &hand, hand_name)
+            .unwrap();
+        eprintln!("{c:?}");
+        (hand, c)
+    }
+
     /// Wuji grasps recorded with the true torque: the shipped G_h reads
     /// them, in contact, with a bounded error and near zero in free motion;
     /// episodes without the true torque are refused.
@@ -218,16 +235,7 @@ mod tests {
     fn the_shipped_wuji_model_on_recorded_grasps() {
         let dir = std::env::temp_dir().join(format!("dexstudio-grasp-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut args = RecordArgs::test_args("wuji", dir.join("ideal"), 2);
-        args.ideal_torque = true;
-        record(&args).unwrap();
-        let hand = crate::hands::load(&crate::hands::HandSource::Bundled("wuji")).unwrap();
-        let (file, bytes) = control::calibration::shipped_bundle("wuji").unwrap();
-        let c = Grasps::load(&hand, "wuji", &dir.join("ideal"))
-            .unwrap()
-            .score(bytes, file, &hand, "wuji")
-            .unwrap();
-        eprintln!("{c:?}");
+        let (hand, c) = shipped_on_ideal_grasps("wuji", &dir.join("ideal"));
         assert_eq!(c.episodes, 2);
         assert!(c.contact_samples > 200, "{c:?}");
         assert!(c.contact_rms_rel < 0.8, "{c:?}");
@@ -260,17 +268,7 @@ mod tests {
     #[test]
     fn the_shipped_inspire_model_on_recorded_grasps() {
         let dir = std::env::temp_dir().join(format!("dexstudio-grasp-i-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let mut args = RecordArgs::test_args("inspire", dir.clone(), 2);
-        args.ideal_torque = true;
-        record(&args).unwrap();
-        let hand = crate::hands::load(&crate::hands::HandSource::Bundled("inspire")).unwrap();
-        let (file, bytes) = control::calibration::shipped_bundle("inspire").unwrap();
-        let c = Grasps::load(&hand, "inspire", &dir)
-            .unwrap()
-            .score(bytes, file, &hand, "inspire")
-            .unwrap();
-        eprintln!("{c:?}");
+        let (_, c) = shipped_on_ideal_grasps("inspire", &dir);
         assert!(c.contact_samples > 200, "{c:?}");
         assert!(c.contact_rms_rel < 0.3, "{c:?}");
         let flexion = c
