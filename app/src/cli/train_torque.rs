@@ -225,7 +225,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             config.every_step_loss = true;
             // The ablation's LSTM gets two thirds of a final's time (the
             // whole run stays within 15 min for both shipped hands).
-            if what != "final" && !what.starts_with("final:") {
+            if !what.starts_with("final:") {
                 config.time_budget = config.time_budget * 2 / 3;
             }
         }
