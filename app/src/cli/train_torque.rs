@@ -41,6 +41,20 @@ pub struct TrainTorqueArgs {
     pub validate: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
+    /// Train this model for one motor group instead of the shipped choice
+    /// (Table S3): `GROUP=mlp:N:W1,W2,…`, `GROUP=cnn:N:C` or
+    /// `GROUP=lstm:N:H:L`, e.g. `j3j4=mlp:7:256,128,64`. Repeatable. A CNN
+    /// can be tried but not saved (the runtime runs MLPs and LSTMs).
+    #[arg(long = "model", value_name = "GROUP=SPEC")]
+    pub models: Vec<String>,
+    /// Train only the models of the bundle, not the history and model-type
+    /// ablations (for tuning one hand's calibration quickly).
+    #[arg(long)]
+    pub no_ablation: bool,
+    /// Wall-clock budget per model in seconds (default 150, 40 with
+    /// `--quick`).
+    #[arg(long, value_name = "S")]
+    pub budget_s: Option<u64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -48,6 +62,7 @@ struct Row {
     model: String,
     history: usize,
     params: usize,
+    train_nmse: f64,
     val_nmse: f64,
     test_nmse: f64,
     test_rms_rel: f64,
@@ -61,6 +76,7 @@ impl Row {
             model: m.spec.label(),
             history: m.spec.history,
             params: m.params,
+            train_nmse: m.train_nmse,
             val_nmse: m.val_nmse,
             test_nmse: m.test_nmse,
             test_rms_rel: m.test_rms_rel,
@@ -157,9 +173,46 @@ fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
     }
 }
 
+/// `--model GROUP=SPEC` overrides, checked against the hand's motor groups.
+fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(String, ModelSpec)>> {
+    let mut out: Vec<(String, ModelSpec)> = Vec::new();
+    for text in &args.models {
+        let (group, spec) = text.split_once('=').with_context(|| {
+            format!("--model {text:?}: expected GROUP=SPEC, e.g. j3j4=lstm:25:64:2")
+        })?;
+        let group = group.trim();
+        if !groups.iter().any(|g| g == group) {
+            bail!(
+                "--model {text:?}: {} has no motor group {group:?} (its groups: {})",
+                args.hand,
+                groups.join(", ")
+            );
+        }
+        if out.iter().any(|(g, _)| g == group) {
+            bail!("--model names motor group {group:?} twice");
+        }
+        let spec: ModelSpec = spec.parse().with_context(|| format!("--model {text:?}"))?;
+        if spec.kind == control::calibration::train::ModelType::Cnn {
+            bail!(
+                "--model {text:?}: a CNN is compared in the ablation but cannot be saved in a \
+                 bundle (the runtime runs MLPs and LSTMs)"
+            );
+        }
+        out.push((group.to_string(), spec));
+    }
+    Ok(out)
+}
+
 pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let started = Instant::now();
     let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
+    let group_names: Vec<String> = control::tick::motor_groups(&hand, &args.hand)
+        .into_iter()
+        .filter(|(_, queries)| !queries.is_empty())
+        .map(|(name, _)| name.to_string())
+        .collect();
+    // Checked before the logs are read: a typo costs nothing.
+    let overrides = model_overrides(args, &group_names)?;
     let samples = load_samples(&args.hand, &args.data)?;
     // The grasps are read and checked before the long part.
     let grasps = args
@@ -182,22 +235,32 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         seed: args.seed,
         max_epochs: if args.quick { 8 } else { 30 },
         patience: if args.quick { 3 } else { 6 },
-        time_budget: std::time::Duration::from_secs(if args.quick { 40 } else { 150 }),
+        time_budget: std::time::Duration::from_secs(args.budget_s.unwrap_or(if args.quick {
+            40
+        } else {
+            150
+        })),
         ..TrainConfig::default()
     };
     let mut jobs: Vec<(String, &GroupData, ModelSpec)> = Vec::new();
-    for n in [1, 5, 7, 15, 25, 40] {
-        jobs.push(("history".into(), main, ModelSpec::mlp(n, &[256, 128, 64])));
-    }
-    for spec in [
-        ModelSpec::mlp(7, &[64, 32]),
-        ModelSpec::cnn(7, 32),
-        ModelSpec::lstm(7, 64, 2),
-    ] {
-        jobs.push(("type".into(), main, spec));
+    if !args.no_ablation {
+        for n in [1, 5, 7, 15, 25, 40] {
+            jobs.push(("history".into(), main, ModelSpec::mlp(n, &[256, 128, 64])));
+        }
+        for spec in [
+            ModelSpec::mlp(7, &[64, 32]),
+            ModelSpec::cnn(7, 32),
+            ModelSpec::lstm(7, 64, 2),
+        ] {
+            jobs.push(("type".into(), main, spec));
+        }
     }
     for g in &set.groups {
-        jobs.push((format!("final:{}", g.name), g, chosen_spec(&args.hand, g)));
+        let spec = overrides
+            .iter()
+            .find(|(name, _)| *name == g.name)
+            .map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
+        jobs.push((format!("final:{}", g.name), g, spec));
     }
     let max_epochs = config.max_epochs;
     let bar = ProgressBar::new((jobs.len() * max_epochs) as u64).with_style(
@@ -309,31 +372,45 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!(
-        "{}: {} trials, {} samples; ablation on motor group {} (normalised test MSE)",
-        report.hand, report.trials, report.samples, report.ablation_group
-    );
-    println!("\nHistory length (MLP 256-128-64, [q, q̇, τ̃])");
-    println!("{:>4}  {:>9}", "n", "MSE");
-    for r in &report.history {
-        println!("{:>4}  {:>9.4}", r.history, r.test_nmse);
+    if args.no_ablation {
+        println!(
+            "{}: {} trials, {} samples (normalised MSE)",
+            report.hand, report.trials, report.samples
+        );
+    } else {
+        println!(
+            "{}: {} trials, {} samples; ablation on motor group {} (normalised test MSE)",
+            report.hand, report.trials, report.samples, report.ablation_group
+        );
+        println!("\nHistory length (MLP 256-128-64, [q, q̇, τ̃])");
+        println!("{:>4}  {:>9}", "n", "MSE");
+        for r in &report.history {
+            println!("{:>4}  {:>9.4}", r.history, r.test_nmse);
+        }
+        println!("\nModel type (n = 7)");
+        println!("{:<20} {:>8} {:>9}", "type", "params", "MSE");
+        for r in &report.types {
+            println!("{:<20} {:>8} {:>9.4}", r.model, r.params, r.test_nmse);
+        }
     }
-    println!("\nModel type (n = 7)");
-    println!("{:<20} {:>8} {:>9}", "type", "params", "MSE");
-    for r in &report.types {
-        println!("{:<20} {:>8} {:>9.4}", r.model, r.params, r.test_nmse);
-    }
-    println!("\nChosen models (Table S3) → {}", report.bundle.display());
+    let which = if args.models.is_empty() {
+        "Chosen models (Table S3)"
+    } else {
+        "Models (Table S3 unless --model)"
+    };
+    println!("\n{which} → {}", report.bundle.display());
     println!(
-        "{:<10} {:<22} {:>8} {:>9} {:>12} {:>7}",
-        "group", "model", "params", "MSE", "RMS err/RMS", "s"
+        "{:<10} {:<22} {:>8} {:>8} {:>8} {:>9} {:>12} {:>7}",
+        "group", "model", "params", "train", "val", "test MSE", "RMS err/RMS", "s"
     );
     for g in &report.groups {
         println!(
-            "{:<10} {:<22} {:>8} {:>9.4} {:>11.1}% {:>7.0}   plot {}",
+            "{:<10} {:<22} {:>8} {:>8.4} {:>8.4} {:>9.4} {:>11.1}% {:>7.0}   plot {}",
             g.group,
             g.chosen.model,
             g.chosen.params,
+            g.chosen.train_nmse,
+            g.chosen.val_nmse,
             g.chosen.test_nmse,
             100.0 * g.chosen.test_rms_rel,
             g.chosen.seconds,
@@ -425,6 +502,9 @@ mod tests {
             seed: 0,
             validate: None,
             json: false,
+            models: Vec::new(),
+            no_ablation: false,
+            budget_s: None,
         }
     }
 
@@ -477,6 +557,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("another hand"), "{e}");
+
+        // A `--model` that cannot be trained or saved is refused before the
+        // logs are read.
+        for (model, why) in [
+            (
+                "j3j4=mlp:7:64,32",
+                "no motor group \"j3j4\" (its groups: non_thumb, thumb)",
+            ),
+            ("thumb=gru:7:64", "unknown model type"),
+            ("thumb=cnn:7:32", "cannot be saved"),
+            ("thumb", "expected GROUP=SPEC"),
+        ] {
+            let a = TrainTorqueArgs {
+                models: vec![model.into()],
+                ..args("inspire", dir.join("nowhere"), out.clone())
+            };
+            let e = format!("{:#}", run(&a).unwrap_err());
+            assert!(e.contains(why), "{model}: {e}");
+        }
         assert!(!out.exists());
+
+        // Tuning: only the bundle's models, one of them chosen by hand.
+        let tuned = dir.join("tuned.safetensors");
+        run(&TrainTorqueArgs {
+            models: vec!["non_thumb=mlp:1:16".into()],
+            no_ablation: true,
+            budget_s: Some(10),
+            ..args("inspire", log.clone(), tuned.clone())
+        })
+        .unwrap();
+        let bytes = std::fs::read(&tuned).unwrap();
+        let (p, _) =
+            control::predictor::predictor_from_bundle(&bytes, "tuned", &hand, "inspire").unwrap();
+        let model = |name: &str| &p.groups.iter().find(|g| g.name == name).unwrap().model;
+        // 3 inputs → 16 → 1, and the shipped thumb MLP at n = 7.
+        assert_eq!(model("non_thumb").history, 1);
+        assert_eq!(model("non_thumb").parameters(), 3 * 16 + 16 + 16 + 1);
+        assert_eq!(model("thumb").history, 7);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -99,6 +99,51 @@ impl ModelSpec {
     }
 }
 
+impl std::str::FromStr for ModelSpec {
+    type Err = CalibrationError;
+
+    /// `mlp:N:W1,W2,…`, `cnn:N:C` or `lstm:N:H:L` (N: history length in
+    /// steps; W: hidden widths; C: channels; H: hidden size; L: layers).
+    fn from_str(text: &str) -> std::result::Result<Self, Self::Err> {
+        let bad = |why: &str| {
+            CalibrationError::Config(format!(
+                "model {text:?}: {why} (expected mlp:N:W1,W2,…, cnn:N:C or lstm:N:H:L, \
+                 e.g. mlp:7:64,32 or lstm:25:64:2)"
+            ))
+        };
+        let number = |part: &str, what: &str| -> std::result::Result<usize, CalibrationError> {
+            match part.trim().parse::<usize>() {
+                Ok(v) if v > 0 => Ok(v),
+                _ => Err(bad(&format!(
+                    "{what} {part:?} is not a positive whole number"
+                ))),
+            }
+        };
+        let parts: Vec<&str> = text.split(':').collect();
+        let kind = parts.first().map(|k| k.trim().to_ascii_lowercase());
+        let spec = match (kind.as_deref(), parts.len()) {
+            (Some("mlp"), 3) => {
+                let widths = parts[2]
+                    .split(',')
+                    .map(|w| number(w, "width"))
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                Self::mlp(number(parts[1], "history")?, &widths)
+            }
+            (Some("cnn"), 3) => {
+                Self::cnn(number(parts[1], "history")?, number(parts[2], "channels")?)
+            }
+            (Some("lstm"), 4) => Self::lstm(
+                number(parts[1], "history")?,
+                number(parts[2], "hidden size")?,
+                number(parts[3], "layers")?,
+            ),
+            (Some("mlp" | "cnn" | "lstm"), _) => return Err(bad("wrong number of fields")),
+            _ => return Err(bad("unknown model type")),
+        };
+        Ok(spec)
+    }
+}
+
 /// Optimiser settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainConfig {
@@ -172,6 +217,9 @@ pub struct TrainedModel {
     pub outputs: usize,
     pub params: usize,
     pub norm: Normalisation,
+    /// Normalised MSE on (evenly spaced windows of) the training split —
+    /// beside the validation figure it tells under- from over-fitting.
+    pub train_nmse: f64,
     /// Normalised MSE on the validation and test splits.
     pub val_nmse: f64,
     pub test_nmse: f64,
@@ -617,6 +665,8 @@ pub fn train(
         }
     }
     net.restore(&best.2, &dev)?;
+    let (fx, fy, fit_count) = subsample(&tx, &ty, train_w.count, n * f, o, MAX_VALIDATION_WINDOWS);
+    let train_nmse = nmse(&predict_norm(&net, &fx, fit_count, n, f, &dev)?, &fy);
     let (sx, sy) = normalise(&test_w, &norm);
     let pred = predict_norm(&net, &sx, test_w.count, n, f, &dev)?;
     let test_nmse = nmse(&pred, &sy);
@@ -648,6 +698,7 @@ pub fn train(
         outputs: o,
         params: net.params(),
         norm,
+        train_nmse,
         val_nmse: best.0,
         test_nmse,
         test_rms_rel: (err2 / true2.max(1e-12)).sqrt(),
@@ -883,6 +934,37 @@ mod tests {
                 m.test_nmse,
                 flat.test_nmse
             );
+        }
+        // What the flat model lacks is information, not fit: it is as far
+        // off on its own training windows.
+        assert!(
+            lstm.train_nmse < 0.05 && flat.train_nmse > 3.0 * lstm.train_nmse,
+            "train NMSE: LSTM {} vs MLP n1 {}",
+            lstm.train_nmse,
+            flat.train_nmse
+        );
+    }
+
+    #[test]
+    fn model_specs_parse_from_the_command_line_form() {
+        let cases = [
+            ("mlp:7:64,32", ModelSpec::mlp(7, &[64, 32])),
+            ("MLP:25:256,128,64", ModelSpec::mlp(25, &[256, 128, 64])),
+            ("cnn:7:32", ModelSpec::cnn(7, 32)),
+            ("lstm:25:64:2", ModelSpec::lstm(25, 64, 2)),
+        ];
+        for (text, want) in cases {
+            assert_eq!(text.parse::<ModelSpec>().expect(text), want, "{text}");
+        }
+        for (text, why) in [
+            ("gru:7:64", "unknown model type"),
+            ("lstm:25:64", "wrong number of fields"),
+            ("mlp:0:64", "history \"0\""),
+            ("mlp:7:64,x", "width \"x\""),
+            ("cnn:7:", "channels"),
+        ] {
+            let e = text.parse::<ModelSpec>().unwrap_err().to_string();
+            assert!(e.contains(why) && e.contains("lstm:N:H:L"), "{text}: {e}");
         }
     }
 
