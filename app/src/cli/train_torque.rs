@@ -90,6 +90,9 @@ impl Row {
 struct GroupReport {
     group: String,
     chosen: Row,
+    /// The candidate it beat on validation NMSE (Table S3's LSTM against
+    /// the MLP-large at n = 7).
+    runner_up: Option<Row>,
     plot: PathBuf,
 }
 
@@ -158,6 +161,11 @@ fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
         }));
     }
     Ok(all)
+}
+
+/// What a budget-bound recurrent model has to beat on validation to ship.
+fn rival_spec() -> ModelSpec {
+    ModelSpec::mlp(7, &[256, 128, 64])
 }
 
 /// What each hand family ships (paper Table S3).
@@ -260,7 +268,14 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             .iter()
             .find(|(name, _)| *name == g.name)
             .map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
+        let contest = spec.kind == control::calibration::train::ModelType::Lstm
+            && !overrides.iter().any(|(name, _)| *name == g.name);
         jobs.push((format!("final:{}", g.name), g, spec));
+        // A recurrent model is bounded by its time budget on these cores:
+        // it ships only if it validates better than the flat MLP-large.
+        if contest {
+            jobs.push((format!("rival:{}", g.name), g, rival_spec()));
+        }
     }
     let max_epochs = config.max_epochs;
     let bar = ProgressBar::new((jobs.len() * max_epochs) as u64).with_style(
@@ -270,6 +285,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let mut history = Vec::new();
     let mut types = Vec::new();
     let mut finals: Vec<(&GroupData, TrainedModel)> = Vec::new();
+    let mut rivals: Vec<(&GroupData, TrainedModel)> = Vec::new();
     for (k, (what, group, spec)) in jobs.iter().enumerate() {
         let label = format!("{} {} {}", what, group.name, spec.label());
         let base = (k * max_epochs) as u64;
@@ -306,10 +322,24 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         match what.as_str() {
             "history" => history.push(m),
             "type" => types.push(m),
+            w if w.starts_with("rival:") => rivals.push((group, m)),
             _ => finals.push((group, m)),
         }
     }
     bar.finish_and_clear();
+    // Per group: the shipped model and the one it beat on validation.
+    let mut runners_up: Vec<Option<TrainedModel>> = Vec::new();
+    for (g, m) in &mut finals {
+        let Some(k) = rivals.iter().position(|(r, _)| r.name == g.name) else {
+            runners_up.push(None);
+            continue;
+        };
+        let (_, mut rival) = rivals.swap_remove(k);
+        if rival.val_nmse < m.val_nmse {
+            std::mem::swap(m, &mut rival);
+        }
+        runners_up.push(Some(rival));
+    }
 
     // The bundle.
     let calibration_id = format!(
@@ -347,12 +377,13 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         .transpose()
         .context("running the bundle over the grasps")?;
     let mut groups = Vec::new();
-    for (g, m) in &finals {
+    for ((g, m), runner_up) in finals.iter().zip(&runners_up) {
         let plot = plot_path(&args.out, &g.name);
         write_plot(&plot, &args.hand, g, m, &set)?;
         groups.push(GroupReport {
             group: g.name.clone(),
             chosen: Row::of(m),
+            runner_up: runner_up.as_ref().map(Row::of),
             plot,
         });
     }
@@ -416,6 +447,22 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             g.chosen.seconds,
             g.plot.display()
         );
+    }
+    for g in &report.groups {
+        if let Some(r) = &g.runner_up {
+            println!(
+                "{:<10} {:<22} {:>8} {:>8.4} {:>8.4} {:>9.4} {:>11.1}% {:>7.0}   not shipped: \
+                 higher validation NMSE",
+                g.group,
+                r.model,
+                r.params,
+                r.train_nmse,
+                r.val_nmse,
+                r.test_nmse,
+                100.0 * r.test_rms_rel,
+                r.seconds
+            );
+        }
     }
     if let Some(c) = &report.grasps {
         println!(

@@ -8,7 +8,10 @@
 //! remembers the direction it last drove (a play-type hysteresis); while it
 //! moves, the current reflects the load through a direction-dependent
 //! efficiency (driving against the load vs. being helped by it), plus viscous
-//! and Coulomb friction. Copper heats with I²; the torque constant drops with
+//! and Coulomb friction. Locking fades out with speed along a Stribeck curve,
+//! exp(−(q̇/v_s)²): a servo crawling against a load near its torque limit is
+//! neither locked nor freely moving (a hard speed threshold made its current
+//! jump 5× as the speed wobbled across it). Copper heats with I²; the torque constant drops with
 //! temperature. The ADC quantises and adds noise. So the same torque reads
 //! differently depending on the recent history — strongly dynamic, as in the
 //! paper's ablation (the LSTM with a long history wins there).
@@ -45,8 +48,11 @@ pub struct WujiProxyParams {
     pub torque_constant_per_k: f64,
     pub noise_a: f64,
     pub quantum_a: f64,
-    /// Speed below which the joint counts as still, rad/s.
-    pub still_rad_s: f64,
+    /// Stribeck speed v_s, rad/s: the gear's share of locking at speed q̇ is
+    /// exp(−(q̇/v_s)²).
+    pub stribeck_rad_s: f64,
+    /// Current time constant while moving, s.
+    pub moving_time_constant_s: f64,
 }
 
 impl Default for WujiProxyParams {
@@ -65,7 +71,8 @@ impl Default for WujiProxyParams {
             torque_constant_per_k: 0.004,
             noise_a: 0.01,
             quantum_a: 0.002,
-            still_rad_s: 0.02,
+            stribeck_rad_s: 0.02,
+            moving_time_constant_s: 0.02,
         }
     }
 }
@@ -170,24 +177,22 @@ impl EffortProxy {
             let kt = p.torque_constant_nm_per_a
                 * s.gain
                 * (1.0 - p.torque_constant_per_k * (s.temperature_c - 25.0));
-            let target_a = if v.abs() > p.still_rad_s {
-                // Moving: driving against the load costs more than being helped.
-                let share = if v * tau >= 0.0 {
-                    1.0 / p.efficiency_drive
-                } else {
-                    p.efficiency_back
-                };
-                tau * share / kt + p.viscous_a_per_rad_s * v + p.coulomb_a * (v / 0.05).tanh()
+            // Moving: driving against the load costs more than being helped.
+            let share = if v * tau >= 0.0 {
+                1.0 / p.efficiency_drive
             } else {
-                // Locked: relaxes toward the holding share of the remembered load.
-                p.holding_share * s.play_nm / kt
+                p.efficiency_back
             };
-            let tc = if v.abs() > p.still_rad_s {
-                0.02
-            } else {
-                p.lock_time_constant_s
-            };
-            s.current_a += (target_a - s.current_a) * (dt_s / tc).min(1.0);
+            let moving_a =
+                tau * share / kt + p.viscous_a_per_rad_s * v + p.coulomb_a * (v / 0.05).tanh();
+            // Locked: relaxes toward the holding share of the remembered load.
+            let locked_a = p.holding_share * s.play_nm / kt;
+            let x = v / p.stribeck_rad_s;
+            let locking = (-x * x).exp();
+            let target_a = locking * locked_a + (1.0 - locking) * moving_a;
+            let rate_per_s =
+                locking / p.lock_time_constant_s + (1.0 - locking) / p.moving_time_constant_s;
+            s.current_a += (target_a - s.current_a) * (dt_s * rate_per_s).min(1.0);
             s.temperature_c += dt_s
                 * (p.heating_k_per_a2_s * s.current_a * s.current_a
                     - (s.temperature_c - 25.0) / p.cooling_time_constant_s);
@@ -233,6 +238,37 @@ mod tests {
         let held = out[0];
         assert!(moving > 2.0 * held, "moving {moving} A vs held {held} A");
         assert!(held > 0.0);
+    }
+
+    /// The current settles to a continuous function of speed: no jump as a
+    /// servo crawling against a load wobbles around the Stribeck speed.
+    #[test]
+    fn wuji_current_is_continuous_in_speed() {
+        let settled = |v: f64| {
+            let mut e = EffortProxy::new(HandFamily::Wuji, 1, 1, false);
+            let mut out = [0.0];
+            for _ in 0..5000 {
+                e.step(&[0.4], &[v], 0.001, &mut out);
+            }
+            e.joints[0].current_a
+        };
+        let mut last = settled(0.0);
+        for k in 1..=60 {
+            let now = settled(0.001 * f64::from(k));
+            assert!(
+                (now - last).abs() < 0.3,
+                "{} rad/s: {last} → {now} A",
+                0.001 * f64::from(k)
+            );
+            last = now;
+        }
+        // Still it reads the holding share, fast the driving share.
+        assert!(
+            settled(0.0) < 1.5 && settled(0.1) > 5.0,
+            "{} {}",
+            settled(0.0),
+            settled(0.1)
+        );
     }
 
     #[test]
