@@ -93,7 +93,93 @@ struct GroupReport {
     /// The candidate it beat on validation NMSE (Table S3's LSTM against
     /// the MLP-large at n = 7).
     runner_up: Option<Row>,
+    /// Where the shipped model's error sits on the held-out trials.
+    held_out: HeldOut,
     plot: PathBuf,
+}
+
+/// A share of the held-out squared error (normalised units).
+#[derive(Debug, Serialize)]
+struct Share {
+    what: String,
+    /// Of the group's held-out squared error.
+    share: f64,
+    nmse: f64,
+}
+
+/// The shipped model's error on the validation and test trials, by finger,
+/// and the trials that carry most of it (a rig operator's list of what to
+/// look at or re-run: a few trials far from the rest often dominate).
+#[derive(Debug, Serialize)]
+struct HeldOut {
+    by_finger: Vec<Share>,
+    worst_trials: Vec<Share>,
+}
+
+/// Trials shown in `HeldOut::worst_trials`.
+const WORST_TRIALS: usize = 3;
+
+fn held_out(
+    group: &GroupData,
+    model: &TrainedModel,
+    set: &CalibrationSet,
+    samples: &[RigSample],
+) -> Result<HeldOut> {
+    let mut about: std::collections::BTreeMap<u32, (String, String)> = Default::default();
+    for s in samples {
+        about
+            .entry(s.trial)
+            .or_insert_with(|| (format!("{:?}", s.finger), format!("{:?}", s.primitive)));
+    }
+    let mut fingers: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+    let mut trials: Vec<(String, f64, usize)> = Vec::new();
+    let mut total = 0.0;
+    for series in group
+        .series
+        .iter()
+        .filter(|s| set.split.get(&s.trial).is_some_and(|k| *k != Split::Train))
+    {
+        let pred = model.predict_series(series)?;
+        let e2: f64 = pred
+            .iter()
+            .zip(&series.y)
+            .enumerate()
+            .map(|(i, (p, y))| f64::from((p - y) / model.norm.out_std[i % group.outputs]).powi(2))
+            .sum();
+        let (finger, primitive) = about
+            .get(&series.trial)
+            .cloned()
+            .unwrap_or_else(|| ("?".into(), "?".into()));
+        let f = fingers.entry(finger.clone()).or_default();
+        f.0 += e2;
+        f.1 += pred.len();
+        trials.push((
+            format!("trial {} ({finger}, {primitive})", series.trial),
+            e2,
+            pred.len(),
+        ));
+        total += e2;
+    }
+    let share = |what: String, e2: f64, n: usize| Share {
+        what,
+        share: e2 / total.max(1e-12),
+        nmse: e2 / n.max(1) as f64,
+    };
+    let mut by_finger: Vec<Share> = fingers
+        .into_iter()
+        .map(|(f, (e2, n))| share(f, e2, n))
+        .collect();
+    by_finger.sort_by(|a, b| b.share.total_cmp(&a.share));
+    trials.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let worst_trials = trials
+        .into_iter()
+        .take(WORST_TRIALS)
+        .map(|(t, e2, n)| share(t, e2, n))
+        .collect();
+    Ok(HeldOut {
+        by_finger,
+        worst_trials,
+    })
 }
 
 #[derive(Debug, Serialize)]
@@ -384,6 +470,8 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             group: g.name.clone(),
             chosen: Row::of(m),
             runner_up: runner_up.as_ref().map(Row::of),
+            held_out: held_out(g, m, &set, &samples)
+                .with_context(|| format!("the held-out error of {}", g.name))?,
             plot,
         });
     }
@@ -463,6 +551,25 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
                 r.seconds
             );
         }
+    }
+    println!("\nWhere the held-out error sits (validation + test trials, share of squared error)");
+    let shares = |v: &[Share]| {
+        v.iter()
+            .map(|s| format!("{} {:.0}% (NMSE {:.3})", s.what, 100.0 * s.share, s.nmse))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    for g in &report.groups {
+        println!(
+            "{:<10} by finger: {}",
+            g.group,
+            shares(&g.held_out.by_finger)
+        );
+        println!(
+            "{:<10} worst trials: {}",
+            "",
+            shares(&g.held_out.worst_trials)
+        );
     }
     if let Some(c) = &report.grasps {
         println!(
@@ -642,6 +749,32 @@ mod tests {
         assert_eq!(model("non_thumb").history, 1);
         assert_eq!(model("non_thumb").parameters(), 3 * 16 + 16 + 16 + 1);
         assert_eq!(model("thumb").history, 7);
+
+        // Where a model's held-out error sits: shares of one whole, largest
+        // first, by finger and for the worst trials.
+        let (_, samples) = recorder::calibration::read_samples(&log).unwrap();
+        let set = CalibrationSet::build("inspire", &hand, &samples, 0).unwrap();
+        let g = set.groups.iter().find(|g| g.name == "non_thumb").unwrap();
+        let m = train(
+            g,
+            &set.split,
+            &ModelSpec::mlp(1, &[8]),
+            &TrainConfig {
+                max_epochs: 3,
+                ..TrainConfig::default()
+            },
+            &mut |_, _, _| {},
+        )
+        .unwrap();
+        let h = held_out(g, &m, &set, &samples).unwrap();
+        assert_eq!(h.by_finger.len(), 4, "{h:?}");
+        let total: f64 = h.by_finger.iter().map(|s| s.share).sum();
+        assert!((total - 1.0).abs() < 1e-9, "{h:?}");
+        assert_eq!(h.worst_trials.len(), WORST_TRIALS);
+        for w in [&h.by_finger, &h.worst_trials] {
+            assert!(w.windows(2).all(|p| p[0].share >= p[1].share), "{w:?}");
+        }
+        assert!(h.worst_trials[0].what.starts_with("trial "), "{h:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
