@@ -3,7 +3,9 @@
 //! every motor group: 5 j1+j2 pair queries and 10 pooled j3/j4 queries)
 //! ≤ 1 ms; `inspire` (MLP n=7: 5 non-thumb queries and a thumb pair) ≤ 50 µs.
 //! Weights are seeded random in the Table S3 shapes (cost does not depend
-//! on their values). `predict_only` isolates G_h.
+//! on their values). `predict_only` isolates G_h; `shipped_predict` is the
+//! shipped calibration bundle (what a session runs; the Wuji bundle ships
+//! MLPs where they validated better than the LSTMs).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -37,6 +39,18 @@ fn ticks(c: &mut Criterion) {
         c.bench_function(&format!("{name}/predict_only"), |b| {
             b.iter(|| {
                 predictor.predict(&mut tau);
+                black_box(tau[0])
+            })
+        });
+        let (mut shipped, _) = control::calibration::shipped_predictor(&hand, name)
+            .unwrap()
+            .unwrap();
+        for _ in 0..30 {
+            shipped.push(&q, &qd, &proxy).unwrap();
+        }
+        c.bench_function(&format!("{name}/shipped_predict"), |b| {
+            b.iter(|| {
+                shipped.predict(&mut tau);
                 black_box(tau[0])
             })
         });

@@ -153,8 +153,15 @@ fn held_out(
         let f = fingers.entry(finger.clone()).or_default();
         f.0 += e2;
         f.1 += pred.len();
+        // `load_samples` numbers the trials of the k-th log from k << 20.
+        let (file, trial) = (series.trial >> 20, series.trial & 0xf_ffff);
+        let log = if file == 0 {
+            String::new()
+        } else {
+            format!("log {} ", file + 1)
+        };
         trials.push((
-            format!("trial {} ({finger}, {primitive})", series.trial),
+            format!("{log}trial {trial} ({finger}, {primitive})"),
             e2,
             pred.len(),
         ));
