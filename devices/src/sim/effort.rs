@@ -11,8 +11,8 @@
 //! and Coulomb friction. Locking fades out with speed along a Stribeck curve,
 //! exp(−(q̇/v_s)²): a servo crawling against a load near its torque limit is
 //! neither locked nor freely moving (a hard speed threshold made its current
-//! jump 5× as the speed wobbled across it). Copper heats with I²; the torque constant drops with
-//! temperature. The ADC quantises and adds noise. So the same torque reads
+//! jump 5× as the speed wobbled across it). Copper heats with I²; the torque
+//! constant drops with temperature. The ADC quantises and adds noise. So the same torque reads
 //! differently depending on the recent history — strongly dynamic, as in the
 //! paper's ablation (the LSTM with a long history wins there).
 //!
