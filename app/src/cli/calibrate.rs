@@ -75,8 +75,8 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
     // Offline: the synchronous writer (nothing may be dropped).
     let mut writer = EpisodeWriter::create(&path, meta, layout, &RecorderConfig::default())
         .with_context(|| format!("creating {}", path.display()))?;
-    let rig = RigConfig::default();
-    let total_s: f64 = trials.iter().map(|t| t.duration_s + rig.settle_s).sum();
+    let rig = RigConfig::for_hand(&args.hand);
+    let total_s = control::calibration::rig::rig_seconds(&trials, &rig);
     eprintln!(
         "calibrating {}: {} trials ({} without the string), {:.0} s of rig time → {}",
         args.hand,

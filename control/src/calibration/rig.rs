@@ -34,8 +34,29 @@ impl std::fmt::Debug for RigDevices<'_> {
 pub struct RigConfig {
     /// Log (and command) rate, Hz.
     pub rate_hz: f64,
-    /// Time to reach a trial's start pose before the string is attached, s.
+    /// Time to reach a pose before the string is attached (with
+    /// `tie_at_open_pose` a loaded trial settles twice: at its most open
+    /// pose, where the string is tied, then at its start pose), s.
     pub settle_s: f64,
+    /// Tie the string with the finger at the most open pose its trial
+    /// reaches, so that it pulls through the whole trial (tied at the start
+    /// pose, a trial that opens the finger never loads it: 30 % of the Wuji
+    /// rig's loaded trials). Off, the string is tied at the start pose.
+    pub tie_at_open_pose: bool,
+}
+
+impl RigConfig {
+    /// The rig as the shipped calibrations were made for `hand_name`:
+    /// Inspire ties at the start pose — tied at the open pose its rig
+    /// error fell (thumb 10.4 → 7.7 % RMS) but its grasps read worse
+    /// (11.9 → 17.8 %, the thumb flexion 42 → 78 %); Wuji's grasps read
+    /// better (56 → 34 % with the other session-7 changes).
+    pub fn for_hand(hand_name: &str) -> Self {
+        Self {
+            tie_at_open_pose: !hand_name.starts_with("inspire"),
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for RigConfig {
@@ -43,6 +64,7 @@ impl Default for RigConfig {
         Self {
             rate_hz: 20.0,
             settle_s: 0.6,
+            tie_at_open_pose: true,
         }
     }
 }
@@ -81,7 +103,7 @@ pub fn run_rig(
         return Err(CalibrationError::Config("rig rate must be positive".into()));
     }
     let dt = 1.0 / config.rate_hz;
-    let total_rig_s: f64 = trials.iter().map(|t| t.duration_s + config.settle_s).sum();
+    let total_rig_s = rig_seconds(trials, config);
     let mut rig_s = 0.0;
     let rest = hand.model.rest_configuration();
     let mut q_cmd = rest.clone();
@@ -103,7 +125,21 @@ pub fn run_rig(
         devices.hand.send(&q_cmd)?;
         wait(config.settle_s);
         rig_s += config.settle_s;
-        if trial.loaded {
+        if trial.loaded && config.tie_at_open_pose {
+            // The string is tied at the most open pose the trial reaches and
+            // pulls against closing from there: every step of the trial then
+            // loads it (tied at the start pose, a trial that opened the
+            // finger never pulled it — 30 % of them on the Wuji rig).
+            let mut open = q_cmd.clone();
+            most_open_command(trial, finger, &info.lower_rad, &info.upper_rad, &mut open);
+            devices.hand.send(&open)?;
+            wait(config.settle_s);
+            rig_s += config.settle_s;
+            devices.tether.attach(trial.finger, &trial.tether)?;
+            devices.hand.send(&q_cmd)?;
+            wait(config.settle_s);
+            rig_s += config.settle_s;
+        } else if trial.loaded {
             devices.tether.attach(trial.finger, &trial.tether)?;
         }
         if trial.loaded {
@@ -170,6 +206,48 @@ pub fn run_rig(
     }
     devices.tether.detach()?;
     Ok(())
+}
+
+/// Rig time `trials` take: each trial's duration and its settling (a loaded
+/// trial tied at its open pose settles twice: there, then at its start), s.
+pub fn rig_seconds(trials: &[Trial], config: &RigConfig) -> f64 {
+    let settles = |t: &Trial| {
+        if t.loaded && config.tie_at_open_pose {
+            2.0
+        } else {
+            1.0
+        }
+    };
+    trials
+        .iter()
+        .map(|t| t.duration_s + settles(t) * config.settle_s)
+        .sum()
+}
+
+/// Samples of a trial's command that `most_open_command` looks at.
+const OPEN_POSE_SAMPLES: usize = 200;
+
+/// `q_cmd` (the trial's start command) with each excited flexion joint at
+/// the most open (lowest) angle the trial commands; abduction keeps its
+/// start angle (opening is a flexion matter).
+fn most_open_command(
+    trial: &Trial,
+    finger: &retarget::Finger,
+    lower: &[f64],
+    upper: &[f64],
+    q_cmd: &mut [f64],
+) {
+    let abduction = (finger.dofs.len() >= 4).then(|| finger.dofs[1]);
+    let mut at = q_cmd.to_vec();
+    for k in 0..=OPEN_POSE_SAMPLES {
+        let t_s = trial.duration_s * k as f64 / OPEN_POSE_SAMPLES as f64;
+        trial.command(t_s, lower, upper, &mut at);
+        for (d, _, _) in &trial.excited {
+            if Some(*d) != abduction {
+                q_cmd[*d] = q_cmd[*d].min(at[*d]);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -258,5 +336,19 @@ mod tests {
             loaded > samples.len() / 10,
             "only {loaded} samples pull the string"
         );
+        // Tied at its most open pose, every loaded trial pulls the string.
+        for t in &trials {
+            let pulled = samples
+                .iter()
+                .filter(|s| s.trial == t.index as u32)
+                .map(|s| s.force_in_root_n.norm())
+                .fold(0.0, f64::max);
+            assert!(
+                pulled > 0.5,
+                "trial {} ({:?}) never pulled: {pulled} N",
+                t.index,
+                t.primitive()
+            );
+        }
     }
 }
