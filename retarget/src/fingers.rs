@@ -131,6 +131,15 @@ pub struct Finger {
     pub tip_estimated: bool,
 }
 
+impl Finger {
+    /// The abduction (sideways) dof of a finger with four or more: its
+    /// second (the MCP's spread); fewer dofs have none — a two-joint thumb
+    /// swings across the palm with its first.
+    pub fn abduction_dof(&self) -> Option<usize> {
+        (self.dofs.len() >= 4).then(|| self.dofs[1])
+    }
+}
+
 /// A hand: its kinematic model plus what the fingers are.
 #[derive(Clone, Debug)]
 pub struct Hand {

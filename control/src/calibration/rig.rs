@@ -237,7 +237,7 @@ fn most_open_command(
     upper: &[f64],
     q_cmd: &mut [f64],
 ) {
-    let abduction = (finger.dofs.len() >= 4).then(|| finger.dofs[1]);
+    let abduction = finger.abduction_dof();
     let mut at = q_cmd.to_vec();
     for k in 0..=OPEN_POSE_SAMPLES {
         let t_s = trial.duration_s * k as f64 / OPEN_POSE_SAMPLES as f64;

@@ -966,7 +966,7 @@ impl SimWorld {
         // Closing direction: the flexion columns (every dof but abduction);
         // sideways: the abduction column (a two-joint thumb: its first,
         // the swing across the palm), square to it.
-        let abduction = (f.dofs.len() >= 4).then(|| f.dofs[1]);
+        let abduction = f.abduction_dof();
         let side_dof = abduction.or_else(|| (f.dofs.len() >= 2).then(|| f.dofs[0]));
         let mut closing = Vector3::zeros();
         for &d in &f.dofs {
