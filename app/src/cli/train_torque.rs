@@ -5,6 +5,7 @@
 //! channel loads, and a plot of predicted against true torque over a
 //! held-out trial per motor group.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -12,7 +13,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::calibration::RigSample;
 use control::calibration::dataset::{CalibrationSet, GroupData, Split};
-use control::calibration::train::{ModelSpec, TrainConfig, TrainedModel, train};
+use control::calibration::train::{ModelSpec, ModelType, TrainConfig, TrainedModel, train};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -119,19 +120,37 @@ struct HeldOut {
 /// Trials shown in `HeldOut::worst_trials`.
 const WORST_TRIALS: usize = 3;
 
+/// `load_samples` numbers the trials of the k-th log from `k << LOG_SHIFT`.
+const LOG_SHIFT: u32 = 20;
+
+/// What each trial was: "trial 12 (Index, Sinusoid)", with the log's
+/// number when there are several.
+fn trial_labels(samples: &[RigSample]) -> BTreeMap<u32, (String, String)> {
+    let mut out: BTreeMap<u32, (String, String)> = BTreeMap::new();
+    for s in samples {
+        out.entry(s.trial).or_insert_with(|| {
+            let (log, trial) = (s.trial >> LOG_SHIFT, s.trial & ((1 << LOG_SHIFT) - 1));
+            let log = if log == 0 {
+                String::new()
+            } else {
+                format!("log {} ", log + 1)
+            };
+            (
+                format!("{:?}", s.finger),
+                format!("{log}trial {trial} ({:?}, {:?})", s.finger, s.primitive),
+            )
+        });
+    }
+    out
+}
+
 fn held_out(
     group: &GroupData,
     model: &TrainedModel,
     set: &CalibrationSet,
-    samples: &[RigSample],
+    labels: &BTreeMap<u32, (String, String)>,
 ) -> Result<HeldOut> {
-    let mut about: std::collections::BTreeMap<u32, (String, String)> = Default::default();
-    for s in samples {
-        about
-            .entry(s.trial)
-            .or_insert_with(|| (format!("{:?}", s.finger), format!("{:?}", s.primitive)));
-    }
-    let mut fingers: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+    let mut fingers: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut trials: Vec<(String, f64, usize)> = Vec::new();
     let mut total = 0.0;
     for series in group
@@ -146,25 +165,14 @@ fn held_out(
             .enumerate()
             .map(|(i, (p, y))| f64::from((p - y) / model.norm.out_std[i % group.outputs]).powi(2))
             .sum();
-        let (finger, primitive) = about
+        let (finger, trial) = labels
             .get(&series.trial)
             .cloned()
-            .unwrap_or_else(|| ("?".into(), "?".into()));
-        let f = fingers.entry(finger.clone()).or_default();
+            .unwrap_or_else(|| ("?".into(), format!("trial {}", series.trial)));
+        let f = fingers.entry(finger).or_default();
         f.0 += e2;
         f.1 += pred.len();
-        // `load_samples` numbers the trials of the k-th log from k << 20.
-        let (file, trial) = (series.trial >> 20, series.trial & 0xf_ffff);
-        let log = if file == 0 {
-            String::new()
-        } else {
-            format!("log {} ", file + 1)
-        };
-        trials.push((
-            format!("{log}trial {trial} ({finger}, {primitive})"),
-            e2,
-            pred.len(),
-        ));
+        trials.push((trial, e2, pred.len()));
         total += e2;
     }
     let share = |what: String, e2: f64, n: usize| Share {
@@ -249,7 +257,7 @@ fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
         let (_, samples) = recorder::calibration::read_samples(file)
             .with_context(|| format!("reading {}", file.display()))?;
         all.extend(samples.into_iter().map(|mut s| {
-            s.trial += (k as u32) << 20;
+            s.trial += (k as u32) << LOG_SHIFT;
             s
         }));
     }
@@ -293,7 +301,7 @@ fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(Str
             bail!("--model names motor group {group:?} twice");
         }
         let spec: ModelSpec = spec.parse().with_context(|| format!("--model {text:?}"))?;
-        if spec.kind == control::calibration::train::ModelType::Cnn {
+        if spec.kind == ModelType::Cnn {
             bail!(
                 "--model {text:?}: a CNN is compared in the ablation but cannot be saved in a \
                  bundle (the runtime runs MLPs and LSTMs)"
@@ -357,12 +365,9 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         }
     }
     for g in &set.groups {
-        let spec = overrides
-            .iter()
-            .find(|(name, _)| *name == g.name)
-            .map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
-        let contest = spec.kind == control::calibration::train::ModelType::Lstm
-            && !overrides.iter().any(|(name, _)| *name == g.name);
+        let chosen = overrides.iter().find(|(name, _)| *name == g.name);
+        let spec = chosen.map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
+        let contest = chosen.is_none() && spec.kind == ModelType::Lstm;
         jobs.push((format!("final:{}", g.name), g, spec));
         // A recurrent model is bounded by its time budget on these cores:
         // it ships only if it validates better than the flat MLP-large.
@@ -385,7 +390,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         // Flat models are cheap per epoch: give them more epochs and
         // patience; the LSTMs are bounded by the time budget.
         let mut config = config.clone();
-        if spec.kind != control::calibration::train::ModelType::Lstm {
+        if spec.kind != ModelType::Lstm {
             config.max_epochs *= 3;
             config.patience *= 2;
         } else {
@@ -469,6 +474,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         .map(|g| g.score(&bundle, &args.out.to_string_lossy(), &hand, &args.hand))
         .transpose()
         .context("running the bundle over the grasps")?;
+    let labels = trial_labels(&samples);
     let mut groups = Vec::new();
     for ((g, m), runner_up) in finals.iter().zip(&runners_up) {
         let plot = plot_path(&args.out, &g.name);
@@ -477,7 +483,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             group: g.name.clone(),
             chosen: Row::of(m),
             runner_up: runner_up.as_ref().map(Row::of),
-            held_out: held_out(g, m, &set, &samples)
+            held_out: held_out(g, m, &set, &labels)
                 .with_context(|| format!("the held-out error of {}", g.name))?,
             plot,
         });
@@ -529,34 +535,25 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         "{:<10} {:<22} {:>8} {:>8} {:>8} {:>9} {:>12} {:>7}",
         "group", "model", "params", "train", "val", "test MSE", "RMS err/RMS", "s"
     );
-    for g in &report.groups {
+    let row = |group: &str, r: &Row, note: &str| {
         println!(
-            "{:<10} {:<22} {:>8} {:>8.4} {:>8.4} {:>9.4} {:>11.1}% {:>7.0}   plot {}",
-            g.group,
-            g.chosen.model,
-            g.chosen.params,
-            g.chosen.train_nmse,
-            g.chosen.val_nmse,
-            g.chosen.test_nmse,
-            100.0 * g.chosen.test_rms_rel,
-            g.chosen.seconds,
-            g.plot.display()
+            "{:<10} {:<22} {:>8} {:>8.4} {:>8.4} {:>9.4} {:>11.1}% {:>7.0}   {note}",
+            group,
+            r.model,
+            r.params,
+            r.train_nmse,
+            r.val_nmse,
+            r.test_nmse,
+            100.0 * r.test_rms_rel,
+            r.seconds
         );
+    };
+    for g in &report.groups {
+        row(&g.group, &g.chosen, &format!("plot {}", g.plot.display()));
     }
     for g in &report.groups {
         if let Some(r) = &g.runner_up {
-            println!(
-                "{:<10} {:<22} {:>8} {:>8.4} {:>8.4} {:>9.4} {:>11.1}% {:>7.0}   not shipped: \
-                 higher validation NMSE",
-                g.group,
-                r.model,
-                r.params,
-                r.train_nmse,
-                r.val_nmse,
-                r.test_nmse,
-                100.0 * r.test_rms_rel,
-                r.seconds
-            );
+            row(&g.group, r, "not shipped: higher validation NMSE");
         }
     }
     println!("\nWhere the held-out error sits (validation + test trials, share of squared error)");
@@ -773,7 +770,7 @@ mod tests {
             &mut |_, _, _| {},
         )
         .unwrap();
-        let h = held_out(g, &m, &set, &samples).unwrap();
+        let h = held_out(g, &m, &set, &trial_labels(&samples)).unwrap();
         assert_eq!(h.by_finger.len(), 4, "{h:?}");
         let total: f64 = h.by_finger.iter().map(|s| s.share).sum();
         assert!((total - 1.0).abs() < 1e-9, "{h:?}");
