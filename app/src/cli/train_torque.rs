@@ -387,21 +387,19 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     for (k, (what, group, spec)) in jobs.iter().enumerate() {
         let label = format!("{} {} {}", what, group.name, spec.label());
         let base = (k * max_epochs) as u64;
-        // Flat models are cheap per epoch: give them more epochs and
-        // patience; the LSTMs are bounded by the time budget.
+        // Every model gets 3× the epochs and 2× the patience of the base
+        // plan: the flat ones converge in seconds; the LSTMs, still
+        // improving after 30 epochs (j3j4 test NMSE 0.037 at 30, 0.032 at
+        // 80), stop on their time budget.
         let mut config = config.clone();
-        if spec.kind != ModelType::Lstm {
-            config.max_epochs *= 3;
-            config.patience *= 2;
-        } else {
-            // A step of the recurrent model costs ~100× one of the MLP and
-            // is elementwise-bound: smaller batches, many more steps in the
-            // same time budget.
+        config.max_epochs *= 3;
+        config.patience *= 2;
+        if spec.kind == ModelType::Lstm {
+            // ≈ 12 000 windows/s on two cores, as many in batches of 64 as
+            // of 256: small batches, more steps.
             config.batch = 64;
-            config.max_windows_per_epoch = 6_000;
             config.every_step_loss = true;
-            // The ablation's LSTM gets two thirds of a final's time (the
-            // whole run stays within 15 min for both shipped hands).
+            // The ablation's LSTM gets two thirds of a final's time.
             if !what.starts_with("final:") {
                 config.time_budget = config.time_budget * 2 / 3;
             }

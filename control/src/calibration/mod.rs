@@ -9,6 +9,8 @@
 
 pub mod dataset;
 pub mod excitation;
+#[cfg(feature = "train")]
+mod fused;
 pub mod rig;
 #[cfg(feature = "train")]
 pub mod train;

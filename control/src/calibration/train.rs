@@ -12,12 +12,13 @@ use retarget::motion::Rng;
 
 use super::CalibrationError;
 use super::dataset::{GroupData, Split, Windows};
+use super::fused::{self, Arch, FusedNet, MlpShape};
 use crate::predictor::{ModelKind, ModelWriter};
 
 type Result<T> = std::result::Result<T, CalibrationError>;
 
 /// Named weights: (name, shape, values).
-type Weights = Vec<(String, Vec<usize>, Vec<f32>)>;
+type Weights = fused::Weights;
 
 /// The regressor families of the ablation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -520,6 +521,144 @@ fn predict_norm(
     Ok(out)
 }
 
+/// A regressor being trained: the MLP and the LSTM through the hand-fused
+/// trainer, the CNN (an ablation only) through candle, whose MLP and LSTM
+/// are the fused trainer's test reference.
+enum Model {
+    Candle { net: Net, opt: Box<AdamW> },
+    Fused(FusedNet),
+}
+
+/// AdamW's decoupled weight decay, every model.
+const WEIGHT_DECAY: f64 = 1e-5;
+
+impl Model {
+    fn new(
+        spec: &ModelSpec,
+        features: usize,
+        outputs: usize,
+        config: &TrainConfig,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        match spec.kind {
+            ModelType::Lstm => {
+                return Ok(Self::Fused(FusedNet::new(
+                    Arch::Lstm(fused::Shape {
+                        features,
+                        hidden: spec.hidden,
+                        layers: spec.layers,
+                        outputs,
+                    }),
+                    rng,
+                )));
+            }
+            ModelType::Mlp => {
+                return Ok(Self::Fused(FusedNet::new(
+                    Arch::Mlp(MlpShape {
+                        inputs: spec.history * features,
+                        widths: spec.widths.clone(),
+                        outputs,
+                    }),
+                    rng,
+                )));
+            }
+            ModelType::Cnn => {}
+        }
+        let net = Net::new(spec, features, outputs, rng, &Device::Cpu)?;
+        let opt = AdamW::new(
+            net.vars.iter().map(|(_, v)| v.clone()).collect(),
+            ParamsAdamW {
+                lr: config.learning_rate,
+                weight_decay: WEIGHT_DECAY,
+                ..Default::default()
+            },
+        )?;
+        Ok(Self::Candle {
+            net,
+            opt: Box::new(opt),
+        })
+    }
+
+    /// A trained model from its weights (prediction only).
+    fn from_weights(
+        spec: &ModelSpec,
+        features: usize,
+        outputs: usize,
+        weights: &Weights,
+    ) -> Result<Self> {
+        let mut model = Self::new(
+            spec,
+            features,
+            outputs,
+            &TrainConfig::default(),
+            &mut Rng::new(0),
+        )?;
+        model.restore(weights)?;
+        Ok(model)
+    }
+
+    /// One optimiser step on `m` windows `x` [m × n × f] against the
+    /// outputs after steps `from..n`, `y` [m × (n − from) × o].
+    fn step(
+        &mut self,
+        x: &[f32],
+        y: &[f32],
+        m: usize,
+        n: usize,
+        from: usize,
+        learning_rate: f64,
+    ) -> Result<()> {
+        match self {
+            Self::Candle { net, opt } => {
+                let dev = Device::Cpu;
+                let f = x.len() / (m * n);
+                let xt = Tensor::from_slice(x, (m, n, f), &dev)?;
+                let o = y.len() / (m * (n - from));
+                let yt = Tensor::from_slice(y, (m, n - from, o), &dev)?;
+                opt.set_learning_rate(learning_rate);
+                let loss = (net.forward_from(&xt, from)? - yt)?.sqr()?.mean_all()?;
+                opt.backward_step(&loss)?;
+            }
+            Self::Fused(fused) => {
+                fused.train_step(x, y, m, n, from, learning_rate, WEIGHT_DECAY);
+            }
+        }
+        Ok(())
+    }
+
+    /// Normalised predictions (after the last step) of `count` windows.
+    fn predict(&mut self, x: &[f32], count: usize, n: usize, f: usize) -> Result<Vec<f32>> {
+        match self {
+            Self::Candle { net, .. } => predict_norm(net, x, count, n, f, &Device::Cpu),
+            Self::Fused(fused) => Ok(fused.predict(&x[..count * n * f], count, n, n - 1)),
+        }
+    }
+
+    fn snapshot(&self) -> Result<Weights> {
+        match self {
+            Self::Candle { net, .. } => net.snapshot(),
+            Self::Fused(fused) => Ok(fused.snapshot()),
+        }
+    }
+
+    fn restore(&mut self, weights: &Weights) -> Result<()> {
+        match self {
+            Self::Candle { net, .. } => net.restore(weights, &Device::Cpu),
+            Self::Fused(fused) => {
+                fused.restore(weights);
+                Ok(())
+            }
+        }
+    }
+
+    fn params(&self) -> usize {
+        match self {
+            Self::Candle { net, .. } => net.params(),
+            Self::Fused(fused) => fused.params(),
+        }
+    }
+}
+
 /// Validation windows early stopping looks at, at most.
 const MAX_VALIDATION_WINDOWS: usize = 8_192;
 
@@ -566,7 +705,6 @@ pub fn train(
     progress: EpochCallback<'_>,
 ) -> Result<TrainedModel> {
     let started = Instant::now();
-    let dev = Device::Cpu;
     let n = spec.history;
     let f = group.features;
     let o = group.outputs;
@@ -608,17 +746,9 @@ pub fn train(
     // validation windows: the full split costs a recurrent model a third of
     // its epoch, and neighbouring windows overlap almost entirely.
     let (vx, vy, val_count) = subsample(&vx, &vy, val_w.count, n * f, o, MAX_VALIDATION_WINDOWS);
-    let net = Net::new(spec, f, o, &mut rng, &dev)?;
-    let mut opt = AdamW::new(
-        net.vars.iter().map(|(_, v)| v.clone()).collect(),
-        ParamsAdamW {
-            lr: config.learning_rate,
-            weight_decay: 1e-5,
-            ..Default::default()
-        },
-    )?;
+    let mut model = Model::new(spec, f, o, config, &mut rng)?;
     let mut order: Vec<usize> = (0..train_w.count).collect();
-    let mut best = (f64::INFINITY, 0usize, net.snapshot()?);
+    let mut best = (f64::INFINITY, 0usize, model.snapshot()?);
     let mut xb = vec![0f32; config.batch * n * f];
     let mut yb = vec![0f32; config.batch * k_out * o];
     let mut epochs = 0;
@@ -636,10 +766,8 @@ pub fn train(
             let progress = ((epoch - 1) as f64 / config.max_epochs as f64)
                 .max(started.elapsed().as_secs_f64() / config.time_budget.as_secs_f64().max(1e-3))
                 .min(1.0);
-            opt.set_learning_rate(
-                config.learning_rate
-                    * (0.03 + 0.97 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())),
-            );
+            let learning_rate = config.learning_rate
+                * (0.03 + 0.97 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
             let m = chunk.len();
             for (r, &i) in chunk.iter().enumerate() {
                 xb[r * n * f..(r + 1) * n * f].copy_from_slice(&tx[i * n * f..(i + 1) * n * f]);
@@ -650,25 +778,29 @@ pub fn train(
                     yb[r * o..(r + 1) * o].copy_from_slice(&ty[i * o..(i + 1) * o]);
                 }
             }
-            let x = Tensor::from_slice(&xb[..m * n * f], (m, n, f), &dev)?;
-            let y = Tensor::from_slice(&yb[..m * k_out * o], (m, k_out, o), &dev)?;
-            let loss = (net.forward_from(&x, from)? - y)?.sqr()?.mean_all()?;
-            opt.backward_step(&loss)?;
+            model.step(
+                &xb[..m * n * f],
+                &yb[..m * k_out * o],
+                m,
+                n,
+                from,
+                learning_rate,
+            )?;
         }
-        let val = nmse(&predict_norm(&net, &vx, val_count, n, f, &dev)?, &vy);
+        let val = nmse(&model.predict(&vx, val_count, n, f)?, &vy);
         if val < best.0 {
-            best = (val, epoch, net.snapshot()?);
+            best = (val, epoch, model.snapshot()?);
         }
         progress(epoch, config.max_epochs, val);
         if epoch - best.1 >= config.patience || started.elapsed() > config.time_budget {
             break;
         }
     }
-    net.restore(&best.2, &dev)?;
+    model.restore(&best.2)?;
     let (fx, fy, fit_count) = subsample(&tx, &ty, train_w.count, n * f, o, MAX_VALIDATION_WINDOWS);
-    let train_nmse = nmse(&predict_norm(&net, &fx, fit_count, n, f, &dev)?, &fy);
+    let train_nmse = nmse(&model.predict(&fx, fit_count, n, f)?, &fy);
     let (sx, sy) = normalise(&test_w, &norm);
-    let pred = predict_norm(&net, &sx, test_w.count, n, f, &dev)?;
+    let pred = model.predict(&sx, test_w.count, n, f)?;
     let test_nmse = nmse(&pred, &sy);
     // Relative RMS in N·m on the loaded test trials.
     let mut loaded_windows = Vec::new();
@@ -696,7 +828,7 @@ pub fn train(
         spec: spec.clone(),
         features: f,
         outputs: o,
-        params: net.params(),
+        params: model.params(),
         norm,
         train_nmse,
         val_nmse: best.0,
@@ -740,7 +872,6 @@ impl TrainedModel {
 
     /// Predicted torque (N·m) for every step of one series.
     pub fn predict_series(&self, series: &super::dataset::Series) -> Result<Vec<f32>> {
-        let dev = Device::Cpu;
         let g = GroupData {
             name: String::new(),
             queries: vec![],
@@ -751,21 +882,86 @@ impl TrainedModel {
         let split = BTreeMap::from([(series.trial, Split::Test)]);
         let w = Windows::build(&g, &split, Split::Test, self.spec.history);
         let (x, _) = normalise(&w, &self.norm);
-        let net = Net::new(
-            &self.spec,
-            self.features,
-            self.outputs,
-            &mut Rng::new(0),
-            &dev,
-        )?;
-        net.restore(&self.weights, &dev)?;
-        let p = predict_norm(&net, &x, w.count, self.spec.history, self.features, &dev)?;
+        let mut model =
+            Model::from_weights(&self.spec, self.features, self.outputs, &self.weights)?;
+        let p = model.predict(&x, w.count, self.spec.history, self.features)?;
         Ok(p.iter()
             .enumerate()
             .map(|(i, v)| {
                 v * self.norm.out_std[i % self.outputs] + self.norm.out_mean[i % self.outputs]
             })
             .collect())
+    }
+}
+
+/// One optimiser step of the Table S3 LSTM through either trainer, for
+/// `cargo bench -p control --features train --bench train` (not an API).
+#[doc(hidden)]
+#[derive(Debug)]
+pub struct LstmStepBench {
+    model: Model,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    batch: usize,
+    history: usize,
+    from: usize,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Candle { .. } => "Model::Candle",
+            Self::Fused(_) => "Model::Fused",
+        })
+    }
+}
+
+impl LstmStepBench {
+    /// `features` inputs and `outputs` torques per step, `batch` windows of
+    /// `history` steps, supervised after every step of the second half;
+    /// `candle`: the reference trainer instead of the fused one.
+    pub fn new(
+        spec: &ModelSpec,
+        features: usize,
+        outputs: usize,
+        batch: usize,
+        candle: bool,
+    ) -> Result<Self> {
+        let n = spec.history;
+        let mut rng = Rng::new(1);
+        let model = if candle {
+            let net = Net::new(spec, features, outputs, &mut rng, &Device::Cpu)?;
+            let opt = AdamW::new(
+                net.vars.iter().map(|(_, v)| v.clone()).collect(),
+                ParamsAdamW::default(),
+            )?;
+            Model::Candle {
+                net,
+                opt: Box::new(opt),
+            }
+        } else {
+            Model::new(spec, features, outputs, &TrainConfig::default(), &mut rng)?
+        };
+        let from = n / 2;
+        let x = (0..batch * n * features)
+            .map(|_| rng.normal() as f32)
+            .collect();
+        let y = (0..batch * (n - from) * outputs)
+            .map(|_| rng.normal() as f32)
+            .collect();
+        Ok(Self {
+            model,
+            x,
+            y,
+            batch,
+            history: n,
+            from,
+        })
+    }
+
+    pub fn step(&mut self) -> Result<()> {
+        self.model
+            .step(&self.x, &self.y, self.batch, self.history, self.from, 1e-3)
     }
 }
 
@@ -821,6 +1017,83 @@ mod tests {
 
     /// What the runtime predictor (control::predictor) computes from an
     /// exported model equals the trainer's own forward pass.
+    /// The hand-fused LSTM and MLP are candle's: the same outputs from the
+    /// same weights, and the same weights after the same AdamW steps.
+    #[test]
+    fn the_fused_trainer_computes_what_candle_computes() {
+        let (n, f, o, m) = (6, 3, 2, 40);
+        for (spec, from) in [
+            (ModelSpec::lstm(n, 8, 2), n / 2),
+            (ModelSpec::mlp(n, &[16, 8]), n - 1),
+        ] {
+            let config = TrainConfig::default();
+            let mut fused = Model::new(&spec, f, o, &config, &mut Rng::new(9)).expect("fused");
+            assert!(matches!(fused, Model::Fused(_)));
+            // Candle trains these two only here, as the reference.
+            let net = Net::new(&spec, f, o, &mut Rng::new(1), &Device::Cpu).expect("net");
+            let opt = AdamW::new(
+                net.vars.iter().map(|(_, v)| v.clone()).collect(),
+                ParamsAdamW {
+                    lr: 1e-2,
+                    weight_decay: WEIGHT_DECAY,
+                    ..Default::default()
+                },
+            )
+            .expect("adamw");
+            let mut candle = Model::Candle {
+                net,
+                opt: Box::new(opt),
+            };
+            assert_eq!(candle.params(), fused.params());
+            candle
+                .restore(&fused.snapshot().expect("snapshot"))
+                .expect("restore");
+            let mut rng = Rng::new(2);
+            let x: Vec<f32> = (0..m * n * f).map(|_| rng.normal() as f32).collect();
+            let y: Vec<f32> = (0..m * (n - from) * o)
+                .map(|_| rng.normal() as f32)
+                .collect();
+            let label = spec.label();
+            // Within the runtime's rational tanh (≤ 1e-4 from libm's).
+            let close = |a: &[f32], b: &[f32], what: &str| {
+                assert_eq!(a.len(), b.len());
+                for (i, (a, b)) in a.iter().zip(b).enumerate() {
+                    assert!(
+                        (a - b).abs() < 5e-4 * (1.0 + a.abs()),
+                        "{label} {what} {i}: {a} vs {b}"
+                    );
+                }
+            };
+            close(
+                &fused.predict(&x, m, n, f).expect("fused"),
+                &candle.predict(&x, m, n, f).expect("candle"),
+                "output",
+            );
+            for _ in 0..5 {
+                fused.step(&x, &y, m, n, from, 1e-2).expect("fused step");
+                candle.step(&x, &y, m, n, from, 1e-2).expect("candle step");
+            }
+            let (a, b) = (fused.snapshot().expect("a"), candle.snapshot().expect("b"));
+            for ((name, _, wa), (_, _, wb)) in a.iter().zip(&b) {
+                let diff = wa
+                    .iter()
+                    .zip(wb)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0f32, f32::max);
+                // Five steps of at most ~lr each: equal to well under one.
+                assert!(
+                    diff < 2e-3,
+                    "{label} {name}: weights differ by {diff} after five steps"
+                );
+            }
+            close(
+                &fused.predict(&x, m, n, f).expect("fused"),
+                &candle.predict(&x, m, n, f).expect("candle"),
+                "output after training",
+            );
+        }
+    }
+
     #[test]
     fn exported_models_predict_like_the_trainer() {
         let (g, split) = toy(30);
