@@ -4,8 +4,8 @@
 //! ≤ 1 ms; `inspire` (MLP n=7: 5 non-thumb queries and a thumb pair) ≤ 50 µs.
 //! Weights are seeded random in the Table S3 shapes (cost does not depend
 //! on their values). `predict_only` isolates G_h; `shipped_predict` is the
-//! shipped calibration bundle (what a session runs; the Wuji bundle ships
-//! MLPs where they validated better than the LSTMs).
+//! shipped calibration bundle (what a session runs: for Wuji the Table S3
+//! LSTMs, which validated better than the MLPs trained beside them).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 

@@ -11,17 +11,37 @@ use crate::model::{HandModel, JointKind};
 use crate::transform::{Transform3, axis_angle};
 
 /// The pose of every link, filled by [`HandModel::forward`].
+///
+/// Forward kinematics recomputes only the links whose own joint value or an
+/// ancestor's changed since the last call on these poses (the simulator's
+/// calibration rig moves one joint at a time, the retargeter one finger):
+/// write `root_from_link` only through `forward`, or call
+/// [`Self::invalidate`] after writing it.
 #[derive(Clone, Debug)]
 pub struct LinkPoses {
     /// `root_from_link[i]` for link `i` in model order.
     pub root_from_link: Vec<Transform3>,
+    /// The joint value (after coupling) each link was last posed at; NaN:
+    /// not posed yet.
+    posed_at: Vec<f64>,
+    /// Scratch: which links changed in this call.
+    changed: Vec<bool>,
 }
 
 impl LinkPoses {
     pub fn new(model: &HandModel) -> Self {
+        let n = model.links.len();
         Self {
-            root_from_link: vec![Transform3::identity(); model.links.len()],
+            root_from_link: vec![Transform3::identity(); n],
+            posed_at: vec![f64::NAN; n],
+            changed: vec![true; n],
         }
+    }
+
+    /// Forget the cached joint values: the next forward pass recomputes
+    /// every link.
+    pub fn invalidate(&mut self) {
+        self.posed_at.fill(f64::NAN);
     }
 
     /// A point given in `link`'s frame, expressed in the root frame.
@@ -50,31 +70,51 @@ impl HandModel {
     /// their buffers from this model.
     #[inline]
     pub fn forward_unchecked(&self, q: &[f64], poses: &mut LinkPoses) {
-        let out = &mut poses.root_from_link;
+        let n = self.links.len();
+        if poses.posed_at.len() != n || poses.changed.len() != n {
+            poses.posed_at = vec![f64::NAN; n];
+            poses.changed = vec![true; n];
+        }
+        let LinkPoses {
+            root_from_link: out,
+            posed_at,
+            changed,
+        } = poses;
         out[0] = Transform3::identity();
-        for i in 1..self.links.len() {
+        changed[0] = posed_at[0].is_nan();
+        posed_at[0] = 0.0;
+        for i in 1..n {
             let link = &self.links[i];
             let (Some(ji), Some(p)) = (link.parent_joint, link.parent_link) else {
+                changed[i] = false;
                 continue;
             };
             let joint = &self.joints[ji];
+            // The link's own joint value (0 for a fixed joint).
+            let value = match (joint.kind, joint.coupling) {
+                (JointKind::Revolute | JointKind::Continuous | JointKind::Prismatic, Some(c)) => {
+                    c.multiplier * q[c.dof] + c.offset
+                }
+                _ => 0.0,
+            };
+            // NaN never equals itself: a NaN joint value is always recomputed.
+            if !changed[p] && posed_at[i] == value {
+                changed[i] = false;
+                continue;
+            }
+            changed[i] = true;
+            posed_at[i] = value;
             let parent = out[p];
             let at_zero = parent.compose(&joint.parent_from_joint);
             out[i] = match (joint.kind, joint.coupling) {
-                (JointKind::Revolute | JointKind::Continuous, Some(c)) => {
-                    let angle = c.multiplier * q[c.dof] + c.offset;
-                    Transform3 {
-                        rotation: at_zero.rotation * axis_angle(&joint.axis, angle),
-                        translation: at_zero.translation,
-                    }
-                }
-                (JointKind::Prismatic, Some(c)) => {
-                    let d = c.multiplier * q[c.dof] + c.offset;
-                    Transform3 {
-                        rotation: at_zero.rotation,
-                        translation: at_zero.translation + at_zero.rotation * (joint.axis * d),
-                    }
-                }
+                (JointKind::Revolute | JointKind::Continuous, Some(_)) => Transform3 {
+                    rotation: at_zero.rotation * axis_angle(&joint.axis, value),
+                    translation: at_zero.translation,
+                },
+                (JointKind::Prismatic, Some(_)) => Transform3 {
+                    rotation: at_zero.rotation,
+                    translation: at_zero.translation + at_zero.rotation * (joint.axis * value),
+                },
                 _ => at_zero,
             };
         }

@@ -67,6 +67,41 @@ proptest! {
         }
     }
 
+    /// Forward kinematics that reuses the links whose joints did not change
+    /// gives exactly the poses a fresh pass gives, whatever moves between
+    /// calls (one dof, several, none, a NaN and back).
+    #[test]
+    fn incremental_forward_equals_a_fresh_pass(
+        which in 0usize..7,
+        steps in proptest::collection::vec((0usize..64, 0.0f64..1.0, 0u8..4), 1..40),
+    ) {
+        let all = models();
+        let model = &all[which % all.len()];
+        let n = model.dof_count();
+        let mut q = model.mid_configuration();
+        let mut cached = LinkPoses::new(model);
+        for (dof, fraction, how) in steps {
+            let d = &model.dofs[dof % n];
+            match how {
+                0 => {}
+                1 => q[dof % n] = d.lower + fraction * (d.upper - d.lower),
+                2 => q.iter_mut().zip(&model.dofs).for_each(|(v, d)| *v = d.lower + fraction * (d.upper - d.lower)),
+                _ => q[dof % n] = f64::NAN,
+            }
+            model.forward(&q, &mut cached).expect("fk");
+            let mut fresh = LinkPoses::new(model);
+            model.forward(&q, &mut fresh).expect("fk");
+            for (i, (a, b)) in cached.root_from_link.iter().zip(&fresh.root_from_link).enumerate() {
+                let same = a.rotation.iter().zip(b.rotation.iter()).chain(a.translation.iter().zip(b.translation.iter()))
+                    .all(|(x, y)| x == y || (x.is_nan() && y.is_nan()));
+                prop_assert!(same, "{} link {}: cached {:?} fresh {:?}", model.name, model.links[i].name, a, b);
+            }
+            if how == 3 {
+                q[dof % n] = d.lower;
+            }
+        }
+    }
+
     #[test]
     fn mimic_joints_follow_their_dof(which in 0usize..7, fractions in proptest::collection::vec(0.0f64..1.0, 20)) {
         let all = models();

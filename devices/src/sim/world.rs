@@ -1247,8 +1247,9 @@ impl SimWorld {
             let (link, bound_radius) = (self.shapes[si].link, self.shapes[si].bound_radius_m);
             let world_from_link = world_from_root.compose(&self.poses.root_from_link[link]);
             let center = world_from_link.transform_point(&self.shapes[si].bound_center_in_link);
-            let world_from_shape = world_from_link.compose(&self.shapes[si].link_from_shape);
-            let shape_pose = pose_g(&world_from_shape.to_isometry());
+            // The shape's pose (a rotation-to-quaternion conversion) only
+            // once a body is near it: most shapes touch nothing most steps.
+            let mut shape_pose_cache = None;
             for bi in 0..n_bodies {
                 let slot = si * n_bodies + bi;
                 let (body_pose, bound_c, bound_r, touched) = if bi == 0 {
@@ -1277,7 +1278,15 @@ impl SimWorld {
                 if !near {
                     self.manifolds[slot].clear();
                     self.workspaces[slot] = None;
-                } else {
+                    self.stick_m[slot] = Vector3::zeros();
+                    continue;
+                }
+                let shape_pose = *shape_pose_cache.get_or_insert_with(|| {
+                    let world_from_shape =
+                        world_from_link.compose(&self.shapes[si].link_from_shape);
+                    pose_g(&world_from_shape.to_isometry())
+                });
+                {
                     let body_shape = if bi == 0 {
                         &self.table_shape
                     } else {
