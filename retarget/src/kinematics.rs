@@ -16,7 +16,7 @@ use crate::transform::{Transform3, axis_angle};
 /// ancestor's changed since the last call on these poses (the simulator's
 /// calibration rig moves one joint at a time, the retargeter one finger):
 /// write `root_from_link` only through `forward`, or call
-/// [`Self::invalidate`] after writing it.
+/// [`Self::invalidate`] after writing it, and keep one `LinkPoses` per model.
 #[derive(Clone, Debug)]
 pub struct LinkPoses {
     /// `root_from_link[i]` for link `i` in model order.
@@ -89,6 +89,9 @@ impl HandModel {
                 changed[i] = false;
                 continue;
             };
+            // Links are in breadth-first order (the URDF loader's): the
+            // parent's pose and change flag are this pass's.
+            debug_assert!(p < i, "link {i} before its parent {p}");
             let joint = &self.joints[ji];
             // The link's own joint value (0 for a fixed joint).
             let value = match (joint.kind, joint.coupling) {

@@ -14,8 +14,9 @@
 //! under-fitted and lost to MLPs that had converged. Here a step of 256
 //! windows takes ≈ 19 ms against candle's ≈ 400 ms (`cargo bench -p control
 //! --features train --bench train`): the products are batched over every
-//! step where the recurrence allows (input side, weight gradients) and
-//! nothing allocates once the buffers are sized. The MLPs train ≈ 3× faster
+//! step where the recurrence allows (input side, weight gradients) and,
+//! once the buffers are sized, a step allocates only the small transposed
+//! copies of its ≤ 5-wide operands. The MLPs train ≈ 3× faster
 //! than through candle. The batch is split over the machine's cores (one
 //! scoped thread per share, gradients summed): training is this module's one
 //! job.
@@ -962,6 +963,13 @@ impl FusedNet {
         learning_rate: f64,
         weight_decay: f64,
     ) -> f64 {
+        debug_assert!(
+            matches!(self.arch, Arch::Lstm(_)) || from + 1 == n,
+            "an MLP has one output per window"
+        );
+        if m == 0 {
+            return f64::NAN;
+        }
         let from = self.first_output(n, from);
         let (f, o) = (self.arch.window_width(n), self.arch.outputs());
         let k = n - from;
@@ -978,30 +986,14 @@ impl FusedNet {
                     let xs = &x[a * f..b * f];
                     let ys = &y[a * k * o..b * k * o];
                     scope.spawn(move || {
-                        let mm = b - a;
-                        forward(s, slots, p, xs, mm, n, from, w);
-                        // d loss / d y, time-major, into the head buffer.
-                        let mut loss = 0f64;
-                        for t in 0..k {
-                            for r in 0..mm {
-                                for j in 0..o {
-                                    let e = w.y[(t * mm + r) * o + j] - ys[(r * k + t) * o + j];
-                                    loss += f64::from(e * e);
-                                    w.y[(t * mm + r) * o + j] = scale * e;
-                                }
-                            }
-                        }
-                        w.grads.fill(0.0);
-                        let d_y = std::mem::take(&mut w.y);
-                        backward(s, slots, p, mm, n, from, &d_y[..k * mm * o], w);
-                        w.y = d_y;
-                        loss
+                        squared_error_gradient(s, slots, p, xs, ys, b - a, n, from, scale, w)
                     })
                 })
                 .collect();
+            // A share that panicked must not leave half a gradient behind.
             handles
                 .into_iter()
-                .map(|h| h.join().unwrap_or(f64::NAN))
+                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
                 .collect()
         });
         let loss = losses.iter().sum::<f64>() / (m * k * o) as f64;
@@ -1014,6 +1006,8 @@ impl FusedNet {
         }
         self.adam_t += 1;
         let lr = learning_rate as f32;
+        // As candle computes it: at lr ≤ 2e-3 and decay 1e-5 the factor
+        // rounds to 1.0 in f32 (in both trainers) — in effect no decay.
         let decay = 1.0 - lr * weight_decay as f32;
         let c1 = 1.0 - BETA1.powi(self.adam_t);
         let c2 = 1.0 - BETA2.powi(self.adam_t);
@@ -1046,42 +1040,57 @@ impl FusedNet {
         let k = n - from;
         self.ensure_work(&[(0, m)], n);
         let w = &mut self.work[0];
-        forward(
+        let scale = 2.0 / (m * k * o) as f32;
+        let sum = squared_error_gradient(
             &self.arch,
             &self.slots,
             &self.params,
             &x[..m * f],
+            &y[..m * k * o],
             m,
             n,
             from,
+            scale,
             w,
         );
-        let scale = 2.0 / (m * k * o) as f32;
-        let mut loss = 0f64;
-        for t in 0..k {
-            for r in 0..m {
-                for j in 0..o {
-                    let e = w.y[(t * m + r) * o + j] - y[(r * k + t) * o + j];
-                    loss += f64::from(e * e);
-                    w.y[(t * m + r) * o + j] = scale * e;
-                }
+        (sum / (m * k * o) as f64, w.grads.clone())
+    }
+}
+
+/// Forward and backward pass of `m` windows against `y` ([m × k × o],
+/// window-major): the gradient of `scale` × the summed squared error lands
+/// in `w.grads` (overwritten); returns the summed squared error.
+fn squared_error_gradient(
+    arch: &Arch,
+    slots: &[Slot],
+    p: &[f32],
+    x: &[f32],
+    y: &[f32],
+    m: usize,
+    n: usize,
+    from: usize,
+    scale: f32,
+    w: &mut Work,
+) -> f64 {
+    let o = arch.outputs();
+    let k = n - from;
+    forward(arch, slots, p, x, m, n, from, w);
+    // d loss / d y, time-major, into the head buffer.
+    let mut loss = 0f64;
+    for t in 0..k {
+        for r in 0..m {
+            for j in 0..o {
+                let e = w.y[(t * m + r) * o + j] - y[(r * k + t) * o + j];
+                loss += f64::from(e * e);
+                w.y[(t * m + r) * o + j] = scale * e;
             }
         }
-        w.grads.fill(0.0);
-        let d_y = std::mem::take(&mut w.y);
-        backward(
-            &self.arch,
-            &self.slots,
-            &self.params,
-            m,
-            n,
-            from,
-            &d_y[..k * m * o],
-            w,
-        );
-        w.y = d_y;
-        (loss / (m * k * o) as f64, w.grads.clone())
     }
+    w.grads.fill(0.0);
+    let d_y = std::mem::take(&mut w.y);
+    backward(arch, slots, p, m, n, from, &d_y[..k * m * o], w);
+    w.y = d_y;
+    loss
 }
 
 #[cfg(test)]
