@@ -56,6 +56,10 @@ pub struct TrainTorqueArgs {
     /// `--quick`).
     #[arg(long, value_name = "S")]
     pub budget_s: Option<u64>,
+    /// AdamW's peak learning rate (cosine-decayed over the run; default
+    /// 2e-3).
+    #[arg(long, value_name = "LR")]
+    pub learning_rate: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -322,6 +326,11 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         .collect();
     // Checked before the logs are read: a typo costs nothing.
     let overrides = model_overrides(args, &group_names)?;
+    if let Some(lr) = args.learning_rate
+        && !(lr.is_finite() && lr > 0.0 && lr < 1.0)
+    {
+        bail!("--learning-rate {lr}: expected a rate between 0 and 1, e.g. 2e-3");
+    }
     let samples = load_samples(&args.hand, &args.data)?;
     // The grasps are read and checked before the long part.
     let grasps = args
@@ -350,6 +359,10 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             150
         })),
         ..TrainConfig::default()
+    };
+    let config = TrainConfig {
+        learning_rate: args.learning_rate.unwrap_or(config.learning_rate),
+        ..config
     };
     let mut jobs: Vec<(String, &GroupData, ModelSpec)> = Vec::new();
     if !args.no_ablation {
@@ -661,6 +674,7 @@ mod tests {
             models: Vec::new(),
             no_ablation: false,
             budget_s: None,
+            learning_rate: None,
         }
     }
 
@@ -732,6 +746,15 @@ mod tests {
             let e = format!("{:#}", run(&a).unwrap_err());
             assert!(e.contains(why), "{model}: {e}");
         }
+        // So is a learning rate no optimiser can use.
+        for lr in [0.0, -1e-3, f64::NAN, 3.0] {
+            let a = TrainTorqueArgs {
+                learning_rate: Some(lr),
+                ..args("inspire", dir.join("nowhere"), out.clone())
+            };
+            let e = format!("{:#}", run(&a).unwrap_err());
+            assert!(e.contains("--learning-rate"), "{lr}: {e}");
+        }
         assert!(!out.exists());
 
         // Tuning: only the bundle's models, one of them chosen by hand.
@@ -740,6 +763,7 @@ mod tests {
             models: vec!["non_thumb=mlp:1:16".into()],
             no_ablation: true,
             budget_s: Some(10),
+            learning_rate: Some(3e-3),
             ..args("inspire", log.clone(), tuned.clone())
         })
         .unwrap();
