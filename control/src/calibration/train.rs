@@ -662,6 +662,38 @@ impl Model {
 /// Validation windows early stopping looks at, at most.
 const MAX_VALIDATION_WINDOWS: usize = 8_192;
 
+/// `max` windows drawn at random (seeded, without replacement, in order),
+/// all when there are fewer: an unbiased sample of data laid out in
+/// regular blocks (trials × queries × steps), where every k-th window can
+/// fall on the same phase of each block.
+fn random_subsample(
+    x: &[f32],
+    y: &[f32],
+    count: usize,
+    x_width: usize,
+    y_width: usize,
+    max: usize,
+    seed: u64,
+) -> (Vec<f32>, Vec<f32>, usize) {
+    let mut keep: Vec<usize> = (0..count).collect();
+    if count > max {
+        let mut rng = Rng::new(seed ^ 0x7a11_5a3b);
+        for i in 0..max {
+            let j = i + (rng.uniform() * (count - i) as f64) as usize % (count - i);
+            keep.swap(i, j);
+        }
+        keep.truncate(max);
+        keep.sort_unstable();
+    }
+    let mut sx = Vec::with_capacity(keep.len() * x_width);
+    let mut sy = Vec::with_capacity(keep.len() * y_width);
+    for &i in &keep {
+        sx.extend_from_slice(&x[i * x_width..(i + 1) * x_width]);
+        sy.extend_from_slice(&y[i * y_width..(i + 1) * y_width]);
+    }
+    (sx, sy, keep.len())
+}
+
 /// Every k-th window so that at most `max` remain.
 fn subsample(
     x: &[f32],
@@ -797,7 +829,17 @@ pub fn train(
         }
     }
     model.restore(&best.2)?;
-    let (fx, fy, fit_count) = subsample(&tx, &ty, train_w.count, n * f, o, MAX_VALIDATION_WINDOWS);
+    // At random: every k-th training window fell on the same phases of the
+    // trials and read j3j4's fit 0.071 where all its trials read 0.04.
+    let (fx, fy, fit_count) = random_subsample(
+        &tx,
+        &ty,
+        train_w.count,
+        n * f,
+        o,
+        MAX_VALIDATION_WINDOWS,
+        config.seed,
+    );
     let train_nmse = nmse(&model.predict(&fx, fit_count, n, f)?, &fy);
     let (sx, sy) = normalise(&test_w, &norm);
     let pred = model.predict(&sx, test_w.count, n, f)?;
@@ -1092,6 +1134,24 @@ mod tests {
                 "output after training",
             );
         }
+    }
+
+    /// The fit figure's sample is not fooled by a layout in regular
+    /// blocks, as every k-th window is.
+    #[test]
+    fn the_random_subsample_does_not_alias_with_blocks() {
+        // Blocks of 10 windows; the value is the phase within the block.
+        let count = 100_000;
+        let x: Vec<f32> = (0..count).map(|i| (i % 10) as f32).collect();
+        let (even, _, _) = subsample(&x, &x, count, 1, 1, 1000);
+        let (random, _, kept) = random_subsample(&x, &x, count, 1, 1, 1000, 0);
+        let mean = |v: &[f32]| v.iter().map(|&a| f64::from(a)).sum::<f64>() / v.len() as f64;
+        // Every 100th window: always phase 0.
+        assert_eq!(mean(&even), 0.0);
+        assert_eq!(kept, 1000);
+        assert!((mean(&random) - 4.5).abs() < 0.3, "{}", mean(&random));
+        let (all, _, n) = random_subsample(&x, &x, 50, 1, 1, 1000, 0);
+        assert_eq!((n, all), (50, x[..50].to_vec()));
     }
 
     #[test]
