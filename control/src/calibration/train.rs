@@ -685,9 +685,20 @@ fn random_subsample(
         keep.truncate(max);
         keep.sort_unstable();
     }
+    gather(x, y, &keep, x_width, y_width)
+}
+
+/// The windows `keep` of `x` and `y`, and their count.
+fn gather(
+    x: &[f32],
+    y: &[f32],
+    keep: &[usize],
+    x_width: usize,
+    y_width: usize,
+) -> (Vec<f32>, Vec<f32>, usize) {
     let mut sx = Vec::with_capacity(keep.len() * x_width);
     let mut sy = Vec::with_capacity(keep.len() * y_width);
-    for &i in &keep {
+    for &i in keep {
         sx.extend_from_slice(&x[i * x_width..(i + 1) * x_width]);
         sy.extend_from_slice(&y[i * y_width..(i + 1) * y_width]);
     }
@@ -705,13 +716,7 @@ fn subsample(
 ) -> (Vec<f32>, Vec<f32>, usize) {
     let step = count.div_ceil(max.max(1)).max(1);
     let keep: Vec<usize> = (0..count).step_by(step).collect();
-    let mut sx = Vec::with_capacity(keep.len() * x_width);
-    let mut sy = Vec::with_capacity(keep.len() * y_width);
-    for &i in &keep {
-        sx.extend_from_slice(&x[i * x_width..(i + 1) * x_width]);
-        sy.extend_from_slice(&y[i * y_width..(i + 1) * y_width]);
-    }
-    (sx, sy, keep.len())
+    gather(x, y, &keep, x_width, y_width)
 }
 
 fn nmse(pred: &[f32], target: &[f32]) -> f64 {
