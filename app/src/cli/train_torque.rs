@@ -358,11 +358,10 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         } else {
             150
         })),
+        learning_rate: args
+            .learning_rate
+            .unwrap_or(TrainConfig::default().learning_rate),
         ..TrainConfig::default()
-    };
-    let config = TrainConfig {
-        learning_rate: args.learning_rate.unwrap_or(config.learning_rate),
-        ..config
     };
     let mut jobs: Vec<(String, &GroupData, ModelSpec)> = Vec::new();
     if !args.no_ablation {
