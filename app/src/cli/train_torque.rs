@@ -268,16 +268,31 @@ fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
     Ok(all)
 }
 
-/// What a budget-bound recurrent model has to beat on validation to ship.
-fn rival_spec() -> ModelSpec {
-    ModelSpec::mlp(7, &[256, 128, 64])
+/// The small MLP of the model-type ablation (paper Table S2: "the smallest
+/// MLP is used" where the types tie).
+fn small_mlp() -> ModelSpec {
+    ModelSpec::mlp(7, &[64, 32])
+}
+
+/// What the shipped choice of Table S3 has to beat on validation to ship,
+/// if anything: a recurrent model is bounded by its time budget on these
+/// cores (the flat MLP-large may beat it); a larger MLP may fit its few
+/// hundred training trials rather than the actuator (the Inspire thumb's
+/// MLP-large did: train NMSE 0.0013 against 0.010 on validation), and then
+/// the small one validates better.
+fn rival_spec(chosen: &ModelSpec) -> Option<ModelSpec> {
+    match chosen.kind {
+        ModelType::Lstm => Some(ModelSpec::mlp(7, &[256, 128, 64])),
+        ModelType::Mlp if *chosen != small_mlp() => Some(small_mlp()),
+        _ => None,
+    }
 }
 
 /// What each hand family ships (paper Table S3).
 fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
     if hand.starts_with("inspire") {
         if group.outputs == 1 {
-            ModelSpec::mlp(7, &[64, 32])
+            small_mlp()
         } else {
             ModelSpec::mlp(7, &[256, 128, 64])
         }
@@ -379,12 +394,12 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     for g in &set.groups {
         let chosen = overrides.iter().find(|(name, _)| *name == g.name);
         let spec = chosen.map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
-        let contest = chosen.is_none() && spec.kind == ModelType::Lstm;
+        // Table S3's choice ships only if it validates better than its
+        // rival (an explicit `--model` has none).
+        let rival = chosen.is_none().then(|| rival_spec(&spec)).flatten();
         jobs.push((format!("final:{}", g.name), g, spec));
-        // A recurrent model is bounded by its time budget on these cores:
-        // it ships only if it validates better than the flat MLP-large.
-        if contest {
-            jobs.push((format!("rival:{}", g.name), g, rival_spec()));
+        if let Some(rival) = rival {
+            jobs.push((format!("rival:{}", g.name), g, rival));
         }
     }
     let max_epochs = config.max_epochs;
@@ -679,6 +694,15 @@ mod tests {
 
     /// Bad input is refused with a clear error before any training: a log
     /// of another hand, a file that is not a calibration log, too few trials.
+    #[test]
+    fn table_s3_choices_meet_the_rival_they_must_beat_on_validation() {
+        let large = ModelSpec::mlp(7, &[256, 128, 64]);
+        assert_eq!(rival_spec(&ModelSpec::lstm(25, 64, 2)), Some(large.clone()));
+        assert_eq!(rival_spec(&large), Some(small_mlp()));
+        assert_eq!(rival_spec(&small_mlp()), None);
+        assert_eq!(rival_spec(&ModelSpec::cnn(7, 32)), None);
+    }
+
     #[test]
     fn bad_calibration_data_is_refused_before_training() {
         let dir = std::env::temp_dir().join(format!("dexstudio-cal-{}", std::process::id()));

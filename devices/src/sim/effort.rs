@@ -25,6 +25,17 @@ use retarget::motion::Rng;
 
 /// Parameters of the Wuji-family proxy (one set for every joint; each joint
 /// draws its own ±5 % variation from the seed).
+///
+/// No datasheet gives these for the Wuji servos; they are set so that the
+/// simulated hand's calibration behaves like the real one in paper
+/// Table S1. The play band and the ADC noise are what set the floor every
+/// regressor hits on j3/j4 (measured in issue "Torque calibration": with a
+/// band of 0.03 N·m — 5 % of the joints' 0.6 N·m rating — and 10 mA of
+/// noise, every model type, history and size ended at 0.04–0.05 NMSE, above
+/// the paper's 0.017–0.031, so the history the LSTM reads had nothing left
+/// to resolve). A band of 0.005 N·m (≈ 1 % of rating, still 25 % of the
+/// smallest loads grasps put on a joint) and 5 mA (2.5 quanta) of noise
+/// leave the hysteresis and the lock lag as what a model must undo.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WujiProxyParams {
     /// Torque constant at 25 °C, N·m per A.
@@ -37,7 +48,8 @@ pub struct WujiProxyParams {
     pub holding_share: f64,
     /// Current relaxation time constant while still, s.
     pub lock_time_constant_s: f64,
-    /// Hysteresis band (play operator width) in N·m of load.
+    /// Hysteresis band (play operator width) in N·m of load: while the gear
+    /// is locked, a load change inside it does not reach the motor.
     pub play_nm: f64,
     pub viscous_a_per_rad_s: f64,
     pub coulomb_a: f64,
@@ -63,13 +75,13 @@ impl Default for WujiProxyParams {
             efficiency_back: 0.30,
             holding_share: 0.35,
             lock_time_constant_s: 0.4,
-            play_nm: 0.03,
+            play_nm: 0.005,
             viscous_a_per_rad_s: 0.08,
             coulomb_a: 0.06,
             heating_k_per_a2_s: 0.02,
             cooling_time_constant_s: 120.0,
             torque_constant_per_k: 0.004,
-            noise_a: 0.01,
+            noise_a: 0.005,
             quantum_a: 0.002,
             stribeck_rad_s: 0.02,
             moving_time_constant_s: 0.02,
@@ -269,6 +281,43 @@ mod tests {
             settled(0.0),
             settled(0.1)
         );
+    }
+
+    /// Locked, the current remembers from which side the load came (the
+    /// play band), and a change inside the band does not reach it.
+    #[test]
+    fn wuji_locked_current_is_hysteretic() {
+        let held = |path: &[f64]| {
+            let mut e = EffortProxy::new(HandFamily::Wuji, 1, 1, false);
+            let mut out = [0.0];
+            for &tau in path {
+                for _ in 0..5000 {
+                    e.step(&[tau], &[0.0], 0.001, &mut out);
+                }
+            }
+            e.joints[0].current_a
+        };
+        let p = WujiProxyParams::default();
+        let kt = p.torque_constant_nm_per_a * held_gain();
+        let from_below = held(&[0.0, 0.2]);
+        let from_above = held(&[0.4, 0.2]);
+        let band_a = 2.0 * p.play_nm * p.holding_share / kt;
+        assert!(
+            ((from_above - from_below) - band_a).abs() < 0.05 * band_a,
+            "from above {from_above} A, from below {from_below} A, band {band_a} A"
+        );
+        // Inside the band nothing changes (but for the copper warming by a
+        // few mK: 1e-3 of the current; the half-band step would move it 1 %).
+        let nudged = held(&[0.0, 0.2, 0.2 - 0.5 * p.play_nm]);
+        assert!(
+            (nudged - from_below).abs() < 1e-3 * from_below,
+            "{nudged} vs {from_below}"
+        );
+    }
+
+    /// The gain joint 0 draws with seed 1 (as `EffortProxy::new` draws it).
+    fn held_gain() -> f64 {
+        EffortProxy::new(HandFamily::Wuji, 1, 1, false).joints[0].gain
     }
 
     #[test]
