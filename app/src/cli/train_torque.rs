@@ -692,8 +692,6 @@ mod tests {
         }
     }
 
-    /// Bad input is refused with a clear error before any training: a log
-    /// of another hand, a file that is not a calibration log, too few trials.
     #[test]
     fn table_s3_choices_meet_the_rival_they_must_beat_on_validation() {
         let large = ModelSpec::mlp(7, &[256, 128, 64]);
@@ -703,6 +701,8 @@ mod tests {
         assert_eq!(rival_spec(&ModelSpec::cnn(7, 32)), None);
     }
 
+    /// Bad input is refused with a clear error before any training: a log
+    /// of another hand, a file that is not a calibration log, too few trials.
     #[test]
     fn bad_calibration_data_is_refused_before_training() {
         let dir = std::env::temp_dir().join(format!("dexstudio-cal-{}", std::process::id()));
