@@ -274,6 +274,11 @@ fn small_mlp() -> ModelSpec {
     ModelSpec::mlp(7, &[64, 32])
 }
 
+/// The MLP-large of Table S3 (the Inspire thumb) at n = 7.
+fn large_mlp() -> ModelSpec {
+    ModelSpec::mlp(7, &[256, 128, 64])
+}
+
 /// What the shipped choice of Table S3 has to beat on validation to ship,
 /// if anything: a recurrent model is bounded by its time budget on these
 /// cores (the flat MLP-large may beat it); a larger MLP may fit its few
@@ -282,7 +287,7 @@ fn small_mlp() -> ModelSpec {
 /// the small one validates better.
 fn rival_spec(chosen: &ModelSpec) -> Option<ModelSpec> {
     match chosen.kind {
-        ModelType::Lstm => Some(ModelSpec::mlp(7, &[256, 128, 64])),
+        ModelType::Lstm => Some(large_mlp()),
         ModelType::Mlp if *chosen != small_mlp() => Some(small_mlp()),
         _ => None,
     }
@@ -294,7 +299,7 @@ fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
         if group.outputs == 1 {
             small_mlp()
         } else {
-            ModelSpec::mlp(7, &[256, 128, 64])
+            large_mlp()
         }
     } else {
         ModelSpec::lstm(25, 64, 2)
@@ -384,7 +389,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             jobs.push(("history".into(), main, ModelSpec::mlp(n, &[256, 128, 64])));
         }
         for spec in [
-            ModelSpec::mlp(7, &[64, 32]),
+            small_mlp(),
             ModelSpec::cnn(7, 32),
             ModelSpec::lstm(7, 64, 2),
         ] {
@@ -694,9 +699,8 @@ mod tests {
 
     #[test]
     fn table_s3_choices_meet_the_rival_they_must_beat_on_validation() {
-        let large = ModelSpec::mlp(7, &[256, 128, 64]);
-        assert_eq!(rival_spec(&ModelSpec::lstm(25, 64, 2)), Some(large.clone()));
-        assert_eq!(rival_spec(&large), Some(small_mlp()));
+        assert_eq!(rival_spec(&ModelSpec::lstm(25, 64, 2)), Some(large_mlp()));
+        assert_eq!(rival_spec(&large_mlp()), Some(small_mlp()));
         assert_eq!(rival_spec(&small_mlp()), None);
         assert_eq!(rival_spec(&ModelSpec::cnn(7, 32)), None);
     }
