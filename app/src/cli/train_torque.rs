@@ -52,8 +52,9 @@ pub struct TrainTorqueArgs {
     /// ablations (for tuning one hand's calibration quickly).
     #[arg(long)]
     pub no_ablation: bool,
-    /// Wall-clock budget per model in seconds (default 150, 40 with
-    /// `--quick`).
+    /// Wall-clock budget per LSTM in seconds (default 150, 40 with
+    /// `--quick`; two thirds of it in the ablation); a flat model gets a
+    /// fifth of it.
     #[arg(long, value_name = "S")]
     pub budget_s: Option<u64>,
     /// AdamW's peak learning rate (cosine-decayed over the run; default
@@ -306,6 +307,52 @@ fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
     }
 }
 
+/// How one job trains, from the run's base settings. Every model decays
+/// its rate on plateaus of 4× the base patience and stops when the rate is
+/// spent, on its budget or at its epoch cap, not on patience:
+/// - the flat models (seconds an epoch) get 30× the epochs and a fifth of
+///   the budget: 90 cosine epochs had left the MLP 64-32 at j3j4 test NMSE
+///   0.022 where training to its plateaus reached 0.011 (Wuji);
+/// - the LSTMs, still improving after 30 epochs, 3× the epochs, the whole
+///   budget (two thirds in the ablation), batches of 64 (≈ 12 000
+///   windows/s on two cores either way: more steps) and the every-step
+///   loss; an early stall (epochs 10–22 of one log) is not their end.
+fn job_config(base: &TrainConfig, what: &str, spec: &ModelSpec) -> TrainConfig {
+    let mut config = base.clone();
+    config.plateau_decay = Some(4 * base.patience);
+    if spec.kind == ModelType::Lstm {
+        config.max_epochs *= 3;
+        config.batch = 64;
+        config.every_step_loss = true;
+        if !what.starts_with("final:") {
+            config.time_budget = config.time_budget * 2 / 3;
+        }
+    } else {
+        config.max_epochs *= 30;
+        config.time_budget /= 5;
+    }
+    config.patience = config.max_epochs;
+    config
+}
+
+/// Files a trained job under its table.
+fn file<'a>(
+    what: &str,
+    group: &'a GroupData,
+    m: TrainedModel,
+    history: &mut Vec<TrainedModel>,
+    types: &mut Vec<TrainedModel>,
+    finals: &mut Vec<(&'a GroupData, TrainedModel)>,
+    rivals: &mut Vec<(&'a GroupData, TrainedModel)>,
+) {
+    match what {
+        "history" => history.push(m),
+        "type" => types.push(m),
+        w if w.starts_with("rival:") => rivals.push((group, m)),
+        _ => finals.push((group, m)),
+    }
+}
+
 /// `--model GROUP=SPEC` overrides, checked against the hand's motor groups.
 fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(String, ModelSpec)>> {
     let mut out: Vec<(String, ModelSpec)> = Vec::new();
@@ -416,25 +463,30 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let mut types = Vec::new();
     let mut finals: Vec<(&GroupData, TrainedModel)> = Vec::new();
     let mut rivals: Vec<(&GroupData, TrainedModel)> = Vec::new();
+    let mut trained: Vec<(String, ModelSpec, TrainConfig, TrainedModel)> = Vec::new();
     for (k, (what, group, spec)) in jobs.iter().enumerate() {
         let label = format!("{} {} {}", what, group.name, spec.label());
         let base = (k * max_epochs) as u64;
-        // Every model gets 3× the epochs and 2× the patience of the base
-        // plan: the flat ones converge in seconds; the LSTMs, still
-        // improving after 30 epochs (j3j4 test NMSE 0.037 at 30, 0.032 at
-        // 80), stop on their time budget.
-        let mut config = config.clone();
-        config.max_epochs *= 3;
-        config.patience *= 2;
-        if spec.kind == ModelType::Lstm {
-            // ≈ 12 000 windows/s on two cores, as many in batches of 64 as
-            // of 256: small batches, more steps.
-            config.batch = 64;
-            config.every_step_loss = true;
-            // The ablation's LSTM gets two thirds of a final's time.
-            if !what.starts_with("final:") {
-                config.time_budget = config.time_budget * 2 / 3;
-            }
+        let config = job_config(&config, what, spec);
+        // The same model of the same group with the same settings trains to
+        // the same weights: the MLP-large at n = 7 of the history table is
+        // the model-type table's rival, a shipped MLP the table's row.
+        if let Some(m) = trained
+            .iter()
+            .find(|(g, s, c, _)| *g == group.name && s == spec && *c == config)
+            .map(|t| t.3.clone())
+        {
+            bar.set_position(base + max_epochs as u64);
+            file(
+                what,
+                group,
+                m,
+                &mut history,
+                &mut types,
+                &mut finals,
+                &mut rivals,
+            );
+            continue;
         }
         let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
             let epoch = epoch * max_epochs / max.max(1);
@@ -447,12 +499,16 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         })
         .with_context(|| format!("training {label}"))?;
         bar.set_position(base + max_epochs as u64);
-        match what.as_str() {
-            "history" => history.push(m),
-            "type" => types.push(m),
-            w if w.starts_with("rival:") => rivals.push((group, m)),
-            _ => finals.push((group, m)),
-        }
+        trained.push((group.name.clone(), spec.clone(), config, m.clone()));
+        file(
+            what,
+            group,
+            m,
+            &mut history,
+            &mut types,
+            &mut finals,
+            &mut rivals,
+        );
     }
     bar.finish_and_clear();
     // Per group: the shipped model and the one it beat on validation.

@@ -162,8 +162,19 @@ pub struct TrainConfig {
     /// then supervises n/2 predictions with n/2…n steps of context; the run
     /// time uses the last, with all n).
     pub every_step_loss: bool,
+    /// Also decay on plateaus: halve the learning rate after this many
+    /// epochs without a better validation loss, and stop once it has fallen
+    /// below [`LR_FLOOR`] of the peak. The rate is the smaller of this and
+    /// the cosine over the run, so a model that converges early stops
+    /// early, one that does not still anneals by its budget, and a stall
+    /// is met with smaller steps rather than the end of the run.
+    pub plateau_decay: Option<usize>,
     pub seed: u64,
 }
+
+/// The smallest learning rate either schedule reaches, as a share of the
+/// peak.
+pub const LR_FLOOR: f64 = 0.03;
 
 impl Default for TrainConfig {
     fn default() -> Self {
@@ -175,6 +186,7 @@ impl Default for TrainConfig {
             max_windows_per_epoch: 20_000,
             time_budget: Duration::from_secs(120),
             every_step_loss: false,
+            plateau_decay: None,
             seed: 0,
         }
     }
@@ -789,6 +801,7 @@ pub fn train(
     let mut xb = vec![0f32; config.batch * n * f];
     let mut yb = vec![0f32; config.batch * k_out * o];
     let mut epochs = 0;
+    let (mut plateau_scale, mut last_decay) = (1.0f64, 0usize);
     for epoch in 1..=config.max_epochs {
         epochs = epoch;
         for i in (1..order.len()).rev() {
@@ -799,12 +812,14 @@ pub fn train(
         for chunk in order[..take].chunks(config.batch) {
             // Cosine decay over the run — by epochs or by the time budget,
             // whichever ends it first (a budget-bound model would otherwise
-            // never reach the small steps).
+            // never reach the small steps) — and halved on every plateau, if
+            // asked (the smaller of the two).
             let progress = ((epoch - 1) as f64 / config.max_epochs as f64)
                 .max(started.elapsed().as_secs_f64() / config.time_budget.as_secs_f64().max(1e-3))
                 .min(1.0);
-            let learning_rate = config.learning_rate
-                * (0.03 + 0.97 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
+            let cosine =
+                LR_FLOOR + (1.0 - LR_FLOOR) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
+            let learning_rate = config.learning_rate * cosine.min(plateau_scale);
             let m = chunk.len();
             for (r, &i) in chunk.iter().enumerate() {
                 xb[r * n * f..(r + 1) * n * f].copy_from_slice(&tx[i * n * f..(i + 1) * n * f]);
@@ -831,6 +846,15 @@ pub fn train(
         progress(epoch, config.max_epochs, val);
         if epoch - best.1 >= config.patience || started.elapsed() > config.time_budget {
             break;
+        }
+        if let Some(after) = config.plateau_decay
+            && epoch - best.1.max(last_decay) >= after
+        {
+            if plateau_scale * 0.5 < LR_FLOOR {
+                break;
+            }
+            plateau_scale *= 0.5;
+            last_decay = epoch;
         }
     }
     model.restore(&best.2)?;
@@ -1220,6 +1244,45 @@ mod tests {
         )
         .expect("cnn");
         assert!(m.to_safetensors(&[]).expect("export").is_none());
+    }
+
+    /// On plateaus the rate halves until it is under the floor, and then
+    /// the run stops by itself, long before its epoch cap: each of the six
+    /// rates (1, ½ … 1/32 of the peak) waited out at least `after` epochs.
+    #[test]
+    fn plateau_decay_trains_until_converged_and_then_stops() {
+        let (g, split) = toy(40);
+        let after = 4;
+        let config = TrainConfig {
+            max_epochs: 2_000,
+            patience: 2_000,
+            batch: 64,
+            learning_rate: 1e-2,
+            plateau_decay: Some(after),
+            time_budget: Duration::from_secs(600),
+            ..Default::default()
+        };
+        let mut seen = Vec::new();
+        let m = train(
+            &g,
+            &split,
+            &ModelSpec::mlp(2, &[16]),
+            &config,
+            &mut |epoch, _, val| seen.push((epoch, val)),
+        )
+        .expect("train");
+        assert!(
+            m.epochs >= 6 * after && m.epochs < config.max_epochs,
+            "{} epochs",
+            m.epochs
+        );
+        assert_eq!(seen.len(), m.epochs);
+        // It stopped on a plateau: the last `after` epochs did not improve
+        // on the best, which is what it keeps.
+        let best = seen.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+        assert!(seen[seen.len() - after..].iter().all(|s| s.1 >= best));
+        assert_eq!(m.val_nmse, best);
+        assert!(m.test_nmse < 0.05, "{}", m.test_nmse);
     }
 
     /// The toy's τ needs the step before: an LSTM learning from every step
