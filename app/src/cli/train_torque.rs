@@ -335,24 +335,6 @@ fn job_config(base: &TrainConfig, what: &str, spec: &ModelSpec) -> TrainConfig {
     config
 }
 
-/// Files a trained job under its table.
-fn file<'a>(
-    what: &str,
-    group: &'a GroupData,
-    m: TrainedModel,
-    history: &mut Vec<TrainedModel>,
-    types: &mut Vec<TrainedModel>,
-    finals: &mut Vec<(&'a GroupData, TrainedModel)>,
-    rivals: &mut Vec<(&'a GroupData, TrainedModel)>,
-) {
-    match what {
-        "history" => history.push(m),
-        "type" => types.push(m),
-        w if w.starts_with("rival:") => rivals.push((group, m)),
-        _ => finals.push((group, m)),
-    }
-}
-
 /// `--model GROUP=SPEC` overrides, checked against the hand's motor groups.
 fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(String, ModelSpec)>> {
     let mut out: Vec<(String, ModelSpec)> = Vec::new();
@@ -468,47 +450,38 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         let label = format!("{} {} {}", what, group.name, spec.label());
         let base = (k * max_epochs) as u64;
         let config = job_config(&config, what, spec);
-        // The same model of the same group with the same settings trains to
-        // the same weights: the MLP-large at n = 7 of the history table is
-        // the model-type table's rival, a shipped MLP the table's row.
-        if let Some(m) = trained
+        // The same model of the same group with the same settings is the
+        // same job, trained once: the MLP-large at n = 7 of the history
+        // table is the Wuji LSTMs' rival, the model-type table's MLP 64-32
+        // the Inspire fingers' shipped model.
+        let cached = trained
             .iter()
             .find(|(g, s, c, _)| *g == group.name && s == spec && *c == config)
-            .map(|t| t.3.clone())
-        {
-            bar.set_position(base + max_epochs as u64);
-            file(
-                what,
-                group,
-                m,
-                &mut history,
-                &mut types,
-                &mut finals,
-                &mut rivals,
-            );
-            continue;
-        }
-        let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
-            let epoch = epoch * max_epochs / max.max(1);
-            bar.set_position(base + epoch as u64);
-            bar.set_message(format!(
-                "[{}/{}] {label}: val NMSE {val:.4}",
-                k + 1,
-                jobs.len()
-            ));
-        })
-        .with_context(|| format!("training {label}"))?;
+            .map(|t| t.3.clone());
+        let m = match cached {
+            Some(m) => m,
+            None => {
+                let m = train(group, &set.split, spec, &config, &mut |epoch, max, val| {
+                    let epoch = epoch * max_epochs / max.max(1);
+                    bar.set_position(base + epoch as u64);
+                    bar.set_message(format!(
+                        "[{}/{}] {label}: val NMSE {val:.4}",
+                        k + 1,
+                        jobs.len()
+                    ));
+                })
+                .with_context(|| format!("training {label}"))?;
+                trained.push((group.name.clone(), spec.clone(), config, m.clone()));
+                m
+            }
+        };
         bar.set_position(base + max_epochs as u64);
-        trained.push((group.name.clone(), spec.clone(), config, m.clone()));
-        file(
-            what,
-            group,
-            m,
-            &mut history,
-            &mut types,
-            &mut finals,
-            &mut rivals,
-        );
+        match what.as_str() {
+            "history" => history.push(m),
+            "type" => types.push(m),
+            w if w.starts_with("rival:") => rivals.push((group, m)),
+            _ => finals.push((group, m)),
+        }
     }
     bar.finish_and_clear();
     // Per group: the shipped model and the one it beat on validation.
