@@ -57,8 +57,8 @@ pub struct TrainTorqueArgs {
     /// fifth of it.
     #[arg(long, value_name = "S")]
     pub budget_s: Option<u64>,
-    /// AdamW's peak learning rate (cosine-decayed over the run; default
-    /// 2e-3).
+    /// AdamW's peak learning rate (cosine-decayed over the run and halved
+    /// on validation plateaus; default 2e-3).
     #[arg(long, value_name = "LR")]
     pub learning_rate: Option<f64>,
 }
