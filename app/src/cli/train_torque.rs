@@ -12,7 +12,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use control::calibration::RigSample;
-use control::calibration::dataset::{CalibrationSet, GroupData, Split};
+use control::calibration::dataset::{CalibrationSet, GroupData, Series, Split};
 use control::calibration::train::{ModelSpec, ModelType, TrainConfig, TrainedModel, train};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -119,8 +119,45 @@ struct Share {
 #[derive(Debug, Serialize)]
 struct HeldOut {
     by_finger: Vec<Share>,
+    /// By what the group's joints were doing at the step: the first second
+    /// of a trial (its history starts there), moving, stopped within the
+    /// last 2 s (what a 40-step window still sees), or held longer.
+    by_motion: Vec<Share>,
     worst_trials: Vec<Share>,
 }
+
+/// A joint slower than this is still (the Wuji gear's Stribeck speed).
+const STILL_RAD_S: f32 = 0.02;
+
+/// The motion class of each step of a series (`HeldOut::by_motion`), at
+/// the rig's rate.
+fn motion_classes(series: &Series, features: usize, rate_hz: f64) -> Vec<usize> {
+    let start = rate_hz.round() as usize;
+    let recent = (2.0 * rate_hz).round() as usize;
+    let mut since_move: Option<usize> = None;
+    (0..series.steps)
+        .map(|k| {
+            let row = &series.x[k * features..(k + 1) * features];
+            let moving = row.chunks(3).any(|f| f[1].abs() > STILL_RAD_S);
+            since_move = if moving {
+                Some(0)
+            } else {
+                since_move.map(|s| s + 1)
+            };
+            if k < start {
+                0
+            } else if moving {
+                1
+            } else if since_move.is_some_and(|s| s <= recent) {
+                2
+            } else {
+                3
+            }
+        })
+        .collect()
+}
+
+const MOTION_CLASSES: [&str; 4] = ["first 1 s", "moving", "stopped <= 2 s", "held"];
 
 /// Trials shown in `HeldOut::worst_trials`.
 const WORST_TRIALS: usize = 3;
@@ -157,6 +194,8 @@ fn held_out(
 ) -> Result<HeldOut> {
     let mut fingers: BTreeMap<String, (f64, usize)> = BTreeMap::new();
     let mut trials: Vec<(String, f64, usize)> = Vec::new();
+    let mut motion = [(0.0, 0usize); MOTION_CLASSES.len()];
+    let rate_hz = control::calibration::RigConfig::default().rate_hz;
     let mut total = 0.0;
     for series in group
         .series
@@ -164,12 +203,20 @@ fn held_out(
         .filter(|s| set.split.get(&s.trial).is_some_and(|k| *k != Split::Train))
     {
         let pred = model.predict_series(series)?;
-        let e2: f64 = pred
+        let errors: Vec<f64> = pred
             .iter()
             .zip(&series.y)
             .enumerate()
             .map(|(i, (p, y))| f64::from((p - y) / model.norm.out_std[i % group.outputs]).powi(2))
-            .sum();
+            .collect();
+        let e2: f64 = errors.iter().sum();
+        for (class, step) in motion_classes(series, group.features, rate_hz)
+            .into_iter()
+            .zip(errors.chunks(group.outputs))
+        {
+            motion[class].0 += step.iter().sum::<f64>();
+            motion[class].1 += step.len();
+        }
         let (finger, trial) = labels
             .get(&series.trial)
             .cloned()
@@ -190,6 +237,11 @@ fn held_out(
         .map(|(f, (e2, n))| share(f, e2, n))
         .collect();
     by_finger.sort_by(|a, b| b.share.total_cmp(&a.share));
+    let by_motion = MOTION_CLASSES
+        .iter()
+        .zip(motion)
+        .map(|(what, (e2, n))| share((*what).to_string(), e2, n))
+        .collect();
     trials.sort_by(|a, b| b.1.total_cmp(&a.1));
     let worst_trials = trials
         .into_iter()
@@ -198,6 +250,7 @@ fn held_out(
         .collect();
     Ok(HeldOut {
         by_finger,
+        by_motion,
         worst_trials,
     })
 }
@@ -628,6 +681,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             g.group,
             shares(&g.held_out.by_finger)
         );
+        println!("{:<10} by motion: {}", "", shares(&g.held_out.by_motion));
         println!(
             "{:<10} worst trials: {}",
             "",
@@ -857,6 +911,15 @@ mod tests {
             assert!(w.windows(2).all(|p| p[0].share >= p[1].share), "{w:?}");
         }
         assert!(h.worst_trials[0].what.starts_with("trial "), "{h:?}");
+        // By motion: the four classes, one whole; the rig moves one joint at
+        // a time, so some steps move and some hold.
+        assert_eq!(h.by_motion.len(), MOTION_CLASSES.len(), "{h:?}");
+        let total: f64 = h.by_motion.iter().map(|s| s.share).sum();
+        assert!((total - 1.0).abs() < 1e-9, "{h:?}");
+        assert!(
+            h.by_motion[1].share > 0.0 && h.by_motion[3].share > 0.0,
+            "{h:?}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

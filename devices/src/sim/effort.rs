@@ -3,9 +3,15 @@
 //! torque — the thing calibration (G_h) must undo.
 //!
 //! **Wuji family** (non-backdrivable worm-gear servos, τ̃ = motor current in
-//! A). The gear self-locks: while the joint is still, the motor current
-//! relaxes toward a small holding share of the load with a time constant, and
-//! remembers the direction it last drove (a play-type hysteresis); while it
+//! A). The gear self-locks: while the joint is still, a change of the load
+//! first reaches the motor in full (the worm's elastic wind-up turns the
+//! rotor a little and the position loop answers with current), then static
+//! friction in the worm takes it over and the current relaxes to a small
+//! holding share of the load with a time constant of its own; the held load
+//! is remembered from the side it came (a play-type hysteresis). So a locked
+//! joint's current is the holding share of the load plus the load's recent
+//! changes, and reading the load back means undoing that relaxation over
+//! the last second or two of the signal. While it
 //! moves, the current reflects the load through a direction-dependent
 //! efficiency (driving against the load vs. being helped by it), plus viscous
 //! and Coulomb friction. Locking fades out with speed along a Stribeck curve,
@@ -35,7 +41,18 @@ use retarget::motion::Rng;
 /// the paper's 0.017–0.031, so the history the LSTM reads had nothing left
 /// to resolve). A band of 0.005 N·m (≈ 1 % of rating, still 25 % of the
 /// smallest loads grasps put on a joint) and 5 mA (2.5 quanta) of noise
-/// leave the hysteresis and the lock lag as what a model must undo.
+/// leave the hysteresis and the locked dynamics as what a model must undo.
+///
+/// The locked dynamics set the history a model needs. Most of a rig's j3/j4
+/// samples are joints held still while another joint of the finger moves
+/// and changes their load. With a locked current that only lagged the
+/// holding share (0.4 s), everything was readable from 0.35 s of signal:
+/// converged flat models tied the LSTM and the history table stopped
+/// falling at n = 7. A locked gear that first passes a load change in full
+/// and then relaxes (`pass_share`, `pass_time_constant_s`) must be undone
+/// over ≈ 0.7 s; on the full protocol the MLP 256-128-64 then falls from
+/// n = 7 to n = 25 and the LSTM at n = 25 beats the MLP 64-32 at n = 7
+/// severalfold (figures in `assets/calibration/README.md`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WujiProxyParams {
     /// Torque constant at 25 °C, N·m per A.
@@ -46,8 +63,16 @@ pub struct WujiProxyParams {
     pub efficiency_back: f64,
     /// Share of the load the motor still carries when the gear has locked.
     pub holding_share: f64,
-    /// Current relaxation time constant while still, s.
+    /// Current time constant while still, s (the loop's own lag).
     pub lock_time_constant_s: f64,
+    /// Share of a load change a locked gear first passes to the motor
+    /// (1: all of it, as when driving), relaxing to `holding_share` with
+    /// `pass_time_constant_s`. Undoing it needs ≈ pass / holding × that time
+    /// of history (0.7 s: the paper's history table keeps improving to
+    /// n = 25–40 at 20 Hz).
+    pub pass_share: f64,
+    /// Time constant of the friction taking a load change over, s.
+    pub pass_time_constant_s: f64,
     /// Hysteresis band (play operator width) in N·m of load: while the gear
     /// is locked, a load change inside it does not reach the motor.
     pub play_nm: f64,
@@ -74,7 +99,9 @@ impl Default for WujiProxyParams {
             efficiency_drive: 0.55,
             efficiency_back: 0.30,
             holding_share: 0.35,
-            lock_time_constant_s: 0.4,
+            lock_time_constant_s: 0.05,
+            pass_share: 1.0,
+            pass_time_constant_s: 0.25,
             play_nm: 0.005,
             viscous_a_per_rad_s: 0.08,
             coulomb_a: 0.06,
@@ -117,6 +144,9 @@ struct WujiJoint {
     gain: f64,
     current_a: f64,
     play_nm: f64,
+    /// The held load the worm's friction has taken over (a low-pass of the
+    /// remembered load).
+    settled_nm: f64,
     temperature_c: f64,
 }
 
@@ -139,6 +169,7 @@ impl EffortProxy {
                 gain: rng.range(0.95, 1.05),
                 current_a: 0.0,
                 play_nm: 0.0,
+                settled_nm: 0.0,
                 temperature_c: 25.0,
             })
             .collect();
@@ -197,8 +228,12 @@ impl EffortProxy {
             };
             let moving_a =
                 tau * share / kt + p.viscous_a_per_rad_s * v + p.coulomb_a * (v / 0.05).tanh();
-            // Locked: relaxes toward the holding share of the remembered load.
-            let locked_a = p.holding_share * s.play_nm / kt;
+            // Locked: the holding share of the remembered load, plus its
+            // recent change in full until the worm's friction takes it over.
+            s.settled_nm += (s.play_nm - s.settled_nm) * (dt_s / p.pass_time_constant_s).min(1.0);
+            let locked_a = (p.holding_share * s.play_nm
+                + (p.pass_share - p.holding_share) * (s.play_nm - s.settled_nm))
+                / kt;
             let x = v / p.stribeck_rad_s;
             let locking = (-x * x).exp();
             let target_a = locking * locked_a + (1.0 - locking) * moving_a;
@@ -313,6 +348,44 @@ mod tests {
             (nudged - from_below).abs() < 1e-3 * from_below,
             "{nudged} vs {from_below}"
         );
+    }
+
+    /// A load change on a locked joint first reaches the motor in full (the
+    /// moving share of the load), then relaxes to the holding share: the
+    /// current a second later no longer tells the step, its history does.
+    #[test]
+    fn wuji_locked_current_passes_a_load_change_then_relaxes() {
+        let p = WujiProxyParams::default();
+        let kt = p.torque_constant_nm_per_a * held_gain();
+        let mut e = EffortProxy::new(HandFamily::Wuji, 1, 1, false);
+        let mut out = [0.0];
+        for _ in 0..5000 {
+            e.step(&[0.1], &[0.0], 0.001, &mut out);
+        }
+        let before = e.joints[0].current_a;
+        // (From below: the play operator holds the load less its band.)
+        let expected = p.holding_share * (0.1 - p.play_nm) / kt;
+        assert!((before - expected).abs() < 0.01, "{before} vs {expected}");
+        // Step the load by 0.2 N·m: most of it is through at first, at the
+        // pass share.
+        let mut trace = Vec::new();
+        for _ in 0..3000 {
+            e.step(&[0.3], &[0.0], 0.001, &mut out);
+            trace.push(e.joints[0].current_a);
+        }
+        let peak = trace.iter().cloned().fold(f64::MIN, f64::max);
+        let step_a = (0.2 - p.play_nm) / kt;
+        assert!(
+            peak - before > 0.6 * p.pass_share * step_a,
+            "peak {peak} A from {before} A (full step {step_a} A)"
+        );
+        // Three seconds later: the holding share of the new load.
+        let settled = trace[trace.len() - 1];
+        assert!(
+            (settled - p.holding_share * (0.3 - p.play_nm) / kt).abs() < 0.01,
+            "{settled}"
+        );
+        assert!(peak > 2.0 * settled - before, "{peak} {settled}");
     }
 
     /// The gain joint 0 draws with seed 1 (as `EffortProxy::new` draws it).
