@@ -11,7 +11,7 @@
 //! is remembered from the side it came (a play-type hysteresis). So a locked
 //! joint's current is the holding share of the load plus the load's recent
 //! changes, and reading the load back means undoing that relaxation over
-//! the last second or two of the signal. While it
+//! the last ≈ 0.7 s of the signal. While it
 //! moves, the current reflects the load through a direction-dependent
 //! efficiency (driving against the load vs. being helped by it), plus viscous
 //! and Coulomb friction. Locking fades out with speed along a Stribeck curve,
@@ -68,8 +68,8 @@ pub struct WujiProxyParams {
     /// Share of a load change a locked gear first passes to the motor
     /// (1: all of it, as when driving), relaxing to `holding_share` with
     /// `pass_time_constant_s`. Undoing it needs ≈ pass / holding × that time
-    /// of history (0.7 s: the paper's history table keeps improving to
-    /// n = 25–40 at 20 Hz).
+    /// of history (0.7 s: at 20 Hz the history table falls to n = 25 and
+    /// is flat to n = 40, as the paper's nearly is).
     pub pass_share: f64,
     /// Time constant of the friction taking a load change over, s.
     pub pass_time_constant_s: f64,
@@ -351,7 +351,7 @@ mod tests {
     }
 
     /// A load change on a locked joint first reaches the motor in full (the
-    /// moving share of the load), then relaxes to the holding share: the
+    /// pass share of the change), then relaxes to the holding share: the
     /// current a second later no longer tells the step, its history does.
     #[test]
     fn wuji_locked_current_passes_a_load_change_then_relaxes() {
