@@ -30,6 +30,64 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+impl TrainConfig {
+    /// Refuses settings no run can use (checked before any training, so
+    /// that a model inference could not load is never trained).
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |what: String| Err(TrainError::Config(what));
+        if self.dim == 0 || self.dim >= N_VALUES {
+            return bad(format!("latent dim {} must be in 1..{N_VALUES}", self.dim));
+        }
+        if let Some(w) = self
+            .hidden
+            .iter()
+            .find(|w| **w == 0 || **w > crate::latent::MAX_WIDTH)
+        {
+            return bad(format!(
+                "hidden width {w} must be in 1..={} (the largest layer inference runs)",
+                crate::latent::MAX_WIDTH
+            ));
+        }
+        if self.hidden.len() > MAX_HIDDEN_LAYERS {
+            return bad(format!(
+                "{} hidden layers; at most {MAX_HIDDEN_LAYERS}",
+                self.hidden.len()
+            ));
+        }
+        if self.batch == 0 || self.batch > MAX_BATCH {
+            return bad(format!("batch {} must be in 1..={MAX_BATCH}", self.batch));
+        }
+        if self.max_epochs == 0 {
+            return bad("max epochs must be at least 1".into());
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0 && self.learning_rate < 1.0)
+        {
+            return bad(format!(
+                "learning rate {} must be in (0, 1)",
+                self.learning_rate
+            ));
+        }
+        if !(self.weight_decay.is_finite() && (0.0..1.0).contains(&self.weight_decay)) {
+            return bad(format!(
+                "weight decay {} must be in [0, 1)",
+                self.weight_decay
+            ));
+        }
+        if !(0.0..0.9).contains(&self.validation_fraction) {
+            return bad(format!(
+                "validation fraction {} must be in [0, 0.9)",
+                self.validation_fraction
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Most hidden layers of the encoder (the decoder mirrors them).
+pub const MAX_HIDDEN_LAYERS: usize = 8;
+/// Largest batch (frames per step).
+pub const MAX_BATCH: usize = 65_536;
+
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
@@ -47,9 +105,18 @@ impl Default for TrainConfig {
     }
 }
 
+/// Fewest frames [`train`] accepts: at ~60 Hz a few seconds of motion, and
+/// enough for ten validation blocks of 20 frames.
+pub const MIN_FRAMES: usize = 200;
+
+/// Fewest contiguous blocks the validation split is drawn from: with fewer
+/// the split would hold all the data or none (a short file is cut into
+/// shorter blocks instead).
+const MIN_BLOCKS: usize = 10;
+
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    #[error("{0} frames: at least 200 are needed to train and validate")]
+    #[error("{0} frames: at least {MIN_FRAMES} are needed to train and validate")]
     TooFewFrames(usize),
     #[error("a frame is not finite (index {0})")]
     NotFinite(usize),
@@ -141,25 +208,18 @@ pub fn train(
     config: &TrainConfig,
     progress: &mut dyn FnMut(EpochProgress),
 ) -> Result<TrainReport, TrainError> {
-    if frames.len() < 200 {
+    if frames.len() < MIN_FRAMES {
         return Err(TrainError::TooFewFrames(frames.len()));
     }
     if let Some(i) = frames.iter().position(|f| f.iter().any(|v| !v.is_finite())) {
         return Err(TrainError::NotFinite(i));
     }
-    if config.dim == 0
-        || config.dim >= N_VALUES
-        || config.batch == 0
-        || !(0.0..0.9).contains(&config.validation_fraction)
-    {
-        return Err(TrainError::Config(format!(
-            "dim {} (1..63), batch {}, validation fraction {}",
-            config.dim, config.batch, config.validation_fraction
-        )));
-    }
+    config.validate()?;
     let mut rng = Rng::new(config.seed);
-    // Validation split by contiguous blocks.
-    let block = config.block_frames.max(1);
+    // Validation split by contiguous blocks; a file shorter than
+    // MIN_BLOCKS blocks is cut into shorter ones, so that both splits
+    // always hold frames.
+    let block = config.block_frames.min(frames.len() / MIN_BLOCKS).max(1);
     let n_blocks = frames.len().div_ceil(block);
     let n_val_blocks =
         ((n_blocks as f64 * config.validation_fraction).round() as usize).clamp(1, n_blocks - 1);
@@ -347,4 +407,118 @@ pub fn evaluate(
         keypoint_errors(frames, &ae_out),
         keypoint_errors(frames, &pca_out),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::motion::{MotionConfig, MotionGenerator};
+
+    fn frames(n: usize) -> Vec<[f64; N_VALUES]> {
+        let mut g = MotionGenerator::new(MotionConfig {
+            seed: 5,
+            ..Default::default()
+        });
+        (0..n)
+            .map(|_| {
+                let mut f = [0.0; N_VALUES];
+                crate::keypoints::to_flat(&g.next_frame(), &mut f);
+                f
+            })
+            .collect()
+    }
+
+    fn quick() -> TrainConfig {
+        TrainConfig {
+            max_epochs: 2,
+            hidden: vec![8],
+            ..Default::default()
+        }
+    }
+
+    /// D1: 200–300 frames (a 10 s `dexstudio motion` file) fall in one
+    /// 300-frame block; the split had no block to give the training side
+    /// and panicked. Short files are cut into shorter blocks instead.
+    #[test]
+    fn a_file_shorter_than_one_block_trains_on_both_splits() {
+        for n in [MIN_FRAMES, 250, 300, 301, 599] {
+            let r = train(&frames(n), &quick(), &mut |_| {}).unwrap();
+            assert!(r.validation_frames > 0 && r.train_frames > 0, "{n}: {r:?}");
+            assert_eq!(r.validation_frames + r.train_frames, n);
+            assert!(r.validation_frames <= n / 5, "{n}: {r:?}");
+        }
+        let e = train(&frames(MIN_FRAMES - 1), &quick(), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("at least 200"), "{e}");
+        // A zero block length is one frame per block, not a division by 0.
+        let config = TrainConfig {
+            block_frames: 0,
+            ..quick()
+        };
+        assert!(train(&frames(MIN_FRAMES), &config, &mut |_| {}).is_ok());
+    }
+
+    /// Settings inference could not load (a 513-wide layer) or no
+    /// optimiser can use are refused before a single epoch.
+    #[test]
+    fn unusable_settings_are_refused_before_training() {
+        let data = frames(MIN_FRAMES);
+        for (config, why) in [
+            (
+                TrainConfig {
+                    hidden: vec![crate::latent::MAX_WIDTH + 1],
+                    ..quick()
+                },
+                "hidden width 513",
+            ),
+            (
+                TrainConfig {
+                    hidden: vec![0],
+                    ..quick()
+                },
+                "hidden width 0",
+            ),
+            (
+                TrainConfig {
+                    hidden: vec![8; MAX_HIDDEN_LAYERS + 1],
+                    ..quick()
+                },
+                "hidden layers",
+            ),
+            (TrainConfig { dim: 63, ..quick() }, "latent dim 63"),
+            (
+                TrainConfig {
+                    batch: 0,
+                    ..quick()
+                },
+                "batch 0",
+            ),
+            (
+                TrainConfig {
+                    max_epochs: 0,
+                    ..quick()
+                },
+                "max epochs",
+            ),
+            (
+                TrainConfig {
+                    learning_rate: f64::NAN,
+                    ..quick()
+                },
+                "learning rate NaN",
+            ),
+            (
+                TrainConfig {
+                    weight_decay: -1.0,
+                    ..quick()
+                },
+                "weight decay",
+            ),
+        ] {
+            let mut epochs = 0;
+            let e = train(&data, &config, &mut |_| epochs += 1).unwrap_err();
+            assert!(e.to_string().contains(why), "{why}: {e}");
+            assert_eq!(epochs, 0);
+        }
+    }
 }
