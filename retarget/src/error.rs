@@ -31,6 +31,14 @@ pub enum Error {
     /// The XML itself is broken, or urdf-rs rejected its structure.
     #[error("{at}: not a valid URDF: {reason}")]
     Parse { at: Location, reason: String },
+    /// The file is larger than a URDF this crate accepts (see
+    /// [`crate::model::MAX_URDF_BYTES`]); refused before parsing.
+    #[error("{file}: {bytes} bytes is larger than the {limit_bytes}-byte limit for a URDF")]
+    TooLarge {
+        file: PathBuf,
+        bytes: u64,
+        limit_bytes: u64,
+    },
     /// The XML is fine but the model it describes is not usable.
     #[error("{at}: {element} '{name}': {reason}")]
     Invalid {

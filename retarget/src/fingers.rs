@@ -166,6 +166,16 @@ pub struct Hand {
 /// pip_link = "thumb_link2"        # optional
 /// dip_link = "thumb_link3"        # optional
 /// ```
+/// Bounds on a mapping's numbers: a robot hand between a twentieth and
+/// twenty times a human one; angles within two turns; a tip offset within a
+/// metre of its link.
+pub const MIN_SCALE: f64 = 0.05;
+pub const MAX_SCALE: f64 = 20.0;
+pub const MAX_ANGLE_RAD: f64 = 4.0 * std::f64::consts::PI;
+pub const MAX_TIP_OFFSET_M: f64 = 1.0;
+/// Largest mapping file accepted, bytes (real ones are under 1 KB).
+pub const MAX_MAPPING_BYTES: usize = 1024 * 1024;
+
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FingerMapping {
@@ -187,8 +197,23 @@ pub struct FingerMappingEntry {
 }
 
 impl FingerMapping {
+    /// Parses and [validates](Self::validate) a mapping (at most
+    /// [`MAX_MAPPING_BYTES`]).
     pub fn from_toml_str(text: &str, source: &Path) -> Result<Self> {
-        toml::from_str(text).map_err(|e| Error::Mapping {
+        let at = |line| Location {
+            file: source.to_path_buf(),
+            line,
+        };
+        if text.len() > MAX_MAPPING_BYTES {
+            return Err(Error::Mapping {
+                at: at(None),
+                reason: format!(
+                    "{} bytes is larger than the {MAX_MAPPING_BYTES}-byte limit for a mapping",
+                    text.len()
+                ),
+            });
+        }
+        let m: Self = toml::from_str(text).map_err(|e| Error::Mapping {
             at: Location {
                 file: source.to_path_buf(),
                 line: e
@@ -196,7 +221,48 @@ impl FingerMapping {
                     .map(|s| text[..s.start.min(text.len())].lines().count().max(1) as u32),
             },
             reason: e.message().to_owned(),
-        })
+        })?;
+        m.validate().map_err(|reason| Error::Mapping {
+            at: at(None),
+            reason,
+        })?;
+        Ok(m)
+    }
+
+    /// Checks every number in the mapping: finite and in a sane range,
+    /// naming the field. [`Self::from_toml_str`] and [`Hand::new`] call it.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if let Some(s) = self.human_to_robot_scale
+            && !(s.is_finite() && (MIN_SCALE..=MAX_SCALE).contains(&s))
+        {
+            return Err(format!(
+                "human_to_robot_scale {s} must be between {MIN_SCALE} and {MAX_SCALE}"
+            ));
+        }
+        if let Some(rpy) = self.wrist_rpy {
+            for (axis, v) in ["roll", "pitch", "yaw"].iter().zip(rpy) {
+                if !(v.is_finite() && v.abs() <= MAX_ANGLE_RAD) {
+                    return Err(format!(
+                        "wrist_rpy {axis} {v} rad must be finite and within ±{MAX_ANGLE_RAD} rad"
+                    ));
+                }
+            }
+        }
+        for (i, f) in self.fingers.iter().enumerate() {
+            if let Some(t) = f.tip_in_link {
+                for (axis, v) in ["x", "y", "z"].iter().zip(t) {
+                    if !(v.is_finite() && v.abs() <= MAX_TIP_OFFSET_M) {
+                        return Err(format!(
+                            "finger {} ({}): tip_in_link {axis} {v} m must be finite and within \
+                             ±{MAX_TIP_OFFSET_M} m",
+                            i + 1,
+                            f.name.as_str()
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     pub fn from_toml_file(path: &Path) -> Result<Self> {
@@ -226,6 +292,9 @@ impl Hand {
         let rest = model.rest_configuration();
         model.forward(&rest, &mut poses)?;
 
+        if let Some(m) = mapping {
+            m.validate().map_err(map_err)?;
+        }
         let mapped = mapping.filter(|m| !m.fingers.is_empty());
         let (palm_link, mut fingers) = if let Some(m) = mapped {
             let mut tips = Vec::new();
@@ -239,21 +308,38 @@ impl Hand {
                 })?;
                 tips.push(tip);
             }
+            let palm_given = m.palm_link.is_some();
             let palm = match m.palm_link.as_deref() {
                 Some(name) => model
                     .link(name)
                     .ok_or_else(|| map_err(format!("palm link '{name}' is not in the URDF")))?,
-                None => common_ancestor(&model, &tips),
+                None => guess_palm(&model, &tips),
             };
             let mut fingers = Vec::new();
             for (e, &tip) in m.fingers.iter().zip(&tips) {
                 let mut f =
                     finger_from_tip(&model, &poses, palm, tip, e.name).ok_or_else(|| {
-                        map_err(format!(
-                            "{}: no moving joint between palm and '{}'",
-                            e.name.as_str(),
-                            e.tip_link
-                        ))
+                        let palm_name = &model.links[palm].name;
+                        let finger = e.name.as_str();
+                        let tip_name = &e.tip_link;
+                        map_err(if !is_ancestor(&model, palm, tip) {
+                            format!(
+                                "{finger}: tip link '{tip_name}' is not below the palm link \
+                                 '{palm_name}'"
+                            )
+                        } else if palm_given {
+                            format!(
+                                "{finger}: no moving joint between palm link '{palm_name}' \
+                                 and tip link '{tip_name}'"
+                            )
+                        } else {
+                            // The palm is a guess: say so, it is the likelier culprit.
+                            format!(
+                                "{finger}: no moving joint between the guessed palm link \
+                                 '{palm_name}' (the deepest link above every mapped tip) and \
+                                 tip link '{tip_name}'; set palm_link in the mapping"
+                            )
+                        })
                     })?;
                 if let Some(name) = &e.pip_link {
                     f.pip_link = model
@@ -289,6 +375,18 @@ impl Hand {
                 )));
             }
         }
+        // One validation for every consumer (`hands`, `retarget`, the GUI):
+        // what the retargeter cannot drive is refused here, at load.
+        check_fingers(&model, &poses, &fingers).map_err(|reason| {
+            if mapped.is_some() {
+                map_err(reason)
+            } else {
+                Error::NoFingers {
+                    at: model.at(),
+                    reason,
+                }
+            }
+        })?;
 
         let wrist_from_root = match mapping.and_then(|m| m.wrist_rpy) {
             Some([r, p, y]) => Transform3 {
@@ -327,6 +425,84 @@ impl Hand {
         self.model.forward_unchecked(&rest, &mut poses);
         finger_length(&self.model, &poses, finger)
     }
+}
+
+/// Shortest finger accepted, metres (base joint → tip at rest): a chain
+/// shorter than this is a wrist or an arm's last joint, not a finger.
+pub const MIN_FINGER_LENGTH_M: f64 = 0.005;
+
+/// What every hand must satisfy, detected or mapped: a finger is at least
+/// [`MIN_FINGER_LENGTH_M`] long, has at most
+/// [`crate::solver::MAX_FINGER_DOFS`] independent dofs and shares none with
+/// another finger; an automatically found hand has at least two fingers.
+fn check_fingers(
+    model: &HandModel,
+    poses: &LinkPoses,
+    fingers: &[Finger],
+) -> std::result::Result<(), String> {
+    let max_dofs = crate::solver::MAX_FINGER_DOFS;
+    let mut owner: Vec<Option<FingerName>> = vec![None; model.dofs.len()];
+    for f in fingers {
+        let name = f.name.as_str();
+        let tip = &model.links[f.tip_link].name;
+        let length_m = finger_length(model, poses, f);
+        if !(length_m.is_finite() && length_m >= MIN_FINGER_LENGTH_M) {
+            return Err(format!(
+                "finger '{name}' (tip link '{tip}') is {:.1} mm long at rest; a finger needs \
+                 at least {:.0} mm between its first joint and its tip",
+                length_m * 1000.0,
+                MIN_FINGER_LENGTH_M * 1000.0
+            ));
+        }
+        if f.dofs.len() > max_dofs {
+            return Err(format!(
+                "finger '{name}' (tip link '{tip}') has {} independent dofs; at most {max_dofs} \
+                 are supported",
+                f.dofs.len()
+            ));
+        }
+        for &d in &f.dofs {
+            if let Some(other) = owner[d] {
+                return Err(format!(
+                    "finger '{name}' shares dof '{}' with the {} finger",
+                    model.dofs[d].name,
+                    other.as_str()
+                ));
+            }
+            owner[d] = Some(f.name);
+        }
+    }
+    Ok(())
+}
+
+/// True when `ancestor` is on the path root → `link` (or is `link`).
+fn is_ancestor(model: &HandModel, ancestor: usize, mut link: usize) -> bool {
+    loop {
+        if link == ancestor {
+            return true;
+        }
+        match model.links[link].parent_link {
+            Some(p) => link = p,
+            None => return false,
+        }
+    }
+}
+
+/// The palm of mapped fingers with no `palm_link`: the deepest common
+/// ancestor of several tips; for a single tip, the nearest link above it
+/// where the tree branches (a palm carries several fingers), else the root.
+fn guess_palm(model: &HandModel, tips: &[usize]) -> usize {
+    if let [tip] = tips {
+        let mut l = *tip;
+        while let Some(p) = model.links[l].parent_link {
+            if model.links[p].child_links.len() > 1 {
+                return p;
+            }
+            l = p;
+        }
+        return 0;
+    }
+    common_ancestor(model, tips)
 }
 
 fn common_ancestor(model: &HandModel, links: &[usize]) -> usize {
@@ -387,9 +563,10 @@ fn finger_from_tip(
         dip_link
     };
     let mut dofs = Vec::new();
+    let mut seen = vec![false; model.dofs.len()];
     for &j in &joints {
         if let Some(c) = model.joints[j].coupling
-            && !dofs.contains(&c.dof)
+            && !std::mem::replace(&mut seen[c.dof], true)
         {
             dofs.push(c.dof);
         }
@@ -418,16 +595,19 @@ fn finger_from_tip(
 }
 
 fn moving_depth(model: &HandModel, link: usize) -> usize {
-    model.links[link].moving_ancestors.len()
+    model.links[link].moving_depth
 }
 
+/// Leaves of the subtree under `link`, depth first; iterative, so a long
+/// chain cannot overflow the stack.
 fn leaves_under(model: &HandModel, link: usize, out: &mut Vec<usize>) {
-    let l = &model.links[link];
-    if l.child_links.is_empty() {
-        out.push(link);
-    }
-    for &c in &l.child_links {
-        leaves_under(model, c, out);
+    let mut stack = vec![link];
+    while let Some(l) = stack.pop() {
+        let children = &model.links[l].child_links;
+        if children.is_empty() {
+            out.push(l);
+        }
+        stack.extend(children.iter().rev());
     }
 }
 
@@ -569,6 +749,16 @@ fn detect(
         if let Some(f) = finger_from_tip(model, poses, palm, tip, name) {
             out.push(f);
         }
+    }
+    if out.len() < 2 {
+        // A single moving branch is an arm or a gripper jaw, not a hand;
+        // a one-finger robot can still be named in a mapping file.
+        return Err(no_fingers(&format!(
+            "only {} finger-like branch leaves the palm guess '{}' (a hand needs at least \
+             two; is this an arm?); name the fingers in a mapping file if it is a hand",
+            out.len(),
+            model.links[palm].name
+        )));
     }
     Ok((palm, out))
 }

@@ -164,7 +164,7 @@ impl HandModel {
     ) {
         let data = jac.as_mut_slice();
         data.fill(0.0);
-        for &ji in &self.links[link].moving_ancestors {
+        for ji in self.moving_ancestors(link) {
             let joint = &self.joints[ji];
             let Some(c) = joint.coupling else { continue };
             let frame = &poses.root_from_link[joint.child_link];

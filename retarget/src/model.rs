@@ -132,8 +132,13 @@ pub struct Link {
     pub child_links: Vec<usize>,
     pub collisions: Vec<Collision>,
     pub inertial: Option<Inertial>,
-    /// Moving joints on the path root → this link, root first.
-    pub moving_ancestors: Vec<usize>,
+    /// Number of moving joints on the path root → this link.
+    pub moving_depth: usize,
+    /// The nearest moving joint on the path root → this link (its own parent
+    /// joint when that moves). One index per link rather than the whole
+    /// path, so a long chain costs linear memory; walk the path with
+    /// [`HandModel::moving_ancestors`].
+    pub nearest_moving_joint: Option<usize>,
 }
 
 /// The kinematic tree of a hand. Links are stored parent before child, link 0
@@ -149,24 +154,75 @@ pub struct HandModel {
     joint_index: HashMap<String, usize>,
 }
 
+/// Largest URDF accepted, in bytes: 8 MiB, 240 times the largest vendor hand
+/// (35 KB). Parse time and memory are linear in the size, but urdf-rs holds
+/// about 45 bytes per byte of text, so the cap bounds a hostile file to
+/// roughly 400 MB and a second or two.
+pub const MAX_URDF_BYTES: u64 = 8 * 1024 * 1024;
+
+/// Deepest element nesting accepted. A URDF needs five levels
+/// (robot/link/visual/geometry/mesh); the XML layer below recurses per level,
+/// so a deeper file is refused by a flat pre-scan before it is parsed.
+pub const MAX_URDF_DEPTH: usize = 64;
+
+/// Largest magnitude accepted for a length (origins, shape sizes), metres:
+/// anything beyond is a typo or an attack and would overflow kinematics.
+const MAX_LENGTH_M: f64 = 1.0e3;
+
 impl HandModel {
-    /// Reads and loads a URDF file.
+    /// Reads and loads a URDF file (at most [`MAX_URDF_BYTES`]).
     pub fn from_urdf_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        use std::io::Read;
+        let io = |source| Error::Io {
             file: path.to_path_buf(),
             source,
-        })?;
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let too_large = |bytes: u64| Error::TooLarge {
+            file: path.to_path_buf(),
+            bytes,
+            limit_bytes: MAX_URDF_BYTES,
+        };
+        let len = file.metadata().map_err(io)?.len();
+        if len > MAX_URDF_BYTES {
+            return Err(too_large(len));
+        }
+        // Read at most one byte past the cap: a file that grows meanwhile
+        // (or a device that lies about its size) is still bounded.
+        let mut text = String::new();
+        file.take(MAX_URDF_BYTES + 1)
+            .read_to_string(&mut text)
+            .map_err(io)?;
+        if text.len() as u64 > MAX_URDF_BYTES {
+            return Err(too_large(text.len() as u64));
+        }
         Self::from_urdf_str(&text, path)
     }
 
-    /// Loads a URDF from text; `source` names it in errors.
+    /// Loads a URDF from text (at most [`MAX_URDF_BYTES`], nesting at most
+    /// [`MAX_URDF_DEPTH`]); `source` names it in errors.
     pub fn from_urdf_str(text: &str, source: &Path) -> Result<Self> {
+        if text.len() as u64 > MAX_URDF_BYTES {
+            return Err(Error::TooLarge {
+                file: source.to_path_buf(),
+                bytes: text.len() as u64,
+                limit_bytes: MAX_URDF_BYTES,
+            });
+        }
+        check_nesting(text, source)?;
         let lines = LineFinder::new(text, source)?;
         let robot = urdf_rs::read_from_string(text).map_err(|e| Error::Parse {
             at: lines.at(None),
             reason: e.to_string(),
         })?;
         build(robot, &lines)
+    }
+
+    /// Moving joints on the path root → `link`, nearest first.
+    pub fn moving_ancestors(&self, link: usize) -> impl Iterator<Item = usize> + '_ {
+        std::iter::successors(self.links[link].nearest_moving_joint, |&j| {
+            self.links[self.joints[j].parent_link].nearest_moving_joint
+        })
     }
 
     pub fn link(&self, name: &str) -> Option<usize> {
@@ -262,6 +318,81 @@ impl HandModel {
     }
 }
 
+/// Refuses XML nested deeper than [`MAX_URDF_DEPTH`] with one flat pass
+/// over the bytes (comments, CDATA, processing instructions, declarations and
+/// quoted attribute values skipped), before any recursive parser sees it.
+/// It only counts: malformed XML is left to the parser to report.
+fn check_nesting(text: &str, source: &Path) -> Result<()> {
+    let b = text.as_bytes();
+    let newlines = |from: usize, to: usize| b[from..to].iter().filter(|&&c| c == b'\n').count();
+    // Index just past the first `pat` at or after `from` (or the end).
+    let past = |from: usize, pat: &[u8]| -> usize {
+        b[from..]
+            .windows(pat.len())
+            .position(|w| w == pat)
+            .map_or(b.len(), |p| from + p + pat.len())
+    };
+    // Index just past the `>` closing a tag or declaration opened at `from`,
+    // outside quotes and (for DOCTYPE) outside `[...]`.
+    let tag_end = |from: usize| -> usize {
+        let (mut quote, mut brackets) = (None, 0usize);
+        for (k, &c) in b.iter().enumerate().skip(from + 1) {
+            match (quote, c) {
+                (Some(q), _) if c == q => quote = None,
+                (Some(_), _) => {}
+                (None, b'"' | b'\'') => quote = Some(c),
+                (None, b'[') => brackets += 1,
+                (None, b']') => brackets = brackets.saturating_sub(1),
+                (None, b'>') if brackets == 0 => return k + 1,
+                _ => {}
+            }
+        }
+        b.len()
+    };
+    let (mut i, mut line, mut depth) = (0usize, 1usize, 0usize);
+    while i < b.len() {
+        let Some(lt) = b[i..].iter().position(|&c| c == b'<').map(|p| i + p) else {
+            break;
+        };
+        line += newlines(i, lt);
+        let rest = &b[lt..];
+        let end = if rest.starts_with(b"<!--") {
+            past(lt + 4, b"-->")
+        } else if rest.starts_with(b"<![CDATA[") {
+            past(lt + 9, b"]]>")
+        } else if rest.starts_with(b"<?") {
+            past(lt + 2, b"?>")
+        } else if rest.starts_with(b"<!") {
+            tag_end(lt)
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            tag_end(lt)
+        } else {
+            let end = tag_end(lt);
+            let self_closing = end >= 2 && b[end - 1] == b'>' && b[end - 2] == b'/';
+            if !self_closing {
+                depth += 1;
+                if depth > MAX_URDF_DEPTH {
+                    return Err(Error::Parse {
+                        at: Location {
+                            file: source.to_path_buf(),
+                            line: Some(u32::try_from(line).unwrap_or(u32::MAX)),
+                        },
+                        reason: format!(
+                            "elements are nested more than {MAX_URDF_DEPTH} deep \
+                             (a URDF needs 5 levels)"
+                        ),
+                    });
+                }
+            }
+            end
+        };
+        line += newlines(lt, end);
+        i = end;
+    }
+    Ok(())
+}
+
 /// Finds the line of a named element in the raw XML, so errors can point at
 /// it; urdf-rs does not keep positions.
 struct LineFinder {
@@ -286,10 +417,22 @@ impl LineFinder {
         })?;
         let mut lines = HashMap::new();
         let mut joints_with_limit = std::collections::HashSet::new();
+        // Lines are counted incrementally: elements come in document order,
+        // and `Document::text_pos_at` rescans from the start (quadratic).
+        let bytes = text.as_bytes();
+        let (mut counted_to, mut line) = (0usize, 1u32);
         for node in doc.descendants().filter(|n| n.is_element()) {
             let tag = node.tag_name().name();
             if let Some(name) = node.attribute("name") {
-                let line = doc.text_pos_at(node.range().start).row;
+                let start = node.range().start.min(bytes.len());
+                if start >= counted_to {
+                    let newlines = bytes[counted_to..start]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count();
+                    line = line.saturating_add(u32::try_from(newlines).unwrap_or(u32::MAX));
+                    counted_to = start;
+                }
                 lines
                     .entry((tag.to_owned(), name.to_owned()))
                     .or_insert(line);
@@ -401,9 +544,7 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
                 ));
             }
         };
-        if !finite3(&j.origin.xyz) || !finite3(&j.origin.rpy) {
-            return Err(lines.invalid("joint", &j.name, "origin has a non-finite value"));
-        }
+        check_pose(&j.origin, "origin").map_err(|why| lines.invalid("joint", &j.name, why))?;
         let axis = Vector3::from(j.axis.xyz.0);
         let norm = axis.norm();
         if kind.is_moving() && (!norm.is_finite() || norm < 1e-9) {
@@ -419,6 +560,15 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
             let l = &j.limit;
             if !(l.lower.is_finite() && l.upper.is_finite()) {
                 return Err(lines.invalid("joint", &j.name, "limit is not finite"));
+            }
+            for (what, v) in [("effort", l.effort), ("velocity", l.velocity)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(lines.invalid(
+                        "joint",
+                        &j.name,
+                        format!("limit {what} {v} must be finite and not negative"),
+                    ));
+                }
             }
             if kind != JointKind::Continuous && l.lower > l.upper {
                 return Err(lines.invalid(
@@ -496,8 +646,12 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
         k += 1;
     }
     if order.len() != robot.links.len() {
+        let mut reached = vec![false; robot.links.len()];
+        for &i in &order {
+            reached[i] = true;
+        }
         let lost = (0..robot.links.len())
-            .find(|i| !order.contains(i))
+            .find(|&i| !reached[i])
             .map(|i| robot.links[i].name.clone())
             .unwrap_or_default();
         return Err(lines.invalid(
@@ -538,7 +692,19 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
             });
         }
     }
+    // Each joint's coupling is its mimic composed with the coupling of the
+    // joint it mimics; resolved once per joint (memoised), so a long mimic
+    // chain costs linear time rather than one walk per joint.
     let mut couplings: Vec<Option<Coupling>> = vec![None; joints.len()];
+    for (&ji, &dof) in &dof_of_joint {
+        couplings[ji] = Some(Coupling {
+            dof,
+            multiplier: 1.0,
+            offset: 0.0,
+        });
+    }
+    let mut on_path = vec![false; joints.len()];
+    let mut path: Vec<usize> = Vec::new();
     for (ji, j) in joints.iter().enumerate() {
         if !j.kind.is_moving() {
             if j.mimics.is_some() {
@@ -546,33 +712,15 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
             }
             continue;
         }
-        let mut multiplier = 1.0;
-        let mut offset = 0.0;
+        // Walk up the mimic chain until a joint whose coupling is known.
+        path.clear();
         let mut current = ji;
-        let mut visited = vec![ji];
-        loop {
-            if let Some(&dof) = dof_of_joint.get(&current) {
-                couplings[ji] = Some(Coupling {
-                    dof,
-                    multiplier,
-                    offset,
-                });
-                break;
-            }
+        while couplings[current].is_none() {
             let cur = &robot.joints[current];
             let Some(m) = cur.mimic.as_ref() else {
                 // Unreachable: moving joints without mimic are dofs.
                 return Err(lines.invalid("joint", &cur.name, "internal: unresolved joint"));
             };
-            let mult = m.multiplier.unwrap_or(1.0);
-            let off = m.offset.unwrap_or(0.0);
-            if !(mult.is_finite() && off.is_finite()) {
-                return Err(lines.invalid(
-                    "joint",
-                    &cur.name,
-                    "mimic multiplier or offset is not finite",
-                ));
-            }
             let Some(&next) = joint_names.get(&m.joint) else {
                 return Err(lines.invalid(
                     "joint",
@@ -587,8 +735,11 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
                     format!("mimics fixed joint '{}'", m.joint),
                 ));
             }
-            if visited.contains(&next) {
-                let chain: Vec<&str> = visited
+            on_path[current] = true;
+            path.push(current);
+            if on_path[next] {
+                let from = path.iter().position(|&p| p == next).unwrap_or(0);
+                let chain: Vec<&str> = path[from..]
                     .iter()
                     .chain(std::iter::once(&next))
                     .map(|&i| joints[i].name.as_str())
@@ -599,11 +750,46 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
                     format!("mimic loop: {}", chain.join(" → ")),
                 ));
             }
-            // q_cur = mult * q_next + off, and q_ji = multiplier * q_cur + offset.
-            offset += multiplier * off;
-            multiplier *= mult;
-            visited.push(next);
             current = next;
+        }
+        // Unwind: q_cur = mult * q_next + off and q_next = c.multiplier *
+        // q_dof + c.offset.
+        while let Some(cur_i) = path.pop() {
+            on_path[cur_i] = false;
+            let cur = &robot.joints[cur_i];
+            let (mult, off) = cur.mimic.as_ref().map_or((1.0, 0.0), |m| {
+                (m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0))
+            });
+            let next = cur
+                .mimic
+                .as_ref()
+                .and_then(|m| joint_names.get(&m.joint))
+                .copied()
+                .unwrap_or(cur_i);
+            let Some(c) = couplings[next] else {
+                return Err(lines.invalid("joint", &cur.name, "internal: unresolved joint"));
+            };
+            let multiplier = mult * c.multiplier;
+            let offset = mult * c.offset + off;
+            if !(mult.is_finite() && off.is_finite()) {
+                return Err(lines.invalid(
+                    "joint",
+                    &cur.name,
+                    "mimic multiplier or offset is not finite",
+                ));
+            }
+            if !(multiplier.is_finite() && offset.is_finite()) {
+                return Err(lines.invalid(
+                    "joint",
+                    &cur.name,
+                    "mimic chain multiplier or offset overflows",
+                ));
+            }
+            couplings[cur_i] = Some(Coupling {
+                dof: c.dof,
+                multiplier,
+                offset,
+            });
         }
     }
     for (j, c) in joints.iter_mut().zip(couplings) {
@@ -636,39 +822,44 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
     }
 
     // Links, in tree order.
-    let mut links: Vec<Link> = order
-        .iter()
-        .map(|&old| {
-            let l = &robot.links[old];
-            let parent_joint = parent_of[old];
-            Link {
-                name: l.name.clone(),
-                parent_joint,
-                parent_link: parent_joint.map(|ji| joints[ji].parent_link),
-                child_links: Vec::new(),
-                collisions: l
-                    .collision
-                    .iter()
-                    .map(|c| Collision {
-                        link_from_shape: pose_to_transform(&c.origin),
-                        shape: convert_geometry(&c.geometry),
-                    })
-                    .collect(),
-                inertial: convert_inertial(&l.inertial),
-                moving_ancestors: Vec::new(),
-            }
-        })
-        .collect();
+    let mut links: Vec<Link> = Vec::with_capacity(order.len());
+    for &old in &order {
+        let l = &robot.links[old];
+        let invalid = |why: String| lines.invalid("link", &l.name, why);
+        let parent_joint = parent_of[old];
+        let mut collisions = Vec::with_capacity(l.collision.len());
+        for c in &l.collision {
+            check_pose(&c.origin, "collision origin").map_err(invalid)?;
+            collisions.push(Collision {
+                link_from_shape: pose_to_transform(&c.origin),
+                shape: convert_geometry(&c.geometry).map_err(invalid)?,
+            });
+        }
+        links.push(Link {
+            name: l.name.clone(),
+            parent_joint,
+            parent_link: parent_joint.map(|ji| joints[ji].parent_link),
+            child_links: Vec::new(),
+            collisions,
+            inertial: convert_inertial(&l.inertial).map_err(invalid)?,
+            moving_depth: 0,
+            nearest_moving_joint: None,
+        });
+    }
     for i in 1..links.len() {
         let (Some(p), Some(ji)) = (links[i].parent_link, links[i].parent_joint) else {
             continue;
         };
         links[p].child_links.push(i);
-        let mut anc = links[p].moving_ancestors.clone();
+        // Parents come first (breadth-first order): theirs are final.
+        let (depth, nearest) = (links[p].moving_depth, links[p].nearest_moving_joint);
         if joints[ji].kind.is_moving() {
-            anc.push(ji);
+            links[i].moving_depth = depth + 1;
+            links[i].nearest_moving_joint = Some(ji);
+        } else {
+            links[i].moving_depth = depth;
+            links[i].nearest_moving_joint = nearest;
         }
-        links[i].moving_ancestors = anc;
     }
     let link_index = links
         .iter()
@@ -691,36 +882,84 @@ fn build(robot: urdf_rs::Robot, lines: &LineFinder) -> Result<HandModel> {
     })
 }
 
-fn convert_geometry(g: &urdf_rs::Geometry) -> Shape {
-    match g {
-        urdf_rs::Geometry::Box { size } => Shape::Box {
-            size_m: Vector3::from(size.0),
-        },
-        urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
-            radius_m: *radius,
-            length_m: *length,
-        },
-        urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
-            radius_m: *radius,
-            length_m: *length,
-        },
-        urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius_m: *radius },
-        urdf_rs::Geometry::Mesh { filename, .. } => Shape::Mesh {
-            filename: filename.clone(),
-        },
+/// A length that must be finite, not negative and below [`MAX_LENGTH_M`].
+fn check_length(what: &str, v: f64) -> std::result::Result<f64, String> {
+    if v.is_finite() && (0.0..=MAX_LENGTH_M).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{what} {v} m must be finite, not negative and at most {MAX_LENGTH_M} m"
+        ))
     }
 }
 
-fn convert_inertial(i: &urdf_rs::Inertial) -> Option<Inertial> {
-    if i.mass.value <= 0.0 || !i.mass.value.is_finite() {
-        return None;
+/// An `<origin>`: finite, translation within [`MAX_LENGTH_M`].
+fn check_pose(p: &urdf_rs::Pose, what: &str) -> std::result::Result<(), String> {
+    if !finite3(&p.xyz) || !finite3(&p.rpy) {
+        return Err(format!("{what} has a non-finite value"));
+    }
+    if p.xyz.0.iter().any(|x| x.abs() > MAX_LENGTH_M) {
+        return Err(format!(
+            "{what} xyz {:?} is more than {MAX_LENGTH_M} m from the parent",
+            p.xyz.0
+        ));
+    }
+    Ok(())
+}
+
+fn convert_geometry(g: &urdf_rs::Geometry) -> std::result::Result<Shape, String> {
+    Ok(match g {
+        urdf_rs::Geometry::Box { size } => Shape::Box {
+            size_m: Vector3::new(
+                check_length("box size x", size.0[0])?,
+                check_length("box size y", size.0[1])?,
+                check_length("box size z", size.0[2])?,
+            ),
+        },
+        urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+            radius_m: check_length("cylinder radius", *radius)?,
+            length_m: check_length("cylinder length", *length)?,
+        },
+        urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
+            radius_m: check_length("capsule radius", *radius)?,
+            length_m: check_length("capsule length", *length)?,
+        },
+        urdf_rs::Geometry::Sphere { radius } => Shape::Sphere {
+            radius_m: check_length("sphere radius", *radius)?,
+        },
+        urdf_rs::Geometry::Mesh { filename, .. } => Shape::Mesh {
+            filename: filename.clone(),
+        },
+    })
+}
+
+/// `None` for a massless link (URDF's default when `<inertial>` is absent);
+/// NaN, infinite or negative mass or inertia is an error.
+fn convert_inertial(i: &urdf_rs::Inertial) -> std::result::Result<Option<Inertial>, String> {
+    let mass = i.mass.value;
+    if !(mass.is_finite() && mass >= 0.0) {
+        return Err(format!("mass {mass} kg must be finite and not negative"));
     }
     let t = &i.inertia;
-    Some(Inertial {
-        mass_kg: i.mass.value,
+    let all = [t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz];
+    if all.iter().any(|v| !v.is_finite()) {
+        return Err("inertia has a non-finite value".into());
+    }
+    if [t.ixx, t.iyy, t.izz].iter().any(|&v| v < 0.0) {
+        return Err(format!(
+            "inertia diagonal ({}, {}, {}) kg·m² has a negative value",
+            t.ixx, t.iyy, t.izz
+        ));
+    }
+    check_pose(&i.origin, "inertial origin")?;
+    if mass == 0.0 {
+        return Ok(None);
+    }
+    Ok(Some(Inertial {
+        mass_kg: mass,
         link_from_com: pose_to_transform(&i.origin),
         inertia: Matrix3::new(
             t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
         ),
-    })
+    }))
 }

@@ -168,6 +168,262 @@ fn bad_mapping_files() {
     );
 }
 
+/// D2: 25 000 nested elements used to overflow the stack (SIGABRT) in the
+/// recursive XML layer; a flat pre-scan refuses them with the line.
+#[test]
+fn deep_nesting_is_refused_before_parsing() {
+    let text = format!(
+        "<robot name=\"x\">{}{}</robot>",
+        "<a>".repeat(25_000),
+        "</a>".repeat(25_000)
+    );
+    let e = err(&text);
+    assert!(
+        e.starts_with("broken.urdf:1:") && e.contains("nested more than 64 deep"),
+        "{e}"
+    );
+    // Inside a link, on line 3, with `<` in comments and attribute values
+    // that must not count.
+    let deep = format!(
+        "<robot name=\"x\">\n<!-- <a><a><a> -->\n<link name=\"l\" note=\"<b>\">{}{}</link></robot>",
+        "<visual>".repeat(100),
+        "</visual>".repeat(100)
+    );
+    let e = err(&deep);
+    assert!(e.starts_with("broken.urdf:3:"), "{e}");
+    // Self-closing elements, comments and CDATA do not nest: 64 levels load.
+    let ok = format!(
+        "<robot name=\"x\"><link name=\"a\"/><!-- {} --><![CDATA[{}]]>{}{}</robot>",
+        "<x>".repeat(100),
+        "<y>".repeat(100),
+        "<e>".repeat(63),
+        "</e>".repeat(63),
+    );
+    HandModel::from_urdf_str(&ok, Path::new(FILE)).expect("64 levels are fine");
+}
+
+/// D10: a URDF over the size cap is refused before it is read whole or
+/// parsed, naming its size and the cap.
+#[test]
+fn oversized_urdf_is_refused_with_size_and_cap() {
+    use retarget::model::MAX_URDF_BYTES;
+    let cap = MAX_URDF_BYTES as usize;
+    let text = robot(&" ".repeat(cap));
+    let e = err(&text);
+    assert!(
+        e.contains(&format!(
+            "{} bytes is larger than the {cap}-byte limit",
+            text.len()
+        )),
+        "{e}"
+    );
+    // A 100 MB file (sparse) is refused from its length alone.
+    let path = std::env::temp_dir().join(format!("dexstudio-huge-{}.urdf", std::process::id()));
+    let f = std::fs::File::create(&path).unwrap();
+    f.set_len(100_000_000).unwrap();
+    let e = HandModel::from_urdf_file(&path).expect_err("huge");
+    std::fs::remove_file(&path).unwrap();
+    assert!(
+        matches!(
+            e,
+            Error::TooLarge {
+                bytes: 100_000_000,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+fn link_with(inertial: &str, collision: &str) -> String {
+    robot(&format!(
+        r#"<link name="a"><inertial><mass value="{inertial}"/><inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/></inertial><collision><geometry>{collision}</geometry></collision></link>
+<link name="b"/>
+{}"#,
+        joint("j1", "a", "b", "")
+    ))
+}
+
+/// D15: NaN or negative physical values are refused at load, naming the
+/// link or joint (they used to reach episode metadata).
+#[test]
+fn non_physical_values_are_refused_with_the_element() {
+    let capsule = r#"<capsule radius="0.01" length="0.02"/>"#;
+    for mass in ["NaN", "-0.1", "inf"] {
+        let e = err(&link_with(mass, capsule));
+        assert!(
+            e.contains("link 'a'") && e.contains("mass") && e.contains("must be finite"),
+            "{mass}: {e}"
+        );
+    }
+    for geometry in [
+        r#"<capsule radius="-0.01" length="0.02"/>"#,
+        r#"<capsule radius="NaN" length="0.02"/>"#,
+        r#"<sphere radius="-1"/>"#,
+        r#"<cylinder radius="0.01" length="1e300"/>"#,
+        r#"<box size="0.1 -0.1 0.1"/>"#,
+    ] {
+        let e = err(&link_with("0.1", geometry));
+        assert!(
+            e.contains("link 'a'") && e.contains(" m must be finite"),
+            "{geometry}: {e}"
+        );
+    }
+    let e = err(&robot(&format!(
+        r#"<link name="a"><inertial><mass value="1"/><inertia ixx="-1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link><link name="b"/>{}"#,
+        joint("j1", "a", "b", "")
+    )));
+    assert!(
+        e.contains("link 'a'") && e.contains("inertia diagonal"),
+        "{e}"
+    );
+    for (attr, what) in [
+        ("effort=\"NaN\"", "effort"),
+        ("velocity=\"-2\"", "velocity"),
+    ] {
+        let text = robot(&format!(
+            r#"{LINKS}
+<joint name="j1" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/><limit lower="0" upper="1" effort="1" velocity="1" {attr}/></joint>"#
+        )
+        .replace(&format!("{what}=\"1\" "), ""));
+        let e = err(&text);
+        assert!(
+            e.contains("joint 'j1'") && e.contains(&format!("limit {what}")),
+            "{e}"
+        );
+    }
+    let text = robot(&format!(
+        "{LINKS}\n{}",
+        joint("j1", "a", "b", r#"<origin xyz="1e300 0 0"/>"#)
+    ));
+    assert!(err(&text).contains("joint 'j1'"), "{}", err(&text));
+}
+
+/// D16: a two-joint arm is not a hand (it used to load with one 0.0 mm
+/// "index" finger).
+#[test]
+fn an_arm_is_not_a_hand() {
+    let text = robot(&format!(
+        "{LINKS}\n{}\n{}",
+        joint("j1", "a", "b", r#"<origin xyz="0 0 0.3"/>"#),
+        joint("j2", "b", "c", r#"<origin xyz="0 0 0.3"/>"#)
+    ));
+    let model = HandModel::from_urdf_str(&text, Path::new(FILE)).expect("a valid URDF");
+    let e = Hand::new(model, None, Path::new(FILE)).expect_err("an arm");
+    let msg = e.to_string();
+    assert!(
+        matches!(e, Error::NoFingers { .. }) && msg.contains("is this an arm?"),
+        "{msg}"
+    );
+    // Named as a finger in a mapping, the zero-length chain is still refused.
+    let model = HandModel::from_urdf_str(&text, Path::new(FILE)).expect("a valid URDF");
+    let m = retarget::FingerMapping::from_toml_str(
+        "palm_link = \"b\"\n[[finger]]\nname = \"index\"\ntip_link = \"c\"\n",
+        Path::new("arm.toml"),
+    )
+    .expect("mapping");
+    let e = Hand::new(model, Some(&m), Path::new("arm.toml")).expect_err("zero length");
+    assert!(e.to_string().contains("is 0.0 mm long"), "{e}");
+}
+
+/// D14: NaN, inf and absurd mapping values are refused with the field.
+#[test]
+fn mapping_values_are_validated_by_field() {
+    let src = Path::new("map.toml");
+    let cases = [
+        ("human_to_robot_scale = nan\n", "human_to_robot_scale NaN"),
+        ("human_to_robot_scale = 1e300\n", "human_to_robot_scale"),
+        ("human_to_robot_scale = 0.0\n", "human_to_robot_scale 0"),
+        ("wrist_rpy = [0.0, inf, 0.0]\n", "wrist_rpy pitch inf"),
+        ("wrist_rpy = [1e300, 0.0, 0.0]\n", "wrist_rpy roll"),
+        (
+            "[[finger]]\nname = \"thumb\"\ntip_link = \"thumb_tip\"\ntip_in_link = [0.0, 0.0, nan]\n",
+            "finger 1 (thumb): tip_in_link z NaN",
+        ),
+        (
+            "[[finger]]\nname = \"thumb\"\ntip_link = \"thumb_tip\"\ntip_in_link = [1e300, 0.0, 0.0]\n",
+            "tip_in_link x",
+        ),
+    ];
+    for (text, expected) in cases {
+        let e = retarget::FingerMapping::from_toml_str(text, src).expect_err(text);
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("map.toml: finger mapping:") && msg.contains(expected),
+            "{text}: {msg}"
+        );
+    }
+    // A mapping built in code goes through the same check in Hand::new.
+    let m = retarget::FingerMapping {
+        human_to_robot_scale: Some(f64::NAN),
+        ..Default::default()
+    };
+    let model = bundled::find("wuji").expect("wuji").model().expect("model");
+    let e = Hand::new(model, Some(&m), src).expect_err("NaN scale");
+    assert!(e.to_string().contains("human_to_robot_scale NaN"), "{e}");
+}
+
+/// D21: a thumb-only mapping loads (the palm is guessed where the tree
+/// branches, not at the tip's parent), and when the guess cannot work the
+/// error names the guessed palm and says to set palm_link.
+#[test]
+fn single_finger_mappings_blame_the_palm_guess() {
+    let src = Path::new("thumb.toml");
+    let m = retarget::FingerMapping::from_toml_str(
+        "[[finger]]\nname = \"thumb\"\ntip_link = \"thumb_tip\"\n",
+        src,
+    )
+    .expect("mapping");
+    let model = bundled::find("wuji").expect("wuji").model().expect("model");
+    let hand = Hand::new(model, Some(&m), src).expect("thumb-only hand");
+    assert_eq!(hand.model.links[hand.palm_link].name, "palm");
+    assert_eq!(hand.fingers.len(), 1);
+    assert_eq!(hand.fingers[0].joints.len(), 4);
+    // Tip 't' hangs off 'b' by a fixed joint, beside the moving 'c'.
+    let text = robot(&format!(
+        r#"{LINKS}
+<link name="t"/>
+{}
+{}
+<joint name="jt" type="fixed"><parent link="b"/><child link="t"/><origin xyz="0 0 0.02"/></joint>"#,
+        joint("j1", "a", "b", ""),
+        joint("j2", "b", "c", ""),
+    ));
+    let model = HandModel::from_urdf_str(&text, Path::new(FILE)).expect("model");
+    let m = retarget::FingerMapping::from_toml_str(
+        "[[finger]]\nname = \"thumb\"\ntip_link = \"t\"\n",
+        src,
+    )
+    .expect("mapping");
+    let e = Hand::new(model, Some(&m), src).expect_err("no joint");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("guessed palm link 'b'") && msg.contains("set palm_link"),
+        "{msg}"
+    );
+}
+
+/// D21: `hands` and `retarget` share one validation: two fingers that move
+/// the same dof are refused by `Hand::new` (the retargeter used to be the
+/// first to notice).
+#[test]
+fn hand_refuses_what_the_retargeter_cannot_drive() {
+    let src = Path::new("shared.toml");
+    let m = retarget::FingerMapping::from_toml_str(
+        "palm_link = \"palm\"\n[[finger]]\nname = \"index\"\ntip_link = \"index_tip\"\n\
+         [[finger]]\nname = \"middle\"\ntip_link = \"index_link4\"\n",
+        src,
+    )
+    .expect("mapping");
+    let model = bundled::find("wuji").expect("wuji").model().expect("model");
+    let e = Hand::new(model, Some(&m), src).expect_err("shared dofs");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("shared.toml") && msg.contains("shares dof 'index_joint1'"),
+        "{msg}"
+    );
+}
+
 fn mutate(text: &str, edits: &[(usize, u8)]) -> String {
     let mut bytes = text.as_bytes().to_vec();
     for &(pos, kind) in edits {
