@@ -26,6 +26,8 @@ pub const FORMAT_VERSION: u32 = 1;
 pub const DEFAULT_DIM: usize = 15;
 /// Largest hidden layer inference supports.
 pub const MAX_WIDTH: usize = 512;
+/// Most layers of the encoder or of the decoder a file may have.
+pub const MAX_LAYERS: usize = 16;
 
 /// The shipped default model, trained on generated human-like motion (see
 /// README "Hand-pose latent" for the command that reproduces it).
@@ -235,8 +237,21 @@ impl LatentModel {
                         format!("{prefix}.{k} has {o} units; at most {MAX_WIDTH}"),
                     ));
                 }
+                if k >= MAX_LAYERS {
+                    return Err(err(
+                        file,
+                        format!("{prefix} has more than {MAX_LAYERS} layers"),
+                    ));
+                }
                 let w = read_f32(&st, &format!("{prefix}.{k}.weight"), &[o, i], file)?;
                 let b = read_f32(&st, &format!("{prefix}.{k}.bias"), &[o], file)?;
+                // A NaN weight would turn every frame into a rejection.
+                if w.iter().chain(&b).any(|v| !v.is_finite()) {
+                    return Err(err(
+                        file,
+                        format!("{prefix}.{k} has a NaN or infinite weight"),
+                    ));
+                }
                 layers.push(Dense {
                     w,
                     b,
