@@ -351,4 +351,64 @@ mod tests {
             "{msg}"
         );
     }
+
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dexstudio-hands-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir.join(name)
+    }
+
+    /// D2 and D21 through the CLI: a deeply nested URDF is a clear error
+    /// (it aborted), and a mapping the retargeter cannot drive (two fingers
+    /// on one dof) is refused by `hands` as by `retarget`.
+    #[test]
+    fn hostile_urdfs_and_mappings_are_clear_errors() {
+        let deep = temp("deep.urdf");
+        std::fs::write(
+            &deep,
+            format!(
+                "<robot name=\"x\">{}{}</robot>",
+                "<a>".repeat(25_000),
+                "</a>".repeat(25_000)
+            ),
+        )
+        .expect("write");
+        let e = run(
+            &HandsArgs {
+                urdf: Some(deep),
+                mapping: None,
+                hand: None,
+                json: false,
+            },
+            &mut Vec::new(),
+        )
+        .expect_err("deep");
+        assert!(
+            format!("{e:#}").contains("nested more than 64 deep"),
+            "{e:#}"
+        );
+
+        let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/hands/wuji.urdf");
+        let mapping = temp("shared.toml");
+        std::fs::write(
+            &mapping,
+            "palm_link = \"palm\"\n[[finger]]\nname = \"index\"\ntip_link = \"index_tip\"\n\
+             [[finger]]\nname = \"middle\"\ntip_link = \"index_link4\"\n",
+        )
+        .expect("write");
+        let e = run(
+            &HandsArgs {
+                urdf: Some(urdf),
+                mapping: Some(mapping),
+                hand: None,
+                json: false,
+            },
+            &mut Vec::new(),
+        )
+        .expect_err("shared dof");
+        assert!(
+            format!("{e:#}").contains("shares dof 'index_joint1'"),
+            "{e:#}"
+        );
+    }
 }

@@ -1,12 +1,12 @@
 //! `dexstudio retarget`: keypoint CSV → joint CSV, with quality metrics.
 
 use std::io::{BufWriter, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use retarget::metrics::Accumulator;
+use retarget::metrics::{Accumulator, Summary};
 use retarget::solver::{Outcome, RetargetConfig, Retargeter};
 
 use super::keypoints_csv;
@@ -51,46 +51,46 @@ pub fn run(args: &RetargetArgs) -> Result<()> {
         (None, None) => bail!("give --hand NAME or --urdf FILE"),
     };
     let hand = load(&source)?;
-    let frames = keypoints_csv::read(&args.input)?;
-    if frames.is_empty() {
+    // Frames are streamed: a long recording costs one row of memory, not
+    // the whole file.
+    let mut rows = keypoints_csv::Reader::open(&args.input)?;
+    let Some(first) = rows.next_row()? else {
         bail!("{}: no frames", args.input.display());
-    }
+    };
     let mut r =
         Retargeter::new(hand, RetargetConfig::default()).context("building the retargeter")?;
     if args.calibrate_open_hand {
         let s = r
-            .calibrate_open_hand(&frames[0])
+            .calibrate_open_hand(&first.keypoints())
             .map_err(|why| anyhow::anyhow!("first frame cannot calibrate: {why}"))?;
         eprintln!("operator scale {s:.3} (total {:.3})", r.scale());
     }
-    let model = r.hand().model.clone();
-    let file = std::fs::File::create(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut out = BufWriter::new(file);
-    let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
-    writeln!(out, "{}", names.join(","))?;
-    let bar = ProgressBar::new(frames.len() as u64).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let mut acc = Accumulator::new(args.check_convergence);
-    let mut full = vec![0.0; model.joints.len()];
-    for k in &frames {
-        if let Outcome::Rejected(_) = acc.solve(&mut r, k) {
-            // The previous solution is held and written again.
+    // Written beside the target and renamed at the end, so a bad row half
+    // way through (or no usable frame) leaves no half-written joint file.
+    let partial = partial_path(&args.out);
+    let result = retarget_rows(args, &mut r, first, &mut rows, &partial);
+    let summary = match result {
+        Ok(summary) => summary,
+        Err(e) => {
+            let _ = std::fs::remove_file(&partial);
+            return Err(e);
         }
-        model.full_joint_positions(r.q(), &mut full)?;
-        let row: Vec<String> = full.iter().map(|v| format!("{v:.6}")).collect();
-        writeln!(out, "{}", row.join(","))?;
-        bar.inc(1);
+    };
+    let rejected = rejection_note(&summary);
+    if summary.rejected_frames == summary.frames {
+        let _ = std::fs::remove_file(&partial);
+        bail!(
+            "{}: every frame was rejected ({rejected}); nothing was retargeted and {} was not \
+             written",
+            args.input.display(),
+            args.out.display()
+        );
     }
-    bar.finish_and_clear();
-    out.flush()
-        .with_context(|| format!("writing {}", args.out.display()))?;
-    let summary = acc.finish();
+    std::fs::rename(&partial, &args.out)
+        .with_context(|| format!("renaming {} to {}", partial.display(), args.out.display()))?;
     println!(
         "{} frames → {}: solve median {:.0} µs, p99 {:.0} µs; tip error median {:.2} mm; direction {:.1}°; \
-         pinch gap {:.2} mm; {} rejected; {} limit violations",
+         pinch gap {:.2} mm; {rejected}; {} limit violations",
         summary.frames,
         args.out.display(),
         summary.solve_time_us.median,
@@ -98,7 +98,6 @@ pub fn run(args: &RetargetArgs) -> Result<()> {
         summary.tip_error_mm.median,
         summary.tip_direction_error_deg.median,
         summary.pinch_gap_error_mm.median,
-        summary.rejected_frames,
         summary.joint_limit_violations
     );
     if let Some(path) = &args.metrics {
@@ -107,6 +106,78 @@ pub fn run(args: &RetargetArgs) -> Result<()> {
         println!("metrics: {}", path.display());
     }
     Ok(())
+}
+
+/// `q.csv` → `q.csv.partial`, in the same directory (so the rename is
+/// atomic).
+fn partial_path(out: &Path) -> PathBuf {
+    let mut name = out
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".partial");
+    out.with_file_name(name)
+}
+
+/// "2 rejected (NaN or inf keypoint: 2)", or "0 rejected".
+fn rejection_note(summary: &Summary) -> String {
+    if summary.rejected_frames == 0 {
+        return "0 rejected".into();
+    }
+    let reasons: Vec<String> = summary
+        .rejected_reasons
+        .iter()
+        .map(|(why, n)| format!("{why}: {n}"))
+        .collect();
+    format!(
+        "{} of {} rejected ({})",
+        summary.rejected_frames,
+        summary.frames,
+        reasons.join(", ")
+    )
+}
+
+/// Solves every row and writes the joint CSV to `partial`.
+fn retarget_rows(
+    args: &RetargetArgs,
+    r: &mut Retargeter,
+    first: keypoints_csv::Row,
+    rows: &mut keypoints_csv::Reader,
+    partial: &Path,
+) -> Result<Summary> {
+    let model = r.hand().model.clone();
+    let file = std::fs::File::create(partial)
+        .with_context(|| format!("creating {}", partial.display()))?;
+    let mut out = BufWriter::new(file);
+    let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+    writeln!(out, "{}", names.join(","))?;
+    let total_bytes = std::fs::metadata(&args.input).map_or(0, |m| m.len());
+    let bar = ProgressBar::new(total_bytes).with_style(
+        ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {bytes_per_sec} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut acc = Accumulator::new(args.check_convergence);
+    let mut full = vec![0.0; model.joints.len()];
+    let mut next = Some(first);
+    while let Some(row) = next {
+        if let Outcome::Rejected(_) = acc.solve(r, &row.keypoints()) {
+            // The previous solution is held and written again.
+        }
+        model.full_joint_positions(r.q(), &mut full)?;
+        for (i, v) in full.iter().enumerate() {
+            if i > 0 {
+                out.write_all(b",")?;
+            }
+            write!(out, "{v:.6}")?;
+        }
+        writeln!(out)?;
+        bar.set_position(rows.bytes_read());
+        next = rows.next_row()?;
+    }
+    bar.finish_and_clear();
+    out.flush()
+        .with_context(|| format!("writing {}", partial.display()))?;
+    Ok(acc.finish())
 }
 
 #[cfg(test)]
@@ -210,5 +281,51 @@ mod tests {
             msg.contains(&format!("bad.csv:{lines}: expected 63 columns")),
             "{msg}"
         );
+    }
+
+    /// D12: a file whose every frame is rejected is an error that says so
+    /// (it used to exit 0 with "tip error median 0.00 mm" and all-zero
+    /// joints), and no joint file is left behind.
+    #[test]
+    fn all_rejected_frames_are_an_error() {
+        let keypoints = temp("all_nan.csv");
+        let nan_row = vec!["NaN"; retarget::keypoints::N_VALUES].join(",");
+        std::fs::write(&keypoints, format!("{nan_row}\n{nan_row}\n{nan_row}\n")).expect("write");
+        let out = temp("all_nan_q.csv");
+        let mut a = args(keypoints, out.clone(), None);
+        a.calibrate_open_hand = false;
+        let e = run(&a).expect_err("all rejected");
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains("every frame was rejected")
+                && msg.contains("3 of 3 rejected (NaN or infinite keypoint: 3)"),
+            "{msg}"
+        );
+        assert!(!out.exists(), "{} was written", out.display());
+        assert!(!partial_path(&out).exists());
+    }
+
+    /// A bad row far into a streamed file leaves neither the joint file nor
+    /// its partial behind.
+    #[test]
+    fn a_bad_row_late_in_the_file_leaves_no_output() {
+        let keypoints = temp("late_bad.csv");
+        motion(&MotionArgs {
+            seconds: 0.5,
+            out: keypoints.clone(),
+            seed: 2,
+            noise_mm: 0.0,
+            rate_hz: 30.0,
+            mix: Default::default(),
+            operators: 1,
+        })
+        .expect("motion");
+        let mut text = std::fs::read_to_string(&keypoints).expect("read");
+        text.push_str("1,2\n");
+        std::fs::write(&keypoints, &text).expect("write");
+        let out = temp("late_bad_q.csv");
+        let e = run(&args(keypoints, out.clone(), None)).expect_err("bad row");
+        assert!(format!("{e:#}").contains("expected 63 columns"), "{e:#}");
+        assert!(!out.exists() && !partial_path(&out).exists());
     }
 }
