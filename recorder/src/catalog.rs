@@ -1,8 +1,20 @@
 //! The dataset: a directory of episode files, grouped by hand / task /
 //! object / outcome, with progress toward the quota operators work to (50
 //! successful demonstrations per hand and task by default).
+//!
+//! Only files that pass every check count: each file's chunks and CRCs are
+//! verified ([`EpisodeReader::verify`]), files still being recorded are
+//! skipped (their lock is held), and anything else is a [`Problem`]. So
+//! that a rescan does not re-read the whole dataset, files found clean are
+//! remembered in [`VERIFIED_CACHE_FILE`] in the directory, keyed by size,
+//! modification time and, on Unix, inode and change time: any write through
+//! the file system changes the key (the change time cannot be set back),
+//! and only clean results are kept, so the cache can skip work but not hide
+//! damage. Damage below the file system (a failing disk) is not seen by the
+//! key: `scan_with(.., Cache::Recheck, ..)` (`dexstudio dataset --recheck`)
+//! verifies everything again.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -79,26 +91,43 @@ pub struct Catalog {
 }
 
 impl Catalog {
-    /// Reads the summary and metadata of every `*.mcap` under `dir`
-    /// (recursively); `progress(done, total)` after each file.
-    pub fn scan(dir: &Path, mut progress: impl FnMut(usize, usize)) -> Result<Self> {
+    /// Reads and verifies every `*.mcap` under `dir` (recursively), trusting
+    /// the cache of files already verified; `progress(done, total)` after
+    /// each file.
+    pub fn scan(dir: &Path, progress: impl FnMut(usize, usize)) -> Result<Self> {
+        Self::scan_with(dir, Cache::Use, progress)
+    }
+
+    /// [`Self::scan`], choosing whether to trust the verified-files cache.
+    pub fn scan_with(
+        dir: &Path,
+        cache: Cache,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<Self> {
         let mut files = Vec::new();
         collect(dir, &mut files)?;
         files.sort();
+        let mut verified = VerifiedCache::load(dir, cache);
         let mut episodes = Vec::new();
         let mut problems = Vec::new();
         let total = files.len();
         for (i, path) in files.into_iter().enumerate() {
-            match entry(&path) {
+            match entry(&path, &mut verified) {
                 Ok(e) => episodes.push(e),
                 Err(e) => problems.push(Problem {
-                    repairable: matches!(e, crate::RecorderError::Truncated { .. }),
+                    repairable: matches!(
+                        e,
+                        crate::RecorderError::Truncated { .. }
+                            | crate::RecorderError::CorruptChunk { .. }
+                            | crate::RecorderError::Corrupt { .. }
+                    ),
                     error: e.to_string(),
                     path,
                 }),
             }
             progress(i + 1, total);
         }
+        verified.save();
         Ok(Self {
             dir: dir.to_path_buf(),
             episodes,
@@ -163,9 +192,168 @@ fn collect(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-fn entry(path: &Path) -> Result<EpisodeEntry> {
-    let r = EpisodeReader::open(path)?;
+/// Whether [`Catalog::scan_with`] trusts the verified-files cache.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cache {
+    /// Skip files verified before and unchanged since.
+    Use,
+    /// Verify every file again (and refresh the cache).
+    Recheck,
+}
+
+/// The file in a dataset directory that remembers which files were verified
+/// clean (one line each: size, mtime, inode, ctime, path relative to the
+/// directory). Deleting it only costs time.
+pub const VERIFIED_CACHE_FILE: &str = ".dexstudio-verified";
+const CACHE_HEADER: &str = "dexstudio-verified v1";
+
+/// What identifies a file's contents for the cache.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct FileKey {
+    size: u64,
+    mtime_ns: u128,
+    inode: u64,
+    ctime_ns: i128,
+}
+
+impl FileKey {
+    fn of(meta: &std::fs::Metadata) -> Option<Self> {
+        let mtime_ns = meta
+            .modified()
+            .ok()?
+            .duration_since(std::time::UNIX_EPOCH)
+            .ok()?
+            .as_nanos();
+        #[cfg(unix)]
+        let (inode, ctime_ns) = {
+            use std::os::unix::fs::MetadataExt;
+            (
+                meta.ino(),
+                i128::from(meta.ctime()) * 1_000_000_000 + i128::from(meta.ctime_nsec()),
+            )
+        };
+        #[cfg(not(unix))]
+        let (inode, ctime_ns) = (0, 0);
+        Some(Self {
+            size: meta.len(),
+            mtime_ns,
+            inode,
+            ctime_ns,
+        })
+    }
+
+    fn line(&self, rel: &str) -> String {
+        format!(
+            "{} {} {} {} {rel}",
+            self.size, self.mtime_ns, self.inode, self.ctime_ns
+        )
+    }
+
+    fn parse(line: &str) -> Option<(String, Self)> {
+        let mut it = line.splitn(5, ' ');
+        let key = Self {
+            size: it.next()?.parse().ok()?,
+            mtime_ns: it.next()?.parse().ok()?,
+            inode: it.next()?.parse().ok()?,
+            ctime_ns: it.next()?.parse().ok()?,
+        };
+        Some((it.next()?.to_string(), key))
+    }
+}
+
+struct VerifiedCache {
+    dir: PathBuf,
+    clean: HashMap<String, FileKey>,
+    seen: HashSet<String>,
+    changed: bool,
+}
+
+impl VerifiedCache {
+    fn load(dir: &Path, mode: Cache) -> Self {
+        let mut clean = HashMap::new();
+        // A missing or unreadable cache only means verifying again.
+        if mode == Cache::Use
+            && let Ok(text) = std::fs::read_to_string(dir.join(VERIFIED_CACHE_FILE))
+            && text.lines().next() == Some(CACHE_HEADER)
+        {
+            clean = text.lines().skip(1).filter_map(FileKey::parse).collect();
+        }
+        Self {
+            dir: dir.to_path_buf(),
+            changed: mode == Cache::Recheck,
+            clean,
+            seen: HashSet::new(),
+        }
+    }
+
+    fn rel(&self, path: &Path) -> Option<String> {
+        let rel = path.strip_prefix(&self.dir).ok()?.to_str()?;
+        (!rel.contains('\n')).then(|| rel.to_string())
+    }
+
+    fn is_clean(&mut self, rel: &str, key: FileKey) -> bool {
+        self.seen.insert(rel.to_string());
+        self.clean.get(rel) == Some(&key)
+    }
+
+    fn set(&mut self, rel: &str, key: Option<FileKey>) {
+        let old = match key {
+            Some(k) => self.clean.insert(rel.to_string(), k),
+            None => self.clean.remove(rel),
+        };
+        self.changed |= old != key;
+    }
+
+    /// Writes the cache (atomically: a temporary file renamed over it).
+    /// Best effort: a read-only dataset is still listed, only slower.
+    fn save(mut self) {
+        let before = self.clean.len();
+        let seen = std::mem::take(&mut self.seen);
+        self.clean.retain(|rel, _| seen.contains(rel));
+        if !self.changed && self.clean.len() == before {
+            return;
+        }
+        let mut lines: Vec<String> = self.clean.iter().map(|(rel, k)| k.line(rel)).collect();
+        lines.sort();
+        let mut text = format!("{CACHE_HEADER}\n");
+        for l in lines {
+            text.push_str(&l);
+            text.push('\n');
+        }
+        let tmp = self
+            .dir
+            .join(format!("{VERIFIED_CACHE_FILE}.{}.tmp", std::process::id()));
+        if std::fs::write(&tmp, text).is_err()
+            || std::fs::rename(&tmp, self.dir.join(VERIFIED_CACHE_FILE)).is_err()
+        {
+            let _ = std::fs::remove_file(&tmp);
+        }
+    }
+}
+
+fn entry(path: &Path, verified: &mut VerifiedCache) -> Result<EpisodeEntry> {
+    let mut r = EpisodeReader::open(path)?;
     let m = r.meta()?;
+    // The key is taken before verifying: a write during the check changes
+    // it, so what is cached is never newer than what was checked.
+    let key = std::fs::metadata(path).ok().as_ref().and_then(FileKey::of);
+    let rel = verified.rel(path);
+    let cached = match (&rel, key) {
+        (Some(rel), Some(key)) => verified.is_clean(rel, key),
+        _ => false,
+    };
+    if !cached {
+        let v = r.verify()?;
+        if let Some(e) = v.error(path) {
+            if let Some(rel) = &rel {
+                verified.set(rel, None);
+            }
+            return Err(e);
+        }
+        if let Some(rel) = &rel {
+            verified.set(rel, key);
+        }
+    }
     let stats = r.summary().stats.clone().unwrap_or_default();
     let duration_s = stats
         .message_end_time

@@ -22,6 +22,35 @@ pub enum RecorderError {
          `dexstudio repair {path}` recovers everything up to the last complete chunk"
     )]
     Truncated { path: PathBuf },
+    /// One chunk fails its checks (CRC, decompression, or disagrees with its
+    /// index); the other chunks are intact.
+    #[error(
+        "{path}: chunk {index} at byte {offset} ({:.3}-{:.3} s) is corrupt: {reason}; \
+         `dexstudio repair {path}` salvages every other chunk",
+        *start_ns as f64 * 1e-9,
+        *end_ns as f64 * 1e-9
+    )]
+    CorruptChunk {
+        path: PathBuf,
+        /// Position among the file's chunks, in file order, from 0.
+        index: usize,
+        /// Byte offset of the chunk record in the file.
+        offset: u64,
+        /// Log-time range of the chunk's messages (from its index), ns.
+        start_ns: u64,
+        end_ns: u64,
+        reason: String,
+    },
+    /// Damage outside the chunks (summary, metadata, indexes): the
+    /// messages may still be recoverable with `repair`.
+    #[error("{path}: {reason}; `dexstudio repair {path}` rebuilds the file from its chunks")]
+    Corrupt { path: PathBuf, reason: String },
+    /// A recorder (or an in-place repair) holds the file's lock.
+    #[error(
+        "{path}: the file is being written (a recorder or an in-place repair holds its lock); \
+         try again when it has finished"
+    )]
+    Busy { path: PathBuf },
     /// The file is not an MCAP file or not one of ours.
     #[error("{path}: {reason}")]
     Format { path: PathBuf, reason: String },

@@ -1,13 +1,14 @@
 //! Per-channel statistics of an episode file: what `dexstudio inspect`
-//! prints.
+//! prints. Every chunk is checked; a damaged one is listed (index, offset,
+//! time range, why) and the statistics cover the others.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::error::{IoContext, Result};
-use crate::reader::EpisodeReader;
+use crate::error::{IoContext, RecorderError, Result};
+use crate::reader::{CorruptChunk, EpisodeReader};
 
 /// One channel's statistics.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -46,6 +47,8 @@ pub struct Inspection {
     pub schemas: BTreeMap<String, (String, usize)>,
     /// Metadata records (name → key → value), the last of each name.
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Chunks that failed their checks (their messages are not counted).
+    pub corrupt_chunks: Vec<CorruptChunk>,
 }
 
 /// Reads every message header of `path` (decompressing every chunk);
@@ -59,19 +62,46 @@ pub fn inspect(path: &Path, mut progress: impl FnMut(u64, u64)) -> Result<Inspec
     let mut times: BTreeMap<String, Vec<u64>> = BTreeMap::new();
     let mut bytes: BTreeMap<String, u64> = BTreeMap::new();
     let mut done = 0u64;
-    for m in reader.messages(&[])? {
-        let m = m?;
-        times
-            .entry(m.topic.to_string())
-            .or_default()
-            .push(m.log_time_ns);
-        *bytes.entry(m.topic.to_string()).or_default() += m.data.len() as u64;
-        done += 1;
-        if done.is_multiple_of(4096) {
-            progress(done, total);
+    let mut corrupt_chunks = Vec::new();
+    for i in 0..reader.chunk_count() {
+        let messages = match reader.chunk_messages(i) {
+            Ok(m) => m,
+            Err(RecorderError::CorruptChunk {
+                index,
+                offset,
+                start_ns,
+                end_ns,
+                reason,
+                ..
+            }) => {
+                corrupt_chunks.push(CorruptChunk {
+                    index,
+                    offset,
+                    start_ns,
+                    end_ns,
+                    reason,
+                });
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        for m in messages {
+            times
+                .entry(m.topic.to_string())
+                .or_default()
+                .push(m.log_time_ns);
+            *bytes.entry(m.topic.to_string()).or_default() += m.data.len() as u64;
+            done += 1;
+            if done.is_multiple_of(4096) {
+                progress(done, total);
+            }
         }
     }
     progress(done, total);
+    // Chunks are read in file order; overlapping ones need the sort.
+    for t in times.values_mut() {
+        t.sort_unstable();
+    }
     let s = |t: u64| t as f64 * 1e-9;
     let mut out_channels = Vec::new();
     for c in &channels {
@@ -139,5 +169,6 @@ pub fn inspect(path: &Path, mut progress: impl FnMut(u64, u64)) -> Result<Inspec
             .iter()
             .map(|(n, m)| (n.clone(), m.clone()))
             .collect(),
+        corrupt_chunks,
     })
 }

@@ -1,6 +1,13 @@
 //! Reading an episode: summary, metadata, and any subset of channels in
 //! log-time order (through the chunk indexes: only the chunks holding the
 //! requested channels are read and decompressed).
+//!
+//! Nothing read is trusted unchecked: [`EpisodeReader::open`] checks the
+//! summary's CRC, every chunk is checked against its index and its CRC before
+//! its messages are handed out (a damaged one is
+//! [`RecorderError::CorruptChunk`], naming its index, offset and time range),
+//! and [`EpisodeReader::verify`] checks the whole file, the data-section CRC
+//! included. A file still being recorded is [`RecorderError::Busy`].
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -12,12 +19,233 @@ use mcap::sans_io::indexed_reader::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
 };
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+use mcap::records::{ChunkIndex, Record as McapRecord};
+use serde::Serialize;
 
 use crate::error::{IoContext, RecorderError, Result};
 use crate::meta::{self, Annotations, EpisodeMeta};
 
 /// The 8 bytes every MCAP file starts (and ends) with.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// The largest chunk (compressed or not) and the largest metadata record
+/// accepted: far above what the writer makes (4 MiB chunks), low enough
+/// that a damaged length cannot exhaust memory.
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
+/// Footer record (opcode, length, summary start, summary offset start,
+/// CRC) plus the closing magic.
+const FOOTER_AND_MAGIC_BYTES: u64 = 1 + 8 + 20 + 8;
+/// Data End record: opcode, length, data-section CRC.
+const DATA_END_BYTES: u64 = 1 + 8 + 4;
+
+/// One chunk that failed its checks.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CorruptChunk {
+    /// Position among the file's chunks, in file order, from 0.
+    pub index: usize,
+    /// Byte offset of the chunk record.
+    pub offset: u64,
+    /// Log-time range of its messages (from the CRC-checked summary), ns.
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub reason: String,
+}
+
+impl CorruptChunk {
+    pub fn to_error(&self, path: &Path) -> RecorderError {
+        RecorderError::CorruptChunk {
+            path: path.to_path_buf(),
+            index: self.index,
+            offset: self.offset,
+            start_ns: self.start_ns,
+            end_ns: self.end_ns,
+            reason: self.reason.clone(),
+        }
+    }
+}
+
+/// What [`EpisodeReader::verify`] found.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Verification {
+    pub chunks: usize,
+    /// Messages in the chunks that passed.
+    pub messages: u64,
+    pub corrupt_chunks: Vec<CorruptChunk>,
+    /// Every chunk passed but the data-section CRC does not: a record
+    /// outside the chunks (metadata, message index) is damaged.
+    pub outside_chunks: Option<String>,
+}
+
+impl Verification {
+    pub fn is_clean(&self) -> bool {
+        self.corrupt_chunks.is_empty() && self.outside_chunks.is_none()
+    }
+
+    /// The first problem found, as an error.
+    pub fn error(&self, path: &Path) -> Option<RecorderError> {
+        if let Some(c) = self.corrupt_chunks.first() {
+            return Some(c.to_error(path));
+        }
+        self.outside_chunks
+            .as_ref()
+            .map(|reason| RecorderError::Corrupt {
+                path: path.to_path_buf(),
+                reason: reason.clone(),
+            })
+    }
+}
+
+/// CRC-32 (IEEE), as MCAP uses; a table of 256 built at compile time.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Crc32(u32);
+
+const CRC_TABLE: [u32; 256] = {
+    let mut t = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+impl Crc32 {
+    pub(crate) fn new() -> Self {
+        Self(!0)
+    }
+
+    pub(crate) fn update(&mut self, bytes: &[u8]) {
+        let mut c = self.0;
+        for &b in bytes {
+            c = CRC_TABLE[((c ^ u32::from(b)) & 0xff) as usize] ^ (c >> 8);
+        }
+        self.0 = c;
+    }
+
+    pub(crate) fn finish(self) -> u32 {
+        !self.0
+    }
+}
+
+/// The record at `pos`: opcode, body, offset after it; None if cut off.
+pub(crate) fn record_at(bytes: &[u8], pos: usize) -> Option<(u8, &[u8], usize)> {
+    let op = *bytes.get(pos)?;
+    let len_bytes: [u8; 8] = bytes
+        .get(pos.checked_add(1)?..pos.checked_add(9)?)?
+        .try_into()
+        .ok()?;
+    let len = usize::try_from(u64::from_le_bytes(len_bytes)).ok()?;
+    let start = pos + 9;
+    let end = start.checked_add(len)?;
+    let body = bytes.get(start..end)?;
+    Some((op, body, end))
+}
+
+/// The records of a whole chunk record (opcode and length included),
+/// checked: the chunk must decompress to its stated size, match its CRC
+/// (a chunk without one is refused: ours always have one) and, given its
+/// index, agree with it. `Err` says why not.
+pub(crate) fn decode_chunk_record(
+    bytes: &[u8],
+    index: Option<&ChunkIndex>,
+) -> std::result::Result<Vec<McapRecord<'static>>, String> {
+    let (op, body, end) = record_at(bytes, 0).ok_or("the chunk record is cut off")?;
+    if op != mcap::records::op::CHUNK {
+        return Err(format!("no chunk record here (opcode {op:#04x})"));
+    }
+    if index.is_some() && end != bytes.len() {
+        return Err("the chunk's length disagrees with its index".into());
+    }
+    let header = match mcap::read::parse_record(op, body) {
+        Ok(McapRecord::Chunk { header, .. }) => header,
+        Ok(_) => return Err("the chunk record does not parse as a chunk".into()),
+        Err(e) => return Err(format!("the chunk header does not parse: {e}")),
+    };
+    if let Some(ci) = index
+        && (header.compression != ci.compression
+            || header.compressed_size != ci.compressed_size
+            || header.uncompressed_size != ci.uncompressed_size)
+    {
+        return Err("the chunk header disagrees with its index".into());
+    }
+    // Far beyond any real compression ratio, and it bounds the memory a
+    // damaged size can ask for before the CRC has been checked.
+    let plausible = header
+        .compressed_size
+        .saturating_mul(1024)
+        .saturating_add(1 << 20)
+        .min(MAX_RECORD_BYTES);
+    if header.uncompressed_size > plausible {
+        return Err(format!(
+            "the chunk claims {} uncompressed bytes from {} compressed",
+            header.uncompressed_size, header.compressed_size
+        ));
+    }
+    if header.uncompressed_crc == 0 {
+        return Err("the chunk has no CRC to check it against".into());
+    }
+    // The whole chunk is decompressed and its CRC checked before any record
+    // in it is parsed: damaged contents never reach the record parser.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_emit_chunks(false)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES as usize),
+    );
+    let mut rest = bytes;
+    let mut out = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| e.to_string())? {
+            LinearReadEvent::ReadRequest(n) => {
+                let n = n.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            LinearReadEvent::Record { data, opcode } => {
+                let record = mcap::read::parse_record(opcode, data).map_err(|e| e.to_string())?;
+                out.push(record.into_owned());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Fails with [`RecorderError::Busy`] while a recorder (or an in-place
+/// repair) holds `file`'s lock; takes a shared lock and drops it at once.
+/// The lock is the OS's (flock): it dies with its process, so a recorder
+/// killed with -9 leaves nothing stale behind.
+pub(crate) fn ensure_not_locked(file: &File, path: &Path) -> Result<()> {
+    match file.try_lock_shared() {
+        Ok(()) => {
+            // Dropping the probe's lock cannot fail in a way that matters:
+            // it goes with the descriptor anyway.
+            let _ = file.unlock();
+            Ok(())
+        }
+        Err(std::fs::TryLockError::WouldBlock) => Err(RecorderError::Busy {
+            path: path.to_path_buf(),
+        }),
+        // Locking unsupported here (some network file systems): no
+        // recorder can hold a lock either.
+        Err(std::fs::TryLockError::Error(_)) => Ok(()),
+    }
+}
 
 /// One channel of a file.
 #[derive(Clone, Debug, PartialEq)]
@@ -53,8 +281,13 @@ pub struct RecordedHand {
 pub struct EpisodeReader {
     path: PathBuf,
     file: File,
+    size: u64,
     summary: mcap::Summary,
     metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// The chunk indexes in file order.
+    chunks: Vec<ChunkIndex>,
+    /// Where the summary section starts (0: none).
+    summary_start: u64,
 }
 
 fn list(m: &BTreeMap<String, String>, k: &str) -> Vec<String> {
@@ -72,6 +305,11 @@ impl EpisodeReader {
     /// Opens a finished episode. A file without its summary (interrupted
     /// recording) is [`RecorderError::Truncated`]; `repair` fixes it.
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_with(path, true)
+    }
+
+    /// [`Self::open`] for a caller that already holds the file's lock.
+    pub(crate) fn open_with(path: &Path, check_lock: bool) -> Result<Self> {
         let mut file = File::open(path).at(path)?;
         let size = file.metadata().at(path)?.len();
         let mut head = [0u8; 8];
@@ -81,15 +319,46 @@ impl EpisodeReader {
                 reason: "not an MCAP file (bad magic)".into(),
             });
         }
-        let summary = read_summary(&mut file, size)
-            .map_err(|_| RecorderError::Truncated {
+        let truncated = |file: &File| {
+            // A file without its summary is either still being written
+            // or was cut off; only the second is for `repair`.
+            if check_lock {
+                ensure_not_locked(file, path)?;
+            }
+            Err(RecorderError::Truncated {
                 path: path.to_path_buf(),
-            })?
-            .ok_or_else(|| RecorderError::Truncated {
-                path: path.to_path_buf(),
-            })?;
+            })
+        };
+        let summary_start = match check_summary_crc(&mut file, size) {
+            Ok(Some(start)) => start,
+            Ok(None) => return truncated(&file),
+            Err(reason) => {
+                return Err(RecorderError::Corrupt {
+                    path: path.to_path_buf(),
+                    reason,
+                });
+            }
+        };
+        let summary = match read_summary(&mut file, size) {
+            Ok(Some(s)) => s,
+            Ok(None) | Err(_) => return truncated(&file),
+        };
         let mut metadata = Vec::new();
         for idx in &summary.metadata_indexes {
+            let fits = idx
+                .offset
+                .checked_add(idx.length)
+                .is_some_and(|end| end <= size)
+                && idx.length <= MAX_RECORD_BYTES;
+            if !fits {
+                return Err(RecorderError::Corrupt {
+                    path: path.to_path_buf(),
+                    reason: format!(
+                        "metadata index `{}` points past the end of the file",
+                        idx.name
+                    ),
+                });
+            }
             file.seek(SeekFrom::Start(idx.offset)).at(path)?;
             let mut buf = vec![0u8; idx.length as usize];
             file.read_exact(&mut buf).at(path)?;
@@ -105,12 +374,188 @@ impl EpisodeReader {
                 }
             }
         }
+        let mut chunks = summary.chunk_indexes.clone();
+        chunks.sort_by_key(|c| c.chunk_start_offset);
         Ok(Self {
             path: path.to_path_buf(),
             file,
+            size,
             summary,
             metadata,
+            chunks,
+            summary_start,
         })
+    }
+
+    /// Number of chunks in the file.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Reads chunk `index` (file order) whole, bounded by the file.
+    fn chunk_bytes(&mut self, index: usize) -> std::result::Result<Vec<u8>, ChunkFault> {
+        let ci = &self.chunks[index];
+        let fits = ci
+            .chunk_start_offset
+            .checked_add(ci.chunk_length)
+            .is_some_and(|end| end <= self.size)
+            && ci.chunk_length <= MAX_RECORD_BYTES + 1024;
+        if !fits {
+            return Err(ChunkFault::Bad(
+                "its index points past the end of the file".into(),
+            ));
+        }
+        let mut buf = vec![0u8; ci.chunk_length as usize];
+        self.file
+            .seek(SeekFrom::Start(ci.chunk_start_offset))
+            .and_then(|_| self.file.read_exact(&mut buf))
+            .map_err(ChunkFault::Io)?;
+        Ok(buf)
+    }
+
+    fn corrupt(&self, index: usize, reason: String) -> CorruptChunk {
+        let ci = &self.chunks[index];
+        CorruptChunk {
+            index,
+            offset: ci.chunk_start_offset,
+            start_ns: ci.message_start_time,
+            end_ns: ci.message_end_time,
+            reason,
+        }
+    }
+
+    fn fault(&self, index: usize, fault: ChunkFault) -> RecorderError {
+        match fault {
+            ChunkFault::Io(e) => RecorderError::Io {
+                path: self.path.clone(),
+                source: e,
+            },
+            ChunkFault::Bad(reason) => self.corrupt(index, reason).to_error(&self.path),
+        }
+    }
+
+    /// The messages of chunk `index` (file order), checked; a damaged
+    /// chunk is [`RecorderError::CorruptChunk`].
+    pub fn chunk_messages(&mut self, index: usize) -> Result<Vec<RawMessage>> {
+        if index >= self.chunks.len() {
+            return Err(RecorderError::Invalid {
+                what: format!("chunk {index}"),
+                reason: format!("{} has {} chunks", self.path.display(), self.chunks.len()),
+            });
+        }
+        let bytes = self.chunk_bytes(index).map_err(|f| self.fault(index, f))?;
+        let records = decode_chunk_record(&bytes, Some(&self.chunks[index]))
+            .map_err(|r| self.fault(index, ChunkFault::Bad(r)))?;
+        let mut out = Vec::new();
+        for r in records {
+            if let McapRecord::Message { header, data } = r {
+                let topic = self
+                    .summary
+                    .channels
+                    .get(&header.channel_id)
+                    .map(|c| Arc::<str>::from(c.topic.as_str()))
+                    .unwrap_or_else(|| Arc::from(""));
+                out.push(RawMessage {
+                    topic,
+                    log_time_ns: header.log_time,
+                    sequence: header.sequence,
+                    data: data.into_owned(),
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Checks the whole file in one pass: every chunk against its index and
+    /// CRC, and the data-section CRC (which also covers the metadata and
+    /// index records between chunks). Damage is reported, not returned as
+    /// an error; `Err` is for I/O.
+    pub fn verify(&mut self) -> Result<Verification> {
+        let mut v = Verification {
+            chunks: self.chunks.len(),
+            ..Default::default()
+        };
+        let summary_or_footer = if self.summary_start > 0 {
+            self.summary_start
+        } else {
+            self.size.saturating_sub(FOOTER_AND_MAGIC_BYTES)
+        };
+        let data_end = summary_or_footer.saturating_sub(DATA_END_BYTES);
+        let mut crc = Crc32::new();
+        let mut hashed_to = 0u64;
+        for i in 0..self.chunks.len() {
+            let start = self.chunks[i].chunk_start_offset;
+            if start < hashed_to || start >= data_end {
+                let c = self.corrupt(i, "its index overlaps another chunk or the summary".into());
+                v.corrupt_chunks.push(c);
+                continue;
+            }
+            self.hash_range(&mut crc, hashed_to, start)?;
+            match self.chunk_bytes(i) {
+                Ok(bytes) => {
+                    crc.update(&bytes);
+                    hashed_to = start + bytes.len() as u64;
+                    match decode_chunk_record(&bytes, Some(&self.chunks[i])) {
+                        Ok(records) => {
+                            v.messages += records
+                                .iter()
+                                .filter(|r| matches!(r, McapRecord::Message { .. }))
+                                .count() as u64;
+                        }
+                        Err(reason) => v.corrupt_chunks.push(self.corrupt(i, reason)),
+                    }
+                }
+                Err(ChunkFault::Io(e)) => return Err(e).at(&self.path),
+                Err(ChunkFault::Bad(reason)) => {
+                    v.corrupt_chunks.push(self.corrupt(i, reason));
+                    // Nothing more to hash reliably: the data CRC cannot match.
+                    hashed_to = u64::MAX;
+                    break;
+                }
+            }
+        }
+        if hashed_to <= data_end {
+            self.hash_range(&mut crc, hashed_to, data_end)?;
+            let mut rec = [0u8; DATA_END_BYTES as usize];
+            self.file
+                .seek(SeekFrom::Start(data_end))
+                .and_then(|_| self.file.read_exact(&mut rec))
+                .at(&self.path)?;
+            let saved = u32::from_le_bytes([rec[9], rec[10], rec[11], rec[12]]);
+            let is_data_end =
+                rec[0] == mcap::records::op::DATA_END && rec[1..9] == 4u64.to_le_bytes();
+            let computed = crc.finish();
+            let outside = if !is_data_end {
+                Some("the data section does not end where the summary says".to_string())
+            } else if saved != 0 && saved != computed {
+                Some(format!(
+                    "the data-section CRC does not match (saved {saved:08x}, computed {computed:08x}): \
+                     a record between the chunks (metadata or message index) is damaged"
+                ))
+            } else {
+                None
+            };
+            if v.corrupt_chunks.is_empty() {
+                v.outside_chunks = outside;
+            }
+        }
+        Ok(v)
+    }
+
+    fn hash_range(&mut self, crc: &mut Crc32, from: u64, to: u64) -> Result<()> {
+        if to <= from {
+            return Ok(());
+        }
+        self.file.seek(SeekFrom::Start(from)).at(&self.path)?;
+        let mut left = to - from;
+        let mut buf = vec![0u8; 64 << 10];
+        while left > 0 {
+            let n = left.min(buf.len() as u64) as usize;
+            self.file.read_exact(&mut buf[..n]).at(&self.path)?;
+            crc.update(&buf[..n]);
+            left -= n as u64;
+        }
+        Ok(())
     }
 
     pub fn path(&self) -> &Path {
@@ -215,12 +660,18 @@ impl EpisodeReader {
             .iter()
             .map(|(id, c)| (*id, Arc::<str>::from(c.topic.as_str())))
             .collect();
+        let chunk_at = self
+            .chunks
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.compressed_data_offset().ok().map(|o| (o, i)))
+            .collect();
         Ok(Messages {
-            path: &self.path,
-            file: &mut self.file,
+            episode: self,
             reader,
             topic_of,
-            buf: Vec::new(),
+            chunk_at,
+            done: false,
         })
     }
 
@@ -277,6 +728,59 @@ impl EpisodeReader {
     }
 }
 
+/// Checks the footer's summary CRC. `Ok(None)`: no footer (cut off);
+/// `Ok(Some(summary_start))` when it matches or there is none to check.
+fn check_summary_crc(file: &mut File, size: u64) -> std::result::Result<Option<u64>, String> {
+    if size < 8 + FOOTER_AND_MAGIC_BYTES {
+        return Ok(None);
+    }
+    let mut tail = [0u8; FOOTER_AND_MAGIC_BYTES as usize];
+    let read = file
+        .seek(SeekFrom::Start(size - FOOTER_AND_MAGIC_BYTES))
+        .and_then(|_| file.read_exact(&mut tail));
+    if read.is_err()
+        || &tail[29..] != MAGIC
+        || tail[0] != mcap::records::op::FOOTER
+        || tail[1..9] != 20u64.to_le_bytes()
+    {
+        return Ok(None);
+    }
+    let u64_at = |i: usize| {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&tail[i..i + 8]);
+        u64::from_le_bytes(b)
+    };
+    let summary_start = u64_at(9);
+    let saved = u32::from_le_bytes([tail[25], tail[26], tail[27], tail[28]]);
+    let footer_at = size - FOOTER_AND_MAGIC_BYTES;
+    if summary_start == 0 || saved == 0 {
+        return Ok(Some(summary_start));
+    }
+    if summary_start < 8
+        || summary_start > footer_at
+        || footer_at - summary_start > MAX_RECORD_BYTES
+    {
+        return Err(format!(
+            "the footer's summary offset {summary_start} is outside the file"
+        ));
+    }
+    // The CRC covers the summary section and the footer up to its CRC field.
+    let mut buf = vec![0u8; (footer_at - summary_start) as usize];
+    file.seek(SeekFrom::Start(summary_start))
+        .and_then(|_| file.read_exact(&mut buf))
+        .map_err(|e| format!("reading the summary: {e}"))?;
+    let mut crc = Crc32::new();
+    crc.update(&buf);
+    crc.update(&tail[..25]);
+    let computed = crc.finish();
+    if computed != saved {
+        return Err(format!(
+            "the summary section fails its CRC (saved {saved:08x}, computed {computed:08x})"
+        ));
+    }
+    Ok(Some(summary_start))
+}
+
 fn read_summary(file: &mut File, size: u64) -> mcap::McapResult<Option<mcap::Summary>> {
     let mut reader =
         SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
@@ -295,20 +799,35 @@ fn read_summary(file: &mut File, size: u64) -> mcap::McapResult<Option<mcap::Sum
     Ok(reader.finish())
 }
 
-/// Iterator over messages in log-time order.
+/// Why a chunk could not be read: the disk, or the chunk.
+enum ChunkFault {
+    Io(std::io::Error),
+    Bad(String),
+}
+
+/// Iterator over messages in log-time order. Each chunk is checked before
+/// its messages are handed out; after an error the iterator ends.
 pub struct Messages<'a> {
-    path: &'a Path,
-    file: &'a mut File,
+    episode: &'a mut EpisodeReader,
     reader: IndexedReader,
     topic_of: std::collections::HashMap<u16, Arc<str>>,
-    buf: Vec<u8>,
+    /// Compressed-data offset of each chunk → its index in file order.
+    chunk_at: std::collections::HashMap<u64, usize>,
+    done: bool,
 }
 
 impl std::fmt::Debug for Messages<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Messages")
-            .field("path", &self.path)
+            .field("path", &self.episode.path)
             .finish()
+    }
+}
+
+impl Messages<'_> {
+    fn fail(&mut self, e: RecorderError) -> Option<Result<RawMessage>> {
+        self.done = true;
+        Some(Err(e))
     }
 }
 
@@ -316,23 +835,55 @@ impl Iterator for Messages<'_> {
     type Item = Result<RawMessage>;
 
     fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
         loop {
             let event = match self.reader.next_event()? {
                 Ok(e) => e,
-                Err(e) => return Some(Err(e).at(self.path)),
+                Err(source) => {
+                    let e = RecorderError::Mcap {
+                        path: self.episode.path.clone(),
+                        source,
+                    };
+                    return self.fail(e);
+                }
             };
             match event {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
-                    self.buf.resize(length, 0);
-                    let read = self
-                        .file
-                        .seek(SeekFrom::Start(offset))
-                        .and_then(|_| self.file.read_exact(&mut self.buf));
-                    if let Err(e) = read {
-                        return Some(Err(e).at(self.path));
+                    let Some(&i) = self.chunk_at.get(&offset) else {
+                        let e = RecorderError::Format {
+                            path: self.episode.path.clone(),
+                            reason: format!(
+                                "the index asks for a chunk at {offset} that it does not list"
+                            ),
+                        };
+                        return self.fail(e);
+                    };
+                    let bytes = match self.episode.chunk_bytes(i) {
+                        Ok(b) => b,
+                        Err(f) => {
+                            let e = self.episode.fault(i, f);
+                            return self.fail(e);
+                        }
+                    };
+                    if let Err(reason) = decode_chunk_record(&bytes, Some(&self.episode.chunks[i]))
+                    {
+                        let e = self.episode.fault(i, ChunkFault::Bad(reason));
+                        return self.fail(e);
                     }
-                    if let Err(e) = self.reader.insert_chunk_record_data(offset, &self.buf) {
-                        return Some(Err(e).at(self.path));
+                    let from = (offset - self.episode.chunks[i].chunk_start_offset) as usize;
+                    let data = from.checked_add(length).and_then(|to| bytes.get(from..to));
+                    let inserted = match data {
+                        Some(d) => self
+                            .reader
+                            .insert_chunk_record_data(offset, d)
+                            .map_err(|e| e.to_string()),
+                        None => Err("the chunk data lies outside the chunk record".into()),
+                    };
+                    if let Err(reason) = inserted {
+                        let e = self.episode.fault(i, ChunkFault::Bad(reason));
+                        return self.fail(e);
                     }
                 }
                 IndexedReadEvent::Message { header, data } => {

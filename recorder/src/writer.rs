@@ -238,6 +238,12 @@ impl EpisodeWriter<BufWriter<File>> {
             .create_new(true)
             .open(path)
             .at(path)?;
+        // An exclusive advisory lock (flock) for as long as the file is open:
+        // `repair` refuses and `dataset` skips a file a recorder still holds.
+        // It is the OS's, so a recorder killed with -9 leaves nothing stale.
+        // Where locks are unsupported (some network file systems) recording
+        // matters more than the lock: go on without it.
+        let _locked = file.lock().is_ok();
         Self::new(
             BufWriter::with_capacity(1 << 20, file),
             path,

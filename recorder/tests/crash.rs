@@ -1,6 +1,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 //! kill -9 during recording loses at most the last chunk (≤ 1 s), and
-//! `repair` turns the cut-off file into a valid one with everything before.
+//! `repair` turns the cut-off file into a valid one with everything before;
+//! while the recorder lives its lock keeps `repair` off the file, and the
+//! kill leaves no stale lock.
 //!
 //! The test re-runs its own binary as the recording child (selected by an
 //! environment variable), reads the child's "logged <t_ns>" lines, SIGKILLs
@@ -88,8 +90,16 @@ fn kill_9_loses_at_most_the_last_second_and_repair_recovers_the_rest() {
             last_logged = t.parse().unwrap();
         }
     }
+    // While the child records, the file is locked: repair refuses it and
+    // leaves it where it is (D6).
+    assert!(matches!(
+        repair_in_place(&path),
+        Err(recorder::RecorderError::Busy { .. })
+    ));
+    assert!(!dir.join("killed.mcap.truncated").exists());
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
+    // The lock died with the process: nothing stale blocks the repair below.
 
     assert!(matches!(
         EpisodeReader::open(&path),

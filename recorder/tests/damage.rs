@@ -1,0 +1,303 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! Damaged and busy files: one corrupt chunk costs that chunk only (the
+//! reader and `inspect` name it, `repair` salvages the rest and says which
+//! time range was lost, `dataset` does not count the file); a file being
+//! recorded is refused by `repair` and skipped by `dataset`; an in-place
+//! repair never overwrites an earlier backup.
+
+mod common;
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::time::Duration;
+
+use common::{all_records, layout, meta, tmpdir};
+use recorder::catalog::{Cache, Catalog, VERIFIED_CACHE_FILE};
+use recorder::inspect::inspect;
+use recorder::repair::{repair, repair_in_place};
+use recorder::{
+    EpisodeMeta, EpisodeReader, EpisodeWriter, Outcome, Record, Recorder, RecorderConfig,
+    RecorderError,
+};
+
+type Msg = (String, u64, Vec<u8>);
+
+/// A finished episode of `seconds` at 20 Hz in chunks of 0.5 s of log time.
+fn write_chunked(path: &Path, seconds: u64, meta: EpisodeMeta) {
+    let (layout, _) = layout();
+    let n_dof = layout.hand.joint_names.len();
+    let n_links = layout.links.len();
+    let config = RecorderConfig {
+        flush_interval: Duration::from_millis(500),
+        ..Default::default()
+    };
+    let mut w = EpisodeWriter::create(path, meta, layout, &config).unwrap();
+    for i in 0..seconds * 20 {
+        let t = 1_000_000 + i * 50_000_000;
+        for r in all_records(t, n_dof, n_links) {
+            if !matches!(r, Record::Camera(_)) {
+                w.write(&r).unwrap();
+            }
+        }
+    }
+    w.finish(Outcome::Success, None).unwrap();
+}
+
+fn all_messages(path: &Path) -> Vec<Msg> {
+    EpisodeReader::open(path)
+        .unwrap()
+        .messages(&[])
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.topic.to_string(), m.log_time_ns, m.data)
+        })
+        .collect()
+}
+
+/// The chunk indexes in file order.
+fn chunks(path: &Path) -> Vec<mcap::records::ChunkIndex> {
+    let r = EpisodeReader::open(path).unwrap();
+    let mut c = r.summary().chunk_indexes.clone();
+    c.sort_by_key(|c| c.chunk_start_offset);
+    c
+}
+
+/// Flips one bit in the middle of chunk `k`'s compressed data.
+fn flip_bit_in_chunk(path: &Path, k: usize) -> mcap::records::ChunkIndex {
+    let ci = chunks(path)[k].clone();
+    let mut bytes = std::fs::read(path).unwrap();
+    let at = (ci.compressed_data_offset().unwrap() + ci.compressed_size / 2) as usize;
+    bytes[at] ^= 0x10;
+    std::fs::write(path, &bytes).unwrap();
+    ci
+}
+
+/// D4: a flipped bit in one chunk is reported with its index, offset and
+/// time range by the reader, `verify` and `inspect`, and `repair` salvages
+/// every other chunk and names the range lost.
+#[test]
+fn one_corrupt_chunk_is_named_and_repair_salvages_every_other_chunk() {
+    let dir = tmpdir("damage-chunk");
+    let path = dir.join("ep.mcap");
+    write_chunked(&path, 4, meta());
+    let before = all_messages(&path);
+    let n_chunks = chunks(&path).len();
+    assert!(n_chunks >= 6, "{n_chunks} chunks");
+    let k = 3;
+    let lost: Vec<Msg> = EpisodeReader::open(&path)
+        .unwrap()
+        .chunk_messages(k)
+        .unwrap()
+        .into_iter()
+        .map(|m| (m.topic.to_string(), m.log_time_ns, m.data))
+        .collect();
+    assert!(!lost.is_empty());
+    let ci = flip_bit_in_chunk(&path, k);
+
+    // The reader names the chunk.
+    let mut r = EpisodeReader::open(&path).unwrap();
+    let err = r
+        .messages(&[])
+        .unwrap()
+        .find_map(|m| m.err())
+        .expect("the corrupt chunk is reported");
+    match &err {
+        RecorderError::CorruptChunk {
+            index,
+            offset,
+            start_ns,
+            end_ns,
+            ..
+        } => {
+            assert_eq!(*index, k);
+            assert_eq!(*offset, ci.chunk_start_offset);
+            assert_eq!(
+                (*start_ns, *end_ns),
+                (ci.message_start_time, ci.message_end_time)
+            );
+        }
+        e => panic!("{e}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains(&format!("chunk {k} at byte {}", ci.chunk_start_offset)),
+        "{text}"
+    );
+    let v = r.verify().unwrap();
+    assert_eq!(v.corrupt_chunks.len(), 1, "{v:?}");
+    assert_eq!(v.corrupt_chunks[0].index, k);
+    assert_eq!(v.messages as usize, before.len() - lost.len());
+
+    // inspect lists it and counts the rest.
+    let i = inspect(&path, |_, _| {}).unwrap();
+    assert_eq!(i.corrupt_chunks.len(), 1);
+    assert_eq!(i.corrupt_chunks[0].index, k);
+    assert_eq!(i.messages as usize, before.len() - lost.len());
+
+    // repair salvages everything else and says what was lost.
+    let out = dir.join("out.mcap");
+    let report = repair(&path, &out).unwrap();
+    assert!(!report.already_complete && !report.truncated, "{report:?}");
+    assert_eq!(report.chunks_dropped, 1, "{report:?}");
+    assert_eq!(report.messages as usize, before.len() - lost.len());
+    assert_eq!(report.lost.len(), 1);
+    assert_eq!(report.lost[0].offset, ci.chunk_start_offset);
+    assert_eq!(report.lost[0].start_ns, Some(ci.message_start_time));
+    assert_eq!(report.lost[0].end_ns, Some(ci.message_end_time));
+    assert!(
+        EpisodeReader::open(&out)
+            .unwrap()
+            .verify()
+            .unwrap()
+            .is_clean()
+    );
+    let lost_set: HashSet<&Msg> = lost.iter().collect();
+    let expected: Vec<&Msg> = before.iter().filter(|m| !lost_set.contains(m)).collect();
+    let after = all_messages(&out);
+    assert_eq!(after.iter().collect::<Vec<_>>(), expected);
+    assert_eq!(
+        EpisodeReader::open(&out).unwrap().meta().unwrap().outcome,
+        Outcome::Success
+    );
+
+    // In place: the original is kept as `.corrupt`, and then it is whole.
+    let report = repair_in_place(&path).unwrap();
+    assert!(
+        report.input.to_string_lossy().ends_with("ep.mcap.corrupt"),
+        "{report:?}"
+    );
+    assert!(repair_in_place(&path).unwrap().already_complete);
+}
+
+/// D5: `dataset` verifies chunk CRCs, so a corrupt file is a problem and
+/// not an episode; the verified-files cache never hides damage, even when
+/// the size and modification time are put back as they were.
+#[test]
+fn dataset_does_not_count_a_corrupt_file_and_its_cache_never_hides_damage() {
+    let dir = tmpdir("damage-dataset");
+    let good = dir.join("good.mcap");
+    let bad = dir.join("bad.mcap");
+    write_chunked(&good, 2, meta());
+    write_chunked(&bad, 2, meta());
+    let c = Catalog::scan(&dir, |_, _| {}).unwrap();
+    assert_eq!(c.episodes.len(), 2);
+    assert_eq!(c.quota(50)[0].success, 2);
+    let cache = std::fs::read_to_string(dir.join(VERIFIED_CACHE_FILE)).unwrap();
+    assert!(
+        cache.contains("bad.mcap") && cache.contains("good.mcap"),
+        "{cache}"
+    );
+
+    // Damage `bad.mcap` behind the cache's back: same size, same mtime.
+    let mtime = std::fs::metadata(&bad).unwrap().modified().unwrap();
+    flip_bit_in_chunk(&bad, 2);
+    std::fs::File::options()
+        .write(true)
+        .open(&bad)
+        .unwrap()
+        .set_modified(mtime)
+        .unwrap();
+    assert_eq!(std::fs::metadata(&bad).unwrap().modified().unwrap(), mtime);
+    for cache in [Cache::Use, Cache::Recheck] {
+        let c = Catalog::scan_with(&dir, cache, |_, _| {}).unwrap();
+        assert_eq!(c.episodes.len(), 1, "{cache:?}: {c:?}");
+        assert_eq!(c.quota(50)[0].success, 1);
+        assert_eq!(c.problems.len(), 1);
+        assert!(c.problems[0].repairable);
+        assert!(
+            c.problems[0].error.contains("chunk 2"),
+            "{}",
+            c.problems[0].error
+        );
+    }
+    // Repaired, it counts again.
+    repair_in_place(&bad).unwrap();
+    let c = Catalog::scan(&dir, |_, _| {}).unwrap();
+    assert_eq!((c.episodes.len(), c.problems.len()), (2, 0));
+}
+
+/// D6: while a recorder writes a file, `repair` (in place or not) refuses
+/// it and leaves it alone, and `dataset` skips it as being written; once
+/// finished both work.
+#[test]
+fn a_file_being_recorded_is_refused_by_repair_and_skipped_by_dataset() {
+    let dir = tmpdir("damage-live");
+    let path = dir.join("live.mcap");
+    let (layout, _) = layout();
+    let n_dof = layout.hand.joint_names.len();
+    let n_links = layout.links.len();
+    let rec = Recorder::start(&path, meta(), layout, RecorderConfig::default()).unwrap();
+    for i in 0..10 {
+        for r in all_records(1_000_000 + i * 10_000_000, n_dof, n_links) {
+            assert!(rec.log(r));
+        }
+    }
+    let busy = |r: recorder::Result<recorder::repair::RepairReport>| match r {
+        Err(RecorderError::Busy { .. }) => {}
+        other => panic!("{other:?}"),
+    };
+    busy(repair_in_place(&path));
+    busy(repair(&path, &dir.join("out.mcap")));
+    assert!(path.exists() && !dir.join("live.mcap.truncated").exists());
+    assert!(!dir.join("out.mcap").exists());
+    assert!(matches!(
+        EpisodeReader::open(&path),
+        Err(RecorderError::Busy { .. })
+    ));
+    let c = Catalog::scan(&dir, |_, _| {}).unwrap();
+    assert!(c.episodes.is_empty());
+    assert_eq!(c.problems.len(), 1);
+    assert!(!c.problems[0].repairable);
+    assert!(
+        c.problems[0].error.contains("being written"),
+        "{}",
+        c.problems[0].error
+    );
+
+    let finished = rec.finish(Outcome::Success, None).unwrap();
+    assert_eq!(finished.stats.dropped(), 0);
+    let c = Catalog::scan(&dir, |_, _| {}).unwrap();
+    assert_eq!((c.episodes.len(), c.problems.len()), (1, 0));
+    assert!(repair_in_place(&path).unwrap().already_complete);
+}
+
+/// D9: a second in-place repair of a file with the same name keeps the
+/// first backup and takes the next free name.
+#[test]
+fn a_second_in_place_repair_never_overwrites_the_first_backup() {
+    let dir = tmpdir("damage-backups");
+    let path = dir.join("ep.mcap");
+    let cut = |seed: u64| {
+        let _ = std::fs::remove_file(&path);
+        write_chunked(
+            &path,
+            2,
+            EpisodeMeta {
+                seed: Some(seed),
+                ..meta()
+            },
+        );
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        std::fs::read(&path).unwrap()
+    };
+    let first = cut(1);
+    let r1 = repair_in_place(&path).unwrap();
+    assert!(r1.truncated);
+    assert_eq!(r1.input, dir.join("ep.mcap.truncated"));
+    let second = cut(2);
+    assert_ne!(first, second);
+    let r2 = repair_in_place(&path).unwrap();
+    assert_eq!(r2.input, dir.join("ep.mcap.truncated.1"));
+    assert_eq!(std::fs::read(&r1.input).unwrap(), first);
+    assert_eq!(std::fs::read(&r2.input).unwrap(), second);
+    assert!(
+        EpisodeReader::open(&path)
+            .unwrap()
+            .verify()
+            .unwrap()
+            .is_clean()
+    );
+    assert!(!dir.join("ep.mcap.repairing").exists());
+}
