@@ -294,4 +294,57 @@ mod tests {
         assert_eq!(n, 20_000);
         assert!(r.buf.capacity() < 8 * 1024, "{}", r.buf.capacity());
     }
+
+    fn fuzz_cases() -> u32 {
+        std::env::var("FUZZ_CASES")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(256)
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(fuzz_cases()))]
+
+        /// Fuzz: a valid file with random edits (bytes dropped, flipped or
+        /// inserted; cells turned hostile) reads as rows of 63 values or
+        /// fails naming the file and a line that exists; never panics.
+        #[test]
+        fn mutated_csvs_are_rows_or_located_errors(
+            edits in proptest::collection::vec((0usize..1_000_000, 0u8..=255), 0..8),
+            hostile in proptest::sample::select(vec!["NaN", "inf", "-1e400", "", " ", "1,", "\u{feff}0", "0x1", "\"1\""]),
+        ) {
+            let header = keypoints::column_names().join(",");
+            let mut text = format!("{header}\n{}\n{}\n", row(0.01), row(-0.02)).into_bytes();
+            for &(pos, kind) in &edits {
+                let at = pos % (text.len() + 1);
+                match kind % 4 {
+                    0 if at < text.len() => { text.remove(at); }
+                    1 if at < text.len() => text[at] ^= 1 << (kind % 8),
+                    2 => text.insert(at, b",\n#.-e9x"[usize::from(kind) % 8]),
+                    _ => {
+                        let at = at.min(text.len());
+                        text.splice(at..at, hostile.bytes());
+                    }
+                }
+            }
+            let lines = text.iter().filter(|&&b| b == b'\n').count() + 1;
+            let mut r = Reader::new(Box::new(std::io::Cursor::new(text)), Path::new("k.csv"));
+            loop {
+                match r.next_row() {
+                    Ok(Some(row)) => proptest::prop_assert!(row.line <= lines),
+                    Ok(None) => break,
+                    Err(e) => {
+                        let msg = format!("{e:#}");
+                        let line: usize = msg
+                            .strip_prefix("k.csv:")
+                            .and_then(|m| m.split(':').next())
+                            .and_then(|n| n.parse().ok())
+                            .unwrap_or(0);
+                        proptest::prop_assert!(line >= 1 && line <= lines, "{}", msg);
+                        break;
+                    }
+                }
+            }
+        }
+    }
 }
