@@ -229,6 +229,20 @@ fn model_err(file: &str, reason: impl Into<String>) -> Error {
     }
 }
 
+/// MLP layer width and hidden layers a model file may have (the trainer's
+/// `calibration::train::limits`).
+pub const MAX_MLP_WIDTH: usize = 1024;
+pub const MAX_MLP_LAYERS: usize = 8;
+
+/// A NaN or inf weight would make every torque of its group NaN.
+fn finite(a: &[f32], b: &[f32], what: &str, file: &str) -> Result<()> {
+    if a.iter().chain(b).all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(model_err(file, format!("{what} has a NaN or infinite value")))
+    }
+}
+
 fn tensor_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize], file: &str) -> Result<Vec<f32>> {
     retarget::latent::tensor_f32(st, name, shape).map_err(|reason| model_err(file, reason))
 }
@@ -286,6 +300,9 @@ impl TorqueModel {
         {
             return Err(model_err(file, "normalisation std must be positive"));
         }
+        if in_mean.iter().chain(&out_mean).any(|m| !m.is_finite()) {
+            return Err(model_err(file, "normalisation mean must be finite"));
+        }
         let (kind, network) = match get("kind")?.as_str() {
             "mlp" => {
                 let mut layers = Vec::new();
@@ -305,8 +322,23 @@ impl TorqueModel {
                             format!("mlp.{k}.weight takes {got_in} inputs, expected {n_in}"),
                         ));
                     }
+                    // The trainer's caps (`calibration::train::limits`):
+                    // inference sizes its buffers by them.
+                    if n_out == 0 || n_out > MAX_MLP_WIDTH {
+                        return Err(model_err(
+                            file,
+                            format!("mlp.{k}.weight has {n_out} units; at most {MAX_MLP_WIDTH}"),
+                        ));
+                    }
+                    if k > MAX_MLP_LAYERS {
+                        return Err(model_err(
+                            file,
+                            format!("more than {} MLP layers", MAX_MLP_LAYERS + 1),
+                        ));
+                    }
                     let w = tensor_f32(&st, &format!("mlp.{k}.weight"), &[n_out, n_in], file)?;
                     let b = tensor_f32(&st, &format!("mlp.{k}.bias"), &[n_out], file)?;
+                    finite(&w, &b, &format!("mlp.{k}"), file)?;
                     layers.push(Dense {
                         wt: transpose(&w, n_out, n_in),
                         b,
@@ -347,6 +379,8 @@ impl TorqueModel {
                     )?;
                     let b_ih = tensor_f32(&st, &format!("lstm.{l}.bias_ih"), &[4 * hidden], file)?;
                     let b_hh = tensor_f32(&st, &format!("lstm.{l}.bias_hh"), &[4 * hidden], file)?;
+                    finite(&w_ih, &w_hh, &format!("lstm.{l}.weight"), file)?;
+                    finite(&b_ih, &b_hh, &format!("lstm.{l}.bias"), file)?;
                     let k = n_in + hidden;
                     let mut w = vec![0.0; 4 * hidden * k];
                     for r in 0..4 * hidden {
@@ -363,6 +397,7 @@ impl TorqueModel {
                 }
                 let hw = tensor_f32(&st, "head.weight", &[outputs, hidden], file)?;
                 let hb = tensor_f32(&st, "head.bias", &[outputs], file)?;
+                finite(&hw, &hb, "head", file)?;
                 (
                     ModelKind::Lstm,
                     Network::Lstm {

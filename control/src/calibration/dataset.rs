@@ -55,6 +55,10 @@ impl CalibrationSet {
     /// Minimum trials needed to train and test (so that 10 % of them make a
     /// test set of at least a few trials).
     pub const MIN_TRIALS: usize = 20;
+    /// Minimum trials per finger the logs hold trials of: 10 % of them
+    /// make one test and one validation trial, and the rest a training set
+    /// (with 5, a 25-trial log trained models 135 %–11 000 % off).
+    pub const MIN_TRIALS_PER_FINGER: usize = 10;
 
     /// Builds the set; errors (before any training) when the samples do not
     /// match the hand or are too few.
@@ -92,6 +96,20 @@ impl CalibrationSet {
                     s.t_ns, s.trial
                 )));
             }
+            if let Some((what, v)) = [
+                ("q", &s.q_rad),
+                ("q̇", &s.q_dot_rad_s),
+                ("τ̃", &s.effort_proxy),
+                ("τ", &s.tau_nm),
+            ]
+            .into_iter()
+            .find_map(|(what, v)| v.iter().find(|x| !x.is_finite()).map(|x| (what, *x)))
+            {
+                return Err(CalibrationError::Data(format!(
+                    "sample at {} ns of trial {} has {what} = {v}: a corrupt log?",
+                    s.t_ns, s.trial
+                )));
+            }
             if hand.finger(s.finger).is_none() {
                 return Err(CalibrationError::Mismatch(format!(
                     "the log tethers a {} finger; hand {hand_name} has none",
@@ -116,6 +134,20 @@ impl CalibrationSet {
                 .entry(rows[0].finger.index())
                 .or_default()
                 .push(id);
+        }
+        if let Some((finger, ids)) = by_finger
+            .iter()
+            .find(|(_, ids)| ids.len() < Self::MIN_TRIALS_PER_FINGER)
+        {
+            return Err(CalibrationError::Data(format!(
+                "the {} finger has {} trials: at least {} per finger are needed (one test and \
+                 one validation trial, the rest to train on)",
+                retarget::FingerName::ALL
+                    .get(*finger)
+                    .map_or("?", |f| f.as_str()),
+                ids.len(),
+                Self::MIN_TRIALS_PER_FINGER
+            )));
         }
         let mut rng = Rng::new(seed ^ 0x5eed);
         let mut split = BTreeMap::new();
@@ -260,7 +292,70 @@ impl Windows {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+    use retarget::FingerName;
+
+    /// `per_finger[i]` trials of two samples each on finger i, every other
+    /// one loaded.
+    fn samples(hand: &Hand, per_finger: &[usize]) -> Vec<RigSample> {
+        let n = hand.model.dof_count();
+        let mut out = Vec::new();
+        let mut trial = 0;
+        for (f, &count) in per_finger.iter().enumerate() {
+            for k in 0..count {
+                for t in 0..2u64 {
+                    out.push(RigSample {
+                        t_ns: t,
+                        trial,
+                        finger: FingerName::ALL[f],
+                        excited: vec![],
+                        primitive: super::super::PrimitiveKind::Linear,
+                        loaded: k % 2 == 0,
+                        q_rad: vec![0.1; n],
+                        q_dot_rad_s: vec![0.0; n],
+                        effort_proxy: vec![0.0; n],
+                        q_cmd_rad: vec![0.1; n],
+                        force_in_root_n: nalgebra::Vector3::zeros(),
+                        tau_nm: vec![0.0; n],
+                        tether: devices::TetherSetup::string(0.0),
+                    });
+                }
+                trial += 1;
+            }
+        }
+        out
+    }
+
+    /// D17: a 25-trial log (five per finger) passed the 20-trial minimum and
+    /// trained bundles 135 %–11 000 % off; each finger needs its own ten.
+    /// A non-finite value (a corrupt log) is named, not trained on.
+    #[test]
+    fn too_few_trials_per_finger_and_non_finite_samples_are_refused() {
+        let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
+        let e = CalibrationSet::build("inspire", &hand, &samples(&hand, &[5; 5]), 0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("has 5 trials: at least 10 per finger"), "{e}");
+        let e = CalibrationSet::build("inspire", &hand, &samples(&hand, &[12, 12, 12, 12, 4]), 0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("the pinky finger has 4 trials"), "{e}");
+        let good = samples(&hand, &[10; 5]);
+        let set = CalibrationSet::build("inspire", &hand, &good, 0).unwrap();
+        assert_eq!(set.split.len(), 50);
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut s = good.clone();
+            s[17].tau_nm[1] = bad;
+            let e = CalibrationSet::build("inspire", &hand, &s, 0)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("of trial 8 has τ = ") && e.contains("corrupt"),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn windows_pad_at_the_start_and_are_oldest_first() {

@@ -141,7 +141,171 @@ impl std::str::FromStr for ModelSpec {
             (Some("mlp" | "cnn" | "lstm"), _) => return Err(bad("wrong number of fields")),
             _ => return Err(bad("unknown model type")),
         };
+        spec.check_dims()?;
         Ok(spec)
+    }
+}
+
+/// Size caps of a trainable model, checked before any data is read or any
+/// buffer is sized (a typo such as `lstm:7:100000:50` asked for 15 TB).
+/// History, LSTM hidden size and layers are the predictor's own limits, so
+/// whatever trains can also be loaded and run.
+pub mod limits {
+    /// Steps of history (the predictor loads at most this many).
+    pub const MAX_HISTORY: usize = 200;
+    /// MLP hidden layers and the width of each (the predictor's limits).
+    pub const MAX_MLP_LAYERS: usize = crate::predictor::MAX_MLP_LAYERS;
+    pub const MAX_MLP_WIDTH: usize = crate::predictor::MAX_MLP_WIDTH;
+    /// CNN channels.
+    pub const MAX_CNN_CHANNELS: usize = 256;
+    /// LSTM hidden size and layers (the predictor's limits).
+    pub const MAX_LSTM_HIDDEN: usize = 512;
+    pub const MAX_LSTM_LAYERS: usize = 4;
+    /// Weights and biases of one model (16 MB of f32; the shipped models
+    /// have ≈ 50 000).
+    pub const MAX_PARAMETERS: usize = 4_000_000;
+    /// Estimated memory of one training step: weights, gradients and the
+    /// optimiser's two moments, plus one batch's activations kept for the
+    /// backward pass.
+    pub const MAX_TRAINING_BYTES: u64 = 4 << 30;
+    /// Training, validation and test windows of one group together (each
+    /// window holds its whole history).
+    pub const MAX_WINDOW_BYTES: u64 = 8 << 30;
+}
+
+impl ModelSpec {
+    /// Each dimension within [`limits`] (no data needed).
+    pub fn check_dims(&self) -> Result<()> {
+        use limits::*;
+        let over = |what: String| {
+            Err(CalibrationError::Config(format!(
+                "model {}: {what}",
+                self.label()
+            )))
+        };
+        if self.history == 0 || self.history > MAX_HISTORY {
+            return over(format!(
+                "history {} must be in 1..={MAX_HISTORY} steps",
+                self.history
+            ));
+        }
+        match self.kind {
+            ModelType::Mlp => {
+                if self.widths.is_empty() || self.widths.len() > MAX_MLP_LAYERS {
+                    return over(format!(
+                        "{} hidden layers; 1..={MAX_MLP_LAYERS} allowed",
+                        self.widths.len()
+                    ));
+                }
+                if let Some(w) = self.widths.iter().find(|w| **w == 0 || **w > MAX_MLP_WIDTH) {
+                    return over(format!("width {w} must be in 1..={MAX_MLP_WIDTH}"));
+                }
+            }
+            ModelType::Cnn => {
+                if self.channels == 0 || self.channels > MAX_CNN_CHANNELS {
+                    return over(format!(
+                        "{} channels must be in 1..={MAX_CNN_CHANNELS}",
+                        self.channels
+                    ));
+                }
+            }
+            ModelType::Lstm => {
+                if self.hidden == 0 || self.hidden > MAX_LSTM_HIDDEN {
+                    return over(format!(
+                        "hidden size {} must be in 1..={MAX_LSTM_HIDDEN} (the predictor's limit)",
+                        self.hidden
+                    ));
+                }
+                if self.layers == 0 || self.layers > MAX_LSTM_LAYERS {
+                    return over(format!(
+                        "{} layers must be in 1..={MAX_LSTM_LAYERS} (the predictor's limit)",
+                        self.layers
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Weights and biases for `features` inputs per step and `outputs`
+    /// (saturating: only compared against a cap).
+    pub fn parameter_count(&self, features: usize, outputs: usize) -> usize {
+        let dense = |n_in: usize, n_out: usize| n_in.saturating_mul(n_out).saturating_add(n_out);
+        match self.kind {
+            ModelType::Mlp => {
+                let mut n_in = self.history.saturating_mul(features);
+                let mut total = 0usize;
+                for &w in self.widths.iter().chain(std::iter::once(&outputs)) {
+                    total = total.saturating_add(dense(n_in, w));
+                    n_in = w;
+                }
+                total
+            }
+            ModelType::Cnn => {
+                let c = self.channels;
+                dense(3usize.saturating_mul(features), c)
+                    .saturating_add(dense(3usize.saturating_mul(c), c))
+                    .saturating_add(dense(c.saturating_mul(self.history), outputs))
+            }
+            ModelType::Lstm => {
+                let h = self.hidden;
+                let mut total = dense(h, outputs);
+                for l in 0..self.layers {
+                    let n_in = if l == 0 { features } else { h };
+                    // W_ih, W_hh and two biases.
+                    let layer = (4usize.saturating_mul(h))
+                        .saturating_mul(n_in.saturating_add(h).saturating_add(2));
+                    total = total.saturating_add(layer);
+                }
+                total
+            }
+        }
+    }
+
+    /// Estimated bytes of one training step with `batch` windows (see
+    /// [`limits::MAX_TRAINING_BYTES`]).
+    pub fn training_bytes_estimate(&self, features: usize, outputs: usize, batch: usize) -> u64 {
+        let params = self.parameter_count(features, outputs) as u64;
+        let (n, b) = (self.history as u64, batch as u64);
+        // Floats per window kept for the backward pass, and their gradients.
+        let per_window: u64 = match self.kind {
+            ModelType::Mlp => {
+                n * features as u64 + self.widths.iter().map(|&w| 2 * w as u64).sum::<u64>()
+            }
+            ModelType::Cnn => n * (features as u64 + 4 * self.channels as u64),
+            // Gates, cell and hidden state at every step of every layer.
+            ModelType::Lstm => n * self.layers as u64 * 7 * self.hidden as u64,
+        };
+        let floats = params
+            .saturating_mul(4)
+            .saturating_add(b.saturating_mul(per_window).saturating_mul(2));
+        floats.saturating_mul(4)
+    }
+
+    /// Every cap of [`limits`] for a group of `features` inputs per step
+    /// and `outputs`, trained in batches of `batch`; the parameter count.
+    pub fn check_size(&self, features: usize, outputs: usize, batch: usize) -> Result<usize> {
+        use limits::*;
+        self.check_dims()?;
+        let params = self.parameter_count(features, outputs);
+        if params > MAX_PARAMETERS {
+            return Err(CalibrationError::Config(format!(
+                "model {}: {params} parameters for {features} inputs per step; at most \
+                 {MAX_PARAMETERS}",
+                self.label()
+            )));
+        }
+        let bytes = self.training_bytes_estimate(features, outputs, batch);
+        if bytes > MAX_TRAINING_BYTES {
+            return Err(CalibrationError::Config(format!(
+                "model {}: training it in batches of {batch} needs about {:.1} GiB; at most \
+                 {} GiB (a shorter history or a smaller model)",
+                self.label(),
+                bytes as f64 / f64::from(1u32 << 30),
+                MAX_TRAINING_BYTES >> 30
+            )));
+        }
+        Ok(params)
     }
 }
 
@@ -758,6 +922,30 @@ pub fn train(
     let f = group.features;
     let o = group.outputs;
     let every_step = config.every_step_loss && spec.kind == ModelType::Lstm;
+    spec.check_size(f, o, config.batch)?;
+    if config.batch == 0 || config.max_epochs == 0 {
+        return Err(CalibrationError::Config(format!(
+            "batch {} and max epochs {} must be at least 1",
+            config.batch, config.max_epochs
+        )));
+    }
+    // The windows copy each step's features into every window that sees
+    // it: bound them before building them.
+    let steps: u64 = group.series.iter().map(|s| s.steps as u64).sum();
+    let per_step = (f + if every_step { o } else { 0 }) as u64;
+    let window_bytes = steps
+        .saturating_mul(n as u64)
+        .saturating_mul(per_step)
+        .saturating_mul(4);
+    if window_bytes > limits::MAX_WINDOW_BYTES {
+        return Err(CalibrationError::Data(format!(
+            "group {}: {steps} steps with a history of {n} make about {:.1} GiB of windows; at \
+             most {} GiB (a shorter history)",
+            group.name,
+            window_bytes as f64 / f64::from(1u32 << 30),
+            limits::MAX_WINDOW_BYTES >> 30
+        )));
+    }
     let train_w = Windows::build_with(group, split, Split::Train, n, every_step);
     let val_w = Windows::build(group, split, Split::Validation, n);
     let test_w = Windows::build(group, split, Split::Test, n);
@@ -1366,6 +1554,84 @@ mod tests {
         ] {
             let e = text.parse::<ModelSpec>().unwrap_err().to_string();
             assert!(e.contains(why) && e.contains("lstm:N:H:L"), "{text}: {e}");
+        }
+    }
+
+    /// D3: `thumb=lstm:7:100000:50` asked for 15 TB and aborted,
+    /// `thumb=mlp:100000:64` grew to 24 GB. Every dimension and the total
+    /// are bounded, and refused before a buffer is sized.
+    #[test]
+    fn oversized_models_are_refused_before_anything_is_allocated() {
+        for (text, why) in [
+            ("lstm:7:100000:50", "hidden size 100000 must be in 1..=512"),
+            ("lstm:7:64:50", "50 layers must be in 1..=4"),
+            ("mlp:100000:64", "history 100000 must be in 1..=200"),
+            ("mlp:7:64,5000", "width 5000 must be in 1..=1024"),
+            ("mlp:7:8,8,8,8,8,8,8,8,8", "9 hidden layers"),
+            ("cnn:7:100000", "100000 channels"),
+            ("cnn:201:8", "history 201"),
+        ] {
+            let e = text.parse::<ModelSpec>().unwrap_err().to_string();
+            assert!(e.contains(why), "{text}: {e}");
+        }
+        // Each dimension within its cap, the total not.
+        let wide = ModelSpec::mlp(200, &[1024, 1024, 1024, 1024, 1024]);
+        wide.check_dims().unwrap();
+        let e = wide.check_size(6, 2, 256).unwrap_err().to_string();
+        assert!(
+            e.contains("parameters") && e.contains("at most 4000000"),
+            "{e}"
+        );
+        let deep = ModelSpec::lstm(200, 512, 1);
+        let e = deep.check_size(6, 2, 4096).unwrap_err().to_string();
+        assert!(e.contains("GiB") && e.contains("batches of 4096"), "{e}");
+        // What ships and what the ablation trains fit with room to spare.
+        for (spec, batch) in [
+            (ModelSpec::lstm(25, 64, 2), 64),
+            (ModelSpec::lstm(7, 64, 2), 64),
+            (ModelSpec::mlp(40, &[256, 128, 64]), 256),
+            (ModelSpec::mlp(7, &[64, 32]), 256),
+            (ModelSpec::cnn(7, 32), 256),
+        ] {
+            let params = spec.check_size(6, 2, batch).unwrap();
+            assert!(params * 10 < limits::MAX_PARAMETERS, "{spec:?}");
+            assert!(spec.training_bytes_estimate(6, 2, batch) * 10 < limits::MAX_TRAINING_BYTES);
+        }
+        // The trainer itself refuses them (a spec built in code skips the
+        // parser): this returned only after trying to allocate.
+        let (g, split) = toy(20);
+        for spec in [
+            ModelSpec::lstm(7, 100_000, 50),
+            ModelSpec::mlp(100_000, &[64]),
+            ModelSpec::mlp(7, &[]),
+        ] {
+            let e = train(
+                &g,
+                &split,
+                &spec,
+                &TrainConfig::default(),
+                &mut |_, _, _| {},
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("must be in") || e.contains("hidden layers"),
+                "{e}"
+            );
+        }
+        // The parameter count agrees with the networks actually built.
+        let cfg = TrainConfig {
+            max_epochs: 1,
+            batch: 16,
+            ..TrainConfig::default()
+        };
+        for spec in [
+            ModelSpec::mlp(3, &[8, 4]),
+            ModelSpec::cnn(3, 4),
+            ModelSpec::lstm(3, 8, 2),
+        ] {
+            let m = train(&g, &split, &spec, &cfg, &mut |_, _, _| {}).unwrap();
+            assert_eq!(m.params, spec.parameter_count(3, 1), "{spec:?}");
         }
     }
 
