@@ -266,10 +266,18 @@ impl FingerMapping {
     }
 
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        use std::io::Read;
+        let io = |source| Error::Io {
             file: path.to_path_buf(),
             source,
-        })?;
+        };
+        // Read at most one byte past the cap; from_toml_str refuses it.
+        let mut text = String::new();
+        std::fs::File::open(path)
+            .map_err(io)?
+            .take(MAX_MAPPING_BYTES as u64 + 1)
+            .read_to_string(&mut text)
+            .map_err(io)?;
         Self::from_toml_str(&text, path)
     }
 }

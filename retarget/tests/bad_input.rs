@@ -233,6 +233,9 @@ fn oversized_urdf_is_refused_with_size_and_cap() {
         ),
         "{e}"
     );
+    // A stream that never ends (its length says 0) is cut off at the cap.
+    let e = HandModel::from_urdf_file(Path::new("/dev/zero")).expect_err("endless");
+    assert!(matches!(e, Error::TooLarge { .. }), "{e}");
 }
 
 fn link_with(inertial: &str, collision: &str) -> String {
@@ -353,6 +356,9 @@ fn mapping_values_are_validated_by_field() {
             "{text}: {msg}"
         );
     }
+    // An endless mapping file is read only up to the cap.
+    let e = retarget::FingerMapping::from_toml_file(Path::new("/dev/zero")).expect_err("zero");
+    assert!(e.to_string().contains("-byte limit for a mapping"), "{e}");
     // A mapping built in code goes through the same check in Hand::new.
     let m = retarget::FingerMapping {
         human_to_robot_scale: Some(f64::NAN),
