@@ -76,14 +76,24 @@ fn base_episode(path: &Path) {
     w.finish(Outcome::Success, None).unwrap();
 }
 
-fn mutate(rng: &mut Rng, original: &[u8]) -> (Vec<u8>, String) {
+/// `data_end`: where the chunks end; half the flips and overwrites land
+/// before it (the summary, with its embedded schemas, is most of the file).
+fn mutate(rng: &mut Rng, original: &[u8], data_end: usize) -> (Vec<u8>, String) {
     let mut b = original.to_vec();
     let len = b.len();
+    let in_data = rng.below(2) == 0;
+    let mut at_any = |rng: &mut Rng| {
+        if in_data {
+            rng.below(data_end)
+        } else {
+            rng.below(len)
+        }
+    };
     match rng.below(6) {
         0 => {
             let n = 1 + rng.below(3);
             for _ in 0..n {
-                let at = rng.below(len);
+                let at = at_any(rng);
                 b[at] ^= 1 << rng.below(8);
             }
             (b, format!("{n} bit flip(s)"))
@@ -94,7 +104,7 @@ fn mutate(rng: &mut Rng, original: &[u8]) -> (Vec<u8>, String) {
             (b, format!("truncated at {at}"))
         }
         2 => {
-            let at = rng.below(len);
+            let at = at_any(rng);
             let n = (1 + rng.below(64)).min(len - at);
             let r = rng.bytes(n);
             b[at..at + n].copy_from_slice(&r);
@@ -181,11 +191,18 @@ fn damaged_episodes_never_panic_and_never_read_as_something_else() {
         .max()
         .unwrap();
     assert!(r.chunk_count() >= 8, "{} chunks", r.chunk_count());
+    let data_end = r
+        .summary()
+        .chunk_indexes
+        .iter()
+        .map(|c| (c.chunk_start_offset + c.chunk_length) as usize)
+        .max()
+        .unwrap();
     let case_dir = dir.join("case");
     let mut rng = Rng(seed | 1);
     let mut stats = [0usize; 4]; // opened clean, opened damaged, refused, repaired
     for case in 0..cases {
-        let (bytes, how) = mutate(&mut rng, &original);
+        let (bytes, how) = mutate(&mut rng, &original, data_end);
         let what = format!("seed {seed:#x} case {case} ({how})");
         let _ = std::fs::remove_dir_all(&case_dir);
         std::fs::create_dir_all(&case_dir).unwrap();

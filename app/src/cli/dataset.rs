@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use recorder::catalog::{Catalog, DEFAULT_QUOTA};
+use recorder::catalog::{Cache, Catalog, DEFAULT_QUOTA};
 use recorder::inspect::inspect;
 use recorder::repair::{repair, repair_in_place};
 
@@ -38,8 +38,25 @@ pub fn run_inspect(args: &InspectArgs, out: &mut impl Write) -> Result<()> {
     progress.finish_and_clear();
     if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&i)?)?;
-        return Ok(());
+    } else {
+        write_inspection(&i, out)?;
     }
+    if let Some(c) = i.corrupt_chunks.first() {
+        // The statistics above cover the good chunks; the exit status says
+        // the file is damaged.
+        return Err(c.to_error(&i.path)).with_context(|| {
+            format!(
+                "{} of {} chunks of {} are corrupt",
+                i.corrupt_chunks.len(),
+                i.chunks,
+                args.file.display()
+            )
+        });
+    }
+    Ok(())
+}
+
+fn write_inspection(i: &recorder::inspect::Inspection, out: &mut impl Write) -> Result<()> {
     writeln!(
         out,
         "{}: {:.1} MiB, {} messages in {} chunks ({}), {:.2} s",
@@ -100,6 +117,17 @@ pub fn run_inspect(args: &InspectArgs, out: &mut impl Write) -> Result<()> {
         let names: Vec<&str> = other.iter().map(|s| s.as_str()).collect();
         writeln!(out, "other metadata: {}", names.join(", "))?;
     }
+    for c in &i.corrupt_chunks {
+        writeln!(
+            out,
+            "corrupt: chunk {} at byte {} ({:.3}-{:.3} s): {}",
+            c.index,
+            c.offset,
+            c.start_ns as f64 * 1e-9,
+            c.end_ns as f64 * 1e-9,
+            c.reason
+        )?;
+    }
     Ok(())
 }
 
@@ -110,6 +138,10 @@ pub struct DatasetArgs {
     /// Successful episodes wanted per hand and task.
     #[arg(long, default_value_t = DEFAULT_QUOTA)]
     pub quota: usize,
+    /// Verify every file again instead of trusting the cache of files
+    /// verified before (kept in the directory as `.dexstudio-verified`).
+    #[arg(long)]
+    pub recheck: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -122,7 +154,12 @@ pub fn run_dataset(args: &DatasetArgs, out: &mut impl Write) -> Result<()> {
         bail!("--quota must be at least 1");
     }
     let progress = bar(0, "files");
-    let c = Catalog::scan(&args.dir, |done, total| {
+    let cache = if args.recheck {
+        Cache::Recheck
+    } else {
+        Cache::Use
+    };
+    let c = Catalog::scan_with(&args.dir, cache, |done, total| {
         progress.set_length(total as u64);
         progress.set_position(done as u64);
     })
@@ -141,7 +178,8 @@ pub fn run_dataset(args: &DatasetArgs, out: &mut impl Write) -> Result<()> {
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(());
     }
-    let total_s: f64 = c.episodes.iter().map(|e| e.duration_s).sum();
+    // A fold from +0.0: `sum()` of no f64s is -0.0, printed "-0.0 min".
+    let total_s = c.episodes.iter().fold(0.0, |a, e| a + e.duration_s);
     writeln!(
         out,
         "{}: {} episodes, {:.1} min recorded",
@@ -208,27 +246,44 @@ pub fn run_repair(args: &RepairArgs, out: &mut impl Write) -> Result<()> {
     }
     .with_context(|| format!("repairing {}", args.file.display()))?;
     if args.json {
+        let s = |t: Option<u64>| t.map(|t| t as f64 * 1e-9);
+        let lost: Vec<serde_json::Value> = report
+            .lost
+            .iter()
+            .map(|l| {
+                serde_json::json!({
+                    "offset": l.offset,
+                    "start_s": s(l.start_ns),
+                    "end_s": s(l.end_ns),
+                    "to_end": l.to_end,
+                    "reason": l.reason,
+                })
+            })
+            .collect();
         let v = serde_json::json!({
             "input": report.input,
             "output": report.output,
             "already_complete": report.already_complete,
+            "truncated": report.truncated,
             "messages": report.messages,
             "chunks_kept": report.chunks_kept,
             "chunks_dropped": report.chunks_dropped,
             "bytes_dropped": report.bytes_dropped,
-            "last_log_time_s": report.last_log_time_ns.map(|t| t as f64 * 1e-9),
+            "last_log_time_s": s(report.last_log_time_ns),
+            "lost": lost,
+            "outside_chunks": report.outside_chunks,
         });
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
     } else if report.already_complete {
         writeln!(
             out,
-            "{} is complete: nothing to repair",
+            "{} is complete and passes every check: nothing to repair",
             args.file.display()
         )?;
     } else {
         writeln!(
             out,
-            "recovered {} messages in {} chunks up to {:.3} s → {}; dropped {} incomplete chunk(s), {} bytes; original kept as {}",
+            "recovered {} messages in {} chunks up to {:.3} s → {}; dropped {} chunk(s), {} bytes; original kept as {}",
             report.messages,
             report.chunks_kept,
             report.last_log_time_ns.map_or(0.0, |t| t as f64 * 1e-9),
@@ -237,6 +292,27 @@ pub fn run_repair(args: &RepairArgs, out: &mut impl Write) -> Result<()> {
             report.bytes_dropped,
             report.input.display()
         )?;
+        let s = |t: Option<u64>| t.map_or("?".to_string(), |t| format!("{:.3}", t as f64 * 1e-9));
+        for l in &report.lost {
+            let end = if l.to_end {
+                "the end".to_string()
+            } else {
+                format!("{} s", s(l.end_ns))
+            };
+            writeln!(
+                out,
+                "lost: {} s to {end} (byte {}): {}",
+                s(l.start_ns),
+                l.offset,
+                l.reason
+            )?;
+        }
+        if let Some(why) = &report.outside_chunks {
+            writeln!(
+                out,
+                "warning: {why}; the metadata was copied as found, check it with `dexstudio inspect`"
+            )?;
+        }
     }
     Ok(())
 }
@@ -246,6 +322,120 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use crate::cli::sim::{ControllerKind, SimArgs, test_args};
+
+    /// D21: an empty dataset is "0.0 min", not "-0.0 min" (`sum()` of no
+    /// f64s is -0.0).
+    #[test]
+    fn an_empty_dataset_prints_zero_minutes_not_minus_zero() {
+        let dir =
+            std::env::temp_dir().join(format!("dexstudio-cli-ds-empty-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut out = Vec::new();
+        run_dataset(
+            &DatasetArgs {
+                dir: dir.clone(),
+                quota: 50,
+                recheck: false,
+                json: false,
+            },
+            &mut out,
+        )
+        .unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains("0 episodes, 0.0 min recorded"), "{text}");
+        assert!(!text.contains("-0.0"), "{text}");
+    }
+
+    /// D4/D5 through the CLI: `inspect` names the corrupt chunk and fails,
+    /// `dataset` lists the file as a problem instead of an episode, and
+    /// `repair` salvages the rest and prints the range lost.
+    #[test]
+    fn a_corrupt_chunk_is_named_by_inspect_skipped_by_dataset_and_salvaged_by_repair() {
+        let dir = std::env::temp_dir().join(format!("dexstudio-cli-ds-bad-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("ep.mcap");
+        crate::cli::sim::run(&SimArgs {
+            record: Some(file.clone()),
+            ..test_args("guava")
+        })
+        .unwrap();
+        let mut chunks = recorder::EpisodeReader::open(&file)
+            .unwrap()
+            .summary()
+            .chunk_indexes
+            .clone();
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+        let k = chunks.len() / 2;
+        let c = &chunks[k];
+        let mut bytes = std::fs::read(&file).unwrap();
+        bytes[(c.compressed_data_offset().unwrap() + c.compressed_size / 2) as usize] ^= 4;
+        std::fs::write(&file, &bytes).unwrap();
+
+        let mut out = Vec::new();
+        let e = run_inspect(
+            &InspectArgs {
+                file: file.clone(),
+                json: false,
+            },
+            &mut out,
+        )
+        .unwrap_err();
+        let text = String::from_utf8(out).unwrap();
+        assert!(
+            text.contains(&format!(
+                "corrupt: chunk {k} at byte {}",
+                c.chunk_start_offset
+            )),
+            "{text}"
+        );
+        assert!(format!("{e:#}").contains(&format!("chunk {k}")), "{e:#}");
+
+        let mut out = Vec::new();
+        let args = DatasetArgs {
+            dir: dir.clone(),
+            quota: 50,
+            recheck: false,
+            json: false,
+        };
+        run_dataset(&args, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(
+            text.contains("0 episodes") && text.contains("problem:"),
+            "{text}"
+        );
+
+        let mut out = Vec::new();
+        run_repair(
+            &RepairArgs {
+                file: file.clone(),
+                out: None,
+                json: false,
+            },
+            &mut out,
+        )
+        .unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let lost = format!(
+            "lost: {:.3} s to {:.3} s (byte {})",
+            c.message_start_time as f64 * 1e-9,
+            c.message_end_time as f64 * 1e-9,
+            c.chunk_start_offset
+        );
+        assert!(
+            text.contains(&lost) && text.contains("ep.mcap.corrupt"),
+            "{text}"
+        );
+        let mut out = Vec::new();
+        run_dataset(&args, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(
+            text.contains("1 episodes") && !text.contains("problem:"),
+            "{text}"
+        );
+    }
 
     #[test]
     fn record_a_sim_episode_then_inspect_catalog_and_repair_it() {
@@ -305,6 +495,7 @@ mod tests {
             &DatasetArgs {
                 dir: dir.clone(),
                 quota: 50,
+                recheck: false,
                 json: false,
             },
             &mut out,
@@ -336,6 +527,7 @@ mod tests {
             &DatasetArgs {
                 dir: dir.clone(),
                 quota: 50,
+                recheck: false,
                 json: true,
             },
             &mut out,
@@ -359,6 +551,7 @@ mod tests {
             &DatasetArgs {
                 dir: dir.join("nope"),
                 quota: 50,
+                recheck: false,
                 json: false,
             },
             &mut Vec::new(),
