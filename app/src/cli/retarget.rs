@@ -80,7 +80,7 @@ pub fn run(args: &RetargetArgs) -> Result<()> {
     if summary.rejected_frames == summary.frames {
         let _ = std::fs::remove_file(&partial);
         bail!(
-            "{}: every frame was rejected ({rejected}); nothing was retargeted and {} was not \
+            "{}: every frame was rejected: {rejected}; nothing was retargeted and {} was not \
              written",
             args.input.display(),
             args.out.display()
