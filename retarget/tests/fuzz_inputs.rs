@@ -288,6 +288,39 @@ fn hostile_urdf_shapes_are_errors() {
     }
 }
 
+/// Hostile whole-mapping shapes, each once: deep arrays and tables, huge
+/// files, many fingers.
+#[test]
+fn hostile_mapping_shapes_are_errors() {
+    let cases = [
+        format!(
+            "wrist_rpy = {}0{}\n",
+            "[".repeat(100_000),
+            "]".repeat(100_000)
+        ),
+        format!(
+            "palm_link = {}1{}\n",
+            "{a=".repeat(100_000),
+            "}".repeat(100_000)
+        ),
+        format!("{}\n", "[a.".repeat(10_000)),
+        "[[finger]]\nname = \"thumb\"\ntip_link = \"thumb_tip\"\n".repeat(20_000),
+        "\0\u{feff}[[".into(),
+        format!("palm_link = \"{}\"\n", "p".repeat(2 << 20)),
+    ];
+    for text in &cases {
+        let shown: String = text.chars().take(40).collect();
+        match FingerMapping::from_toml_str(text, Path::new(MAP)) {
+            Err(e) => assert!(e.to_string().starts_with(MAP), "{shown}: {e}"),
+            Ok(m) => {
+                let model = bundled::find("wuji").expect("wuji").model().expect("model");
+                let e = Hand::new(model, Some(&m), Path::new(MAP)).expect_err(&shown);
+                assert!(e.to_string().contains(MAP), "{shown}: {e}");
+            }
+        }
+    }
+}
+
 fn value() -> impl Strategy<Value = String> {
     prop_oneof![
         Just("nan".to_owned()),
