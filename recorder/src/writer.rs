@@ -237,7 +237,19 @@ impl EpisodeWriter<BufWriter<File>> {
             .write(true)
             .create_new(true)
             .open(path)
-            .at(path)?;
+            .map_err(|source| match source.kind() {
+                // Say what to do, not just "File exists".
+                std::io::ErrorKind::AlreadyExists => RecorderError::Invalid {
+                    what: path.display().to_string(),
+                    reason: "already exists, and a recording never overwrites a file: \
+                             choose a new name or move the old file away"
+                        .into(),
+                },
+                _ => RecorderError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                },
+            })?;
         // An exclusive advisory lock (flock) for as long as the file is open:
         // `repair` refuses and `dataset` skips a file a recorder still holds.
         // It is the OS's, so a recorder killed with -9 leaves nothing stale.
@@ -974,6 +986,12 @@ impl RecorderHandle {
         }
     }
 
+    /// Whether the writer has stopped (a write error, a discard): one
+    /// atomic load, no lock, so a control tick can poll it.
+    pub fn has_stopped(&self) -> bool {
+        self.shared.stopped.load(Ordering::Acquire)
+    }
+
     pub fn stats(&self) -> RecorderStats {
         let s = &self.shared;
         let enqueued = s.enqueued.load(Ordering::Relaxed);
@@ -1064,6 +1082,12 @@ impl Recorder {
         self.handle.stats()
     }
 
+    /// Whether the writer stopped on its own (a write error such as a full
+    /// disk, or a panic); [`Self::stats`] then says why. Lock-free.
+    pub fn has_stopped(&self) -> bool {
+        self.handle.has_stopped() || self.thread.as_ref().is_some_and(|t| t.is_finished())
+    }
+
     /// Writes everything queued, the final metadata and the summary, and
     /// waits for the thread. An error means the writer had stopped; what it
     /// wrote before is in the file (`repair` recovers it).
@@ -1143,10 +1167,11 @@ fn run_writer<W: Write + Seek>(
     shared: Arc<Shared>,
 ) -> Result<u64> {
     let fail = |e: RecorderError, shared: &Shared| {
-        shared.stopped.store(true, Ordering::Relaxed);
+        // The reason first: whoever sees `stopped` can read it.
         if let Ok(mut slot) = shared.error.lock() {
             *slot = Some(e.to_string());
         }
+        shared.stopped.store(true, Ordering::Release);
         e
     };
     let idle = Duration::from_millis(200);
