@@ -61,9 +61,9 @@ fn main() -> std::process::ExitCode {
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            // `{:#}` prints the whole context chain on one line.
-            eprintln!("dexstudio: {e:#}");
-            std::process::ExitCode::FAILURE
+            // The whole context chain on one line, each cause once.
+            eprintln!("dexstudio: {}", cli::error_line(&e));
+            std::process::ExitCode::from(cli::exit_code(&e))
         }
     }
 }

@@ -2,19 +2,34 @@
 //! operator through the full session loop (glove → E → D → R_h → G_h →
 //! controller → hand, tracker → clutch → arm, cameras, recorder), labels
 //! each by what the physics shows, and prints where the files are.
+//!
+//! What can go wrong costs this much, and `record` says so and exits
+//! non-zero, after listing the episodes it saved:
+//! - a write error (a full disk) is seen within a step of simulated time:
+//!   that episode stops, its file keeps the chunks flushed before the error
+//!   (≤ 1 s lost; `dexstudio repair` makes it whole) and no other starts;
+//! - the first SIGINT / SIGTERM finishes the episode in progress, complete
+//!   and labelled interrupted (unlabelled, with a note), and exits 130 /
+//!   143; a second exits at once (the file then needs `repair`);
+//! - a headless run waits for the recorder, so it drops nothing; a drop
+//!   all the same (a writer stuck for seconds) fails the run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use devices::sim::Phase;
 use indicatif::{ProgressBar, ProgressStyle};
+use recorder::{Annotations, Outcome};
 use serde::Serialize;
 
 use crate::cli::sim::Task;
+use crate::cli::{Failure, seed_range};
 use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
-use crate::session::workflow::{RecCommand, Workflow};
-use crate::session::{SessionConfig, TorqueSource};
+use crate::session::workflow::{RecCommand, Saved, Workflow};
+use crate::session::{EpisodeSink, Session, SessionConfig, TorqueSource};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum CameraMode {
@@ -36,7 +51,7 @@ pub struct RecordArgs {
     pub object: String,
     #[arg(long, default_value_t = 1)]
     pub episodes: usize,
-    /// Dataset directory (created if missing).
+    /// Dataset directory (created if missing; episodes are added to it).
     #[arg(long)]
     pub out: PathBuf,
     /// Seed of the first episode; episode i uses seed + i.
@@ -89,29 +104,204 @@ impl RecordArgs {
 #[derive(Debug, Serialize)]
 pub struct RecordedEpisode {
     pub path: PathBuf,
+    /// `success` / `failure` (what the physics shows), `interrupted` (a
+    /// signal: the file is complete, unlabelled, with a note saying so) or
+    /// `write_failed` (the file holds what was flushed before the error).
     pub outcome: String,
+    /// The file has its summary and opens as is (else `repair` it).
+    pub complete: bool,
+    pub seed: u64,
+    /// Simulated time recorded, s.
+    pub recorded_s: f64,
+    /// Messages in the file (records written before the error when the
+    /// write failed).
     pub messages: u64,
     pub dropped: u64,
     pub carried_m: f64,
     pub crushed: bool,
 }
 
+/// Why a run ended before its last episode was recorded whole.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Stopped {
+    /// The writer failed (a full disk, a vanished file): that episode
+    /// stopped `at_s` into it and no other started.
+    WriteFailed {
+        episode: usize,
+        path: PathBuf,
+        error: String,
+        at_s: f64,
+    },
+    /// SIGINT or SIGTERM: the episode in progress (if any) was finished as
+    /// interrupted and no other started.
+    Signal {
+        signal: i32,
+        name: &'static str,
+        episode: Option<usize>,
+    },
+}
+
 #[derive(Debug, Serialize)]
 pub struct RecordReport {
+    /// The episodes this run wrote, saved or not (see their outcome).
     pub episodes: Vec<RecordedEpisode>,
     pub quota: String,
     /// Glove sample → hand command inside the tick, µs (all episodes).
     pub glove_to_command_p99_us: f32,
     pub glove_to_command_median_us: f32,
     pub tick_p99_us: f32,
+    /// Records the recorder dropped, all episodes (0 unless its writer fell
+    /// behind or failed).
     pub recorder_dropped: u64,
     pub wall_s: f64,
+    pub stopped: Option<Stopped>,
 }
 
+impl RecordReport {
+    /// Ok when every episode was recorded whole with nothing dropped; else
+    /// what went wrong and the exit status it asks for.
+    pub fn verdict(&self) -> Result<(), Failure> {
+        let saved = match self.episodes.iter().filter(|e| e.complete).count() {
+            0 => "no episode saved".to_owned(),
+            n => format!("{n} episode(s) saved (listed above)"),
+        };
+        let fail = |exit_code: u8, message: String| Err(Failure { exit_code, message });
+        match &self.stopped {
+            Some(Stopped::WriteFailed {
+                episode,
+                path,
+                error,
+                at_s,
+            }) => fail(
+                1,
+                format!(
+                    "episode {} stopped {at_s:.1} s in: writing it failed ({error}); {} keeps \
+                     what was flushed before the error: free some space, then `dexstudio \
+                     repair {}`; {saved} before it",
+                    episode + 1,
+                    path.display(),
+                    path.display()
+                ),
+            ),
+            Some(Stopped::Signal {
+                signal,
+                name,
+                episode,
+            }) => fail(
+                u8::try_from(128 + signal).unwrap_or(1),
+                match episode {
+                    Some(i) => format!(
+                        "interrupted by {name}: episode {} was finished early and labelled \
+                         interrupted; {saved}",
+                        i + 1
+                    ),
+                    None => format!("interrupted by {name}: {saved}"),
+                },
+            ),
+            None if self.recorder_dropped > 0 => fail(
+                1,
+                format!(
+                    "the recorder dropped {} records (its writer fell behind): the episodes \
+                     above are missing them",
+                    self.recorder_dropped
+                ),
+            ),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Factory of episode sinks: episode index, path → where to write it.
+pub type SinkFn = Box<dyn FnMut(usize, &Path) -> std::io::Result<Box<dyn EpisodeSink>>>;
+/// Adjusts an episode's session settings.
+pub type ConfigFn = Box<dyn Fn(&mut SessionConfig)>;
+/// Sees the session after each step (episode index, session).
+pub type ProgressFn = Box<dyn FnMut(usize, &Session)>;
+
+/// What a test (or another front end) changes about a run.
+#[derive(Default)]
+pub struct Hooks {
+    /// Adjusts each episode's session settings (the recorder's queue, how
+    /// long a step waits for it).
+    pub config: Option<ConfigFn>,
+    /// Opens the sink of episode `i` at its path instead of a new file.
+    pub sink: Option<SinkFn>,
+    /// Called after every step with the episode's index and the session.
+    pub progress: Option<ProgressFn>,
+    /// A signal's number once one arrived, 0 until then: the episode in
+    /// progress is finished as interrupted and the run stops.
+    pub signal: Arc<AtomicUsize>,
+}
+
+impl std::fmt::Debug for Hooks {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Hooks")
+            .field("config", &self.config.is_some())
+            .field("sink", &self.sink.is_some())
+            .field("progress", &self.progress.is_some())
+            .field("signal", &self.signal)
+            .finish()
+    }
+}
+
+/// `dexstudio record`: records, prints what was saved, and fails (exit
+/// status 1, or 128 + the signal) when anything was lost or cut short.
 pub fn run(args: &RecordArgs) -> Result<RecordReport> {
+    let hooks = Hooks {
+        signal: on_signals().context("installing the SIGINT / SIGTERM handlers")?,
+        ..Hooks::default()
+    };
+    let report = collect(args, hooks)?;
+    print(args, &report)?;
+    report.verdict()?;
+    Ok(report)
+}
+
+/// The first SIGINT or SIGTERM sets the returned flag to its number; a
+/// second one exits at once with 128 + its number.
+fn on_signals() -> std::io::Result<Arc<AtomicUsize>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let seen = Arc::new(AtomicBool::new(false));
+    let which = Arc::new(AtomicUsize::new(0));
+    for sig in [SIGINT, SIGTERM] {
+        // Registered before the flag: it acts only on a second signal.
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&seen))?;
+        signal_hook::flag::register(sig, Arc::clone(&seen))?;
+        signal_hook::flag::register_usize(sig, Arc::clone(&which), sig as usize)?;
+    }
+    Ok(which)
+}
+
+fn signal_name(signal: i32) -> &'static str {
+    match signal {
+        signal_hook::consts::SIGINT => "SIGINT (Ctrl-C)",
+        signal_hook::consts::SIGTERM => "SIGTERM",
+        _ => "a signal",
+    }
+}
+
+fn signal_now(flag: &AtomicUsize) -> Option<i32> {
+    match flag.load(Ordering::Relaxed) {
+        0 => None,
+        s => Some(i32::try_from(s).unwrap_or(i32::MAX)),
+    }
+}
+
+/// Records the episodes; prints only the progress bar (and, on a signal,
+/// a line saying the episode is being finished).
+pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
     let object = object_named(&args.object)?;
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
+    }
+    let seeds = seed_range(args.seed, args.episodes)?;
+    if args.out.exists() && !args.out.is_dir() {
+        bail!(
+            "--out {}: that is a file, and `record` writes a dataset directory (one MCAP file \
+             per episode): give a directory, new or existing",
+            args.out.display()
+        );
     }
     let base = SimTask {
         hand: args.hand.clone(),
@@ -144,11 +334,20 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
     let mut latency = Vec::new();
     let mut ticks = Vec::new();
     let mut dropped = 0;
+    let mut stopped = None;
     let mut setup = Some(first);
-    for i in 0..args.episodes {
+    for (i, seed) in seeds.enumerate() {
+        if let Some(signal) = signal_now(&hooks.signal) {
+            stopped = Some(Stopped::Signal {
+                signal,
+                name: signal_name(signal),
+                episode: None,
+            });
+            break;
+        }
         bar.set_message(format!("{}/{}", i + 1, args.episodes));
         let task = SimTask {
-            seed: args.seed + i as u64,
+            seed,
             ..base.clone()
         };
         let setup = match setup.take() {
@@ -160,7 +359,7 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
             CameraMode::Sync => Cameras::Synchronous,
         };
         let devices = setup.devices(&InputSource::Scripted, cameras)?;
-        let config = SessionConfig {
+        let mut config = SessionConfig {
             rate_hz: args.rate_hz,
             torque: if args.ideal_torque {
                 TorqueSource::Ideal
@@ -171,20 +370,33 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
             force_target_n: args.force_n,
             ..SessionConfig::default()
         };
+        if let Some(adjust) = &hooks.config {
+            adjust(&mut config);
+        }
         let mut session = setup.session(devices, false, config)?;
-        workflow.seed = Some(task.seed);
-        workflow.apply(&mut session, RecCommand::Start)?;
+        workflow.seed = Some(seed);
+        let path = match hooks.sink.as_mut() {
+            Some(open) => workflow.start_on(&mut session, |p| open(i, p))?,
+            None => {
+                workflow.apply(&mut session, RecCommand::Start)?;
+                session
+                    .recording_path()
+                    .map(Path::to_path_buf)
+                    .context("the recording did not start")?
+            }
+        };
         let t0 = session.now_ns();
         let end = t0 + (per_episode_s * 1e9) as u64;
         let mut carried_m = 0.0;
         let rest = object.spec().rest_height_m;
-        let sim = setup.sim.clone();
         let obj = setup.object;
         let done_before = i as f64 * per_episode_s;
-        session.run_until(end, |now| {
+        let mut signal = None;
+        while session.now_ns() < end {
+            session.step()?;
             // The physics' view of the task: the object's height while the
             // operator transports it.
-            sim.with_shared(|s| {
+            setup.sim.with_shared(|s| {
                 let t = s.world.time_s();
                 if s.operator.as_ref().map(|o| o.phase(t)) == Some(Phase::Transport) {
                     carried_m = s
@@ -193,32 +405,116 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
                         .map_or(0.0, |p| (p.translation.vector.z - rest).max(0.0));
                 }
             });
+            let now = session.now_ns();
             bar.set_position((done_before + (now - t0) as f64 * 1e-9) as u64);
-        })?;
+            if let Some(progress) = hooks.progress.as_mut() {
+                progress(i, &session);
+            }
+            if session.recording_fault().is_some() {
+                break;
+            }
+            if let Some(s) = signal_now(&hooks.signal) {
+                bar.suspend(|| {
+                    eprintln!(
+                        "dexstudio: {}: finishing episode {} as interrupted (a second signal \
+                         quits at once)",
+                        signal_name(s),
+                        i + 1
+                    );
+                });
+                signal = Some(s);
+                break;
+            }
+        }
+        let at_s = session.now_ns().saturating_sub(t0) as f64 * 1e-9;
         let crushed = setup
             .sim
             .with_world(|w| w.crush_events().iter().any(|c| c.object == obj));
-        let outcome = if !crushed && carried_m > 0.02 {
-            recorder::Outcome::Success
-        } else {
-            recorder::Outcome::Failure
-        };
         let stats = session.stats();
         latency.extend_from_slice(stats.glove_to_command_us.values());
         ticks.extend_from_slice(stats.tick_us.values());
-        dropped += stats.recorder_dropped;
-        let saved = workflow
-            .apply(&mut session, RecCommand::Save(outcome))?
-            .context("the episode was not saved")?;
-        dropped += saved.dropped;
-        episodes.push(RecordedEpisode {
-            path: saved.path,
-            outcome: outcome.name().into(),
-            messages: saved.messages,
-            dropped: saved.dropped,
-            carried_m,
-            crushed,
-        });
+        let fault = session.recording_fault().map(str::to_owned);
+        let recorder = workflow
+            .stop(&mut session)?
+            .context("the episode was not recording")?;
+        let (outcome, annotations) = match signal {
+            _ if fault.is_some() => (Outcome::Unlabelled, None),
+            Some(s) => (
+                Outcome::Unlabelled,
+                Some(Annotations {
+                    outcome: Outcome::Unlabelled,
+                    note: format!(
+                        "interrupted by {} {at_s:.1} s into a {per_episode_s:.1} s episode",
+                        signal_name(s)
+                    ),
+                    ..Annotations::default()
+                }),
+            ),
+            None if !crushed && carried_m > 0.02 => (Outcome::Success, None),
+            None => (Outcome::Failure, None),
+        };
+        let before = recorder.stats();
+        let episode =
+            |outcome: &str, complete: bool, messages: u64, dropped: u64| RecordedEpisode {
+                path: path.clone(),
+                outcome: outcome.into(),
+                complete,
+                seed,
+                recorded_s: at_s,
+                messages,
+                dropped,
+                carried_m,
+                crushed,
+            };
+        match recorder.finish(outcome, annotations) {
+            Ok(done) if fault.is_none() => {
+                let lost = done.stats.dropped();
+                dropped += lost;
+                let name = if signal.is_some() {
+                    "interrupted"
+                } else {
+                    outcome.name()
+                };
+                episodes.push(episode(name, true, done.messages, lost));
+                workflow.note_saved(Saved {
+                    path: done.path,
+                    outcome,
+                    messages: done.messages,
+                    dropped: lost,
+                });
+            }
+            finished => {
+                // The writer stopped during the episode, or finishing it
+                // failed: the file keeps what was flushed before.
+                let error = match (fault, finished) {
+                    (Some(f), _) => f,
+                    (None, Err(e)) => e.to_string(),
+                    (None, Ok(_)) => "the writer stopped".into(),
+                };
+                dropped += before.dropped();
+                episodes.push(episode(
+                    "write_failed",
+                    false,
+                    before.written,
+                    before.dropped(),
+                ));
+                stopped = Some(Stopped::WriteFailed {
+                    episode: i,
+                    path,
+                    error,
+                    at_s,
+                });
+                break;
+            }
+        }
+        if let Some(signal) = signal {
+            stopped = Some(Stopped::Signal {
+                signal,
+                name: signal_name(signal),
+                episode: Some(i),
+            });
+            break;
+        }
     }
     bar.finish_and_clear();
     let pct = |v: &mut Vec<f32>, q: f64| {
@@ -227,7 +523,7 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
             .copied()
             .unwrap_or(0.0)
     };
-    let report = RecordReport {
+    Ok(RecordReport {
         quota: workflow.quota_label(),
         glove_to_command_p99_us: pct(&mut latency, 0.99),
         glove_to_command_median_us: pct(&mut latency, 0.5),
@@ -235,29 +531,47 @@ pub fn run(args: &RecordArgs) -> Result<RecordReport> {
         recorder_dropped: dropped,
         wall_s: started.elapsed().as_secs_f64(),
         episodes,
-    };
+        stopped,
+    })
+}
+
+/// The report on stdout: JSON, or one line per episode and a summary.
+pub fn print(args: &RecordArgs, report: &RecordReport) -> Result<()> {
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        for e in &report.episodes {
+        println!("{}", serde_json::to_string_pretty(report)?);
+        return Ok(());
+    }
+    for e in &report.episodes {
+        if e.complete {
             println!(
-                "{} [{}] {} messages, carried {:.0} mm{}",
+                "{} [{}] {} messages, carried {:.0} mm{}{}",
                 e.path.display(),
                 e.outcome,
                 e.messages,
                 e.carried_m * 1e3,
-                if e.crushed { ", crushed" } else { "" }
+                if e.crushed { ", crushed" } else { "" },
+                if e.dropped > 0 {
+                    format!(", {} dropped", e.dropped)
+                } else {
+                    String::new()
+                }
+            );
+        } else {
+            println!(
+                "{} [incomplete: writing failed {:.1} s in] needs `dexstudio repair`",
+                e.path.display(),
+                e.recorded_s
             );
         }
-        println!(
-            "{} · glove → command median {:.0} µs, p99 {:.0} µs · tick p99 {:.0} µs · {} dropped · {:.0} s",
-            report.quota,
-            report.glove_to_command_median_us,
-            report.glove_to_command_p99_us,
-            report.tick_p99_us,
-            report.recorder_dropped,
-            report.wall_s
-        );
     }
-    Ok(report)
+    println!(
+        "{} · glove → command median {:.0} µs, p99 {:.0} µs · tick p99 {:.0} µs · {} dropped · {:.0} s",
+        report.quota,
+        report.glove_to_command_median_us,
+        report.glove_to_command_p99_us,
+        report.tick_p99_us,
+        report.recorder_dropped,
+        report.wall_s
+    );
+    Ok(())
 }

@@ -164,7 +164,7 @@ impl DexApp {
                     self.scene = scene;
                     self.last_error = None;
                 }
-                Err(e) => self.last_error = Some(format!("{e:#}")),
+                Err(e) => self.last_error = Some(crate::cli::error_line(&e)),
             },
             UiCommand::SetJoint { dof, angle_rad } => {
                 if let Some(v) = self.scene.q.get_mut(dof) {
@@ -200,7 +200,7 @@ impl DexApp {
                     self.view = View::Playback;
                     self.last_error = None;
                 }
-                Err(e) => self.last_error = Some(format!("{e:#}")),
+                Err(e) => self.last_error = Some(crate::cli::error_line(&e)),
             }
             return;
         }
@@ -236,7 +236,7 @@ impl DexApp {
             PlaybackCommand::SetNote(n) => p.annotations.note = n,
             PlaybackCommand::Save => {
                 if let Err(e) = p.save() {
-                    p.message = Some(format!("{e:#}"));
+                    p.message = Some(crate::cli::error_line(&e));
                 }
             }
         }
@@ -535,7 +535,7 @@ impl DexApp {
             let (path, done) = (shot.path.clone(), shot.done.clone());
             ctx.request_screenshot(move |image| {
                 if let Err(e) = save_png(&path, &image) {
-                    eprintln!("dexstudio: {e:#}");
+                    eprintln!("dexstudio: {}", crate::cli::error_line(&e));
                 }
                 done.store(true, std::sync::atomic::Ordering::SeqCst);
             });

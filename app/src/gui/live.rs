@@ -10,7 +10,7 @@ use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use control::params::CompliantParams;
 use devices::RgbdFrame;
 use devices::sim::ScenePart;
@@ -114,6 +114,8 @@ pub struct RecordingView {
     pub reset_s: f64,
     pub quota: usize,
     pub finishing: usize,
+    /// Why the writer of the current or last episode stopped (a full disk).
+    pub fault: Option<String>,
 }
 
 /// Everything the GUI draws of the live session.
@@ -377,7 +379,7 @@ impl Live {
             }
         };
         if let Err(e) = result {
-            self.note(format!("{e:#}"));
+            self.note(crate::cli::error_line(&e));
         }
     }
 
@@ -405,7 +407,9 @@ impl Live {
             return Ok(());
         }
         let task = SimTask {
-            seed: self.setup.task.seed + 1,
+            seed: self.setup.task.seed.checked_add(1).with_context(|| {
+                format!("no seed after {}: choose a smaller first seed", u64::MAX)
+            })?,
             ..self.setup.task.clone()
         };
         let (input, replay, cameras) = (self.input, self.replay.clone(), self.cameras);
@@ -424,7 +428,7 @@ impl Live {
                         self.workflow.note_saved(saved);
                         self.note(msg);
                     }
-                    Ok(Err(e)) => self.note(format!("{e:#}")),
+                    Ok(Err(e)) => self.note(crate::cli::error_line(&e)),
                     Err(_) => self.note("the episode writer panicked".into()),
                 }
             } else {
@@ -481,6 +485,7 @@ impl Live {
     /// One loop iteration: a tick and its history row.
     pub fn step(&mut self) -> Result<()> {
         self.session.step()?;
+        self.stop_on_recording_fault();
         let s = &self.session;
         let out = s.output();
         let cap = (s.config().rate_hz * 10.0).round() as usize;
@@ -507,6 +512,32 @@ impl Live {
         self.history.push_back(row);
         self.pedal_taps();
         Ok(())
+    }
+
+    /// A writer that stopped (a full disk) ends its episode at once: the
+    /// operator is told, and the file keeps what was flushed before.
+    fn stop_on_recording_fault(&mut self) {
+        let Some(fault) = self.session.recording_fault() else {
+            return;
+        };
+        if !matches!(self.workflow.state, RecState::Recording { .. }) {
+            return;
+        }
+        let message = match self.session.recording_path() {
+            Some(p) => format!(
+                "recording stopped: {fault}; {} keeps what was flushed before \
+                 (free space, then `dexstudio repair` it)",
+                p.display()
+            ),
+            None => format!("recording stopped: {fault}"),
+        };
+        if let Ok(Some(recorder)) = self.workflow.stop(&mut self.session) {
+            // Its writer has stopped; collecting the thread stays off the loop.
+            drop(std::thread::spawn(move || {
+                drop(recorder.finish(Outcome::Unlabelled, None));
+            }));
+        }
+        self.note(message);
     }
 
     /// A double tap of the clutch (pedal or Space) toggles recording.
@@ -544,7 +575,7 @@ impl Live {
             if self.paused {
                 std::thread::sleep(std::time::Duration::from_millis(20));
             } else if let Err(e) = self.step() {
-                self.note(format!("{e:#}"));
+                self.note(crate::cli::error_line(&e));
                 self.paused = true;
             }
             // Summaries (sorting the rings) a few times a second.
@@ -673,6 +704,7 @@ impl Live {
             reset_s: self.workflow.reset_s,
             quota: self.workflow.quota,
             finishing: self.finishing.len(),
+            fault: s.recording_fault().map(str::to_owned),
         };
         g.params = Some(s.compliant_params());
         g.calibration_id.clear();

@@ -7,6 +7,13 @@
 //! them without blocking, allocates nothing and never waits for the
 //! recorder. Cameras are drained between ticks, never inside one.
 //!
+//! Recording: a writer that stops (disk full, file gone) is seen by the
+//! next tick, which stops logging and shows the fault
+//! ([`Session::recording_fault`]); what was flushed stays on disk. On a
+//! clock that is not real time (headless runs, tests) each step waits, off
+//! the tick, until the writer has caught up with the previous step, so such
+//! runs drop nothing; a real-time loop never waits and counts its drops.
+//!
 //! Safety: a glove silent for longer than the watchdog holds the last safe
 //! q_ref; a silent tracker holds the arm (re-anchored without a jump when it
 //! returns); the e-stop opens the hand to its rest pose and holds the arm
@@ -18,8 +25,9 @@ pub mod sim;
 pub mod stats;
 pub mod workflow;
 
+use std::io::{Seek, Write};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use control::params::{CompliantParams, ControlParams};
@@ -30,7 +38,7 @@ use devices::{
 };
 use nalgebra::{Isometry3, Vector3};
 use recorder::record::{ControlMode, Record};
-use recorder::{EpisodeLayout, EpisodeMeta, Recorder, RecorderConfig};
+use recorder::{EpisodeLayout, EpisodeMeta, EpisodeWriter, Recorder, RecorderConfig};
 use retarget::LinkPoses;
 use retarget::keypoints::Keypoints;
 use retarget::latent::LatentModel;
@@ -65,6 +73,12 @@ pub struct SessionConfig {
     /// Pass the keypoints through the latent (E → ψ → D) before R_h.
     pub latent: bool,
     pub retarget: RetargetConfig,
+    /// The recorder's queue, chunking and flush interval.
+    pub recorder: RecorderConfig,
+    /// On a clock that is not real time, how long one step may wait for the
+    /// writer to catch up before its records are dropped (counted); `None`
+    /// never waits. A real-time clock never waits.
+    pub recorder_wait: Option<Duration>,
     pub torque: TorqueSource,
     /// Overrides the hand family's default f_d.
     pub force_target_n: Option<f64>,
@@ -77,11 +91,19 @@ impl Default for SessionConfig {
             watchdog_ms: 100.0,
             latent: true,
             retarget: RetargetConfig::default(),
+            recorder: RecorderConfig::default(),
+            // A writer this far behind is stuck (a hung disk): dropping and
+            // saying so beats hanging.
+            recorder_wait: Some(Duration::from_secs(5)),
             torque: TorqueSource::Calibrated,
             force_target_n: None,
         }
     }
 }
+
+/// Where an episode can be written: a file, or a test's failing disk.
+pub trait EpisodeSink: Write + Seek + Send {}
+impl<T: Write + Seek + Send> EpisodeSink for T {}
 
 /// Reports the task phase, where something knows it.
 pub type PhaseFn = Box<dyn FnMut() -> Option<&'static str> + Send>;
@@ -159,6 +181,8 @@ struct ActiveRecording {
     links: Vec<Isometry3<f64>>,
     slots: Vec<Option<usize>>,
     last_phase: Option<&'static str>,
+    /// Records queued before this step (a headless step waits for them).
+    enqueued_before_step: u64,
 }
 
 /// One teleoperation session.
@@ -195,6 +219,8 @@ pub struct Session {
     next_tick_ns: u64,
     stats: SessionStats,
     recording: Option<ActiveRecording>,
+    /// Why the writer of the current (or last) recording stopped.
+    recording_fault: Option<String>,
     /// The newest frame of each camera (for the GUI).
     camera_frames: Vec<Option<Arc<RgbdFrame>>>,
 }
@@ -326,6 +352,7 @@ impl Session {
                 ..SessionStats::default()
             },
             recording: None,
+            recording_fault: None,
             camera_frames: vec![None; cameras],
             hand,
             config,
@@ -433,6 +460,13 @@ impl Session {
         self.recording.as_ref().map(|r| r.recorder.path())
     }
 
+    /// Why the recorder of the current (or last) episode stopped writing (a
+    /// full disk, a vanished file), from the tick after it did until the
+    /// next recording starts. Nothing is logged after it.
+    pub fn recording_fault(&self) -> Option<&str> {
+        self.recording_fault.as_deref()
+    }
+
     /// Applies an operator command (between ticks).
     pub fn apply(&mut self, command: &SessionCommand) -> Result<()> {
         match *command {
@@ -486,6 +520,7 @@ impl Session {
     pub fn step(&mut self) -> Result<()> {
         self.tick_once()?;
         self.service_cameras();
+        self.wait_for_recorder();
         let period_ns = (1e9 / self.config.rate_hz).round() as u64;
         self.next_tick_ns += period_ns;
         let now = self.clock.now_ns();
@@ -507,7 +542,39 @@ impl Session {
             self.clock.wait_until(self.next_tick_ns.min(now + SLICE_NS));
             self.service_cameras();
         }
+        if !self.clock.is_realtime()
+            && let Some(rec) = self.recording.as_mut()
+        {
+            rec.enqueued_before_step = rec.recorder.stats().enqueued;
+        }
         Ok(())
+    }
+
+    /// Off real time only: waits (up to `recorder_wait`) until the writer
+    /// has dealt with every record queued before this step, so it lags one
+    /// step at most: nothing is dropped, and a write error is seen within a
+    /// step of simulated time.
+    fn wait_for_recorder(&mut self) {
+        let (Some(limit), Some(rec)) = (self.config.recorder_wait, self.recording.as_ref()) else {
+            return;
+        };
+        if self.clock.is_realtime() {
+            return;
+        }
+        let started = Instant::now();
+        let mut polls = 0u32;
+        while !rec.recorder.has_stopped() && started.elapsed() < limit {
+            let s = rec.recorder.stats();
+            if s.written + s.out_of_order >= rec.enqueued_before_step {
+                return;
+            }
+            polls += 1;
+            if polls < 100 {
+                std::thread::yield_now();
+            } else {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
     }
 
     /// Runs ticks until the clock reaches `t_ns`.
@@ -734,7 +801,19 @@ impl Session {
                 .transform_point(&Vector3::from(f.tip_in_link));
             self.tips_in_root.push(p);
         }
-        if self.recording.is_some() {
+        if let Some(rec) = &self.recording
+            && self.recording_fault.is_none()
+            && rec.recorder.has_stopped()
+        {
+            // Once, when the writer stops: the reason for the operator.
+            self.recording_fault = Some(
+                rec.recorder
+                    .stats()
+                    .error
+                    .unwrap_or_else(|| "the writer thread ended".into()),
+            );
+        }
+        if self.recording.is_some() && self.recording_fault.is_none() {
             self.log_tick(now, glove.as_ref(), tracker.as_ref(), pedal_sample.as_ref());
         }
         stage(&mut self.stats, Stage::Record);
@@ -852,6 +931,7 @@ impl Session {
             if let Ok(Some(frame)) = polled {
                 status.sample(now);
                 if let Some(rec) = &self.recording
+                    && self.recording_fault.is_none()
                     && !rec.recorder.log(Record::Camera(frame.clone()))
                 {
                     self.stats.recorder_dropped += 1;
@@ -862,7 +942,33 @@ impl Session {
     }
 
     /// Starts recording an episode into `path` (which must not exist).
-    pub fn start_recording(&mut self, path: &std::path::Path, mut meta: EpisodeMeta) -> Result<()> {
+    pub fn start_recording(&mut self, path: &std::path::Path, meta: EpisodeMeta) -> Result<()> {
+        let (meta, layout) = self.episode_layout(meta)?;
+        let n_links = layout.links.len();
+        let recorder = Recorder::start(path, meta, layout, self.config.recorder.clone())
+            .with_context(|| format!("starting the recording {}", path.display()))?;
+        self.begin_recording(recorder, n_links);
+        Ok(())
+    }
+
+    /// Starts recording an episode into `sink` (`path` names it in errors).
+    pub fn start_recording_on(
+        &mut self,
+        sink: impl EpisodeSink + 'static,
+        path: &std::path::Path,
+        meta: EpisodeMeta,
+    ) -> Result<()> {
+        let (meta, layout) = self.episode_layout(meta)?;
+        let n_links = layout.links.len();
+        let config = &self.config.recorder;
+        let recorder = EpisodeWriter::new(sink, path, meta, layout, config)
+            .and_then(|w| Recorder::start_with(w, config.queue_capacity))
+            .with_context(|| format!("starting the recording {}", path.display()))?;
+        self.begin_recording(recorder, n_links);
+        Ok(())
+    }
+
+    fn episode_layout(&self, mut meta: EpisodeMeta) -> Result<(EpisodeMeta, EpisodeLayout)> {
         if self.recording.is_some() {
             bail!("already recording");
         }
@@ -877,17 +983,20 @@ impl Session {
             EpisodeLayout::for_hand(&self.hand_name, &self.hand, &cams, &self.calibration_id);
         meta.calibration_id = self.calibration_id.clone();
         meta.start_ns = self.clock.now_ns();
+        Ok((meta, layout))
+    }
+
+    fn begin_recording(&mut self, recorder: Recorder, n_links: usize) {
         let slots = EpisodeLayout::link_slots(&self.hand);
-        let links = vec![Isometry3::identity(); layout.links.len()];
-        let recorder = Recorder::start(path, meta, layout, RecorderConfig::default())
-            .with_context(|| format!("starting the recording {}", path.display()))?;
+        let links = vec![Isometry3::identity(); n_links];
+        self.recording_fault = None;
         self.recording = Some(ActiveRecording {
             recorder,
             links,
             slots,
             last_phase: None,
+            enqueued_before_step: 0,
         });
-        Ok(())
     }
 
     /// Takes the recorder out of the loop; the caller finishes or discards

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use recorder::writer::FinishedEpisode;
 use recorder::{EpisodeMeta, Outcome, Recorder};
 
-use super::Session;
+use super::{EpisodeSink, Session};
 
 /// Where the workflow is.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -146,13 +146,7 @@ impl Workflow {
         let now = session.now_ns();
         match command {
             RecCommand::Start => {
-                if self.resetting(now) {
-                    bail!("resetting the scene: wait for the reset period to end");
-                }
-                if matches!(self.state, RecState::Recording { .. }) {
-                    bail!("already recording");
-                }
-                let path = self.next_path();
+                let path = self.ready_path(now)?;
                 session.start_recording(&path, self.meta())?;
                 self.state = RecState::Recording { started_ns: now };
                 Ok(None)
@@ -174,6 +168,31 @@ impl Workflow {
                 Ok(None)
             }
         }
+    }
+
+    /// Starts the next episode on the sink `open` makes for its path (a
+    /// test's failing disk); returns the path.
+    pub fn start_on<W: EpisodeSink + 'static>(
+        &mut self,
+        session: &mut Session,
+        open: impl FnOnce(&Path) -> std::io::Result<W>,
+    ) -> Result<PathBuf> {
+        let now = session.now_ns();
+        let path = self.ready_path(now)?;
+        let sink = open(&path).with_context(|| format!("opening {}", path.display()))?;
+        session.start_recording_on(sink, &path, self.meta())?;
+        self.state = RecState::Recording { started_ns: now };
+        Ok(path)
+    }
+
+    fn ready_path(&mut self, now_ns: u64) -> Result<PathBuf> {
+        if self.resetting(now_ns) {
+            bail!("resetting the scene: wait for the reset period to end");
+        }
+        if matches!(self.state, RecState::Recording { .. }) {
+            bail!("already recording");
+        }
+        Ok(self.next_path())
     }
 
     /// Takes the recorder out of the session and starts the reset period.

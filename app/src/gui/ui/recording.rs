@@ -18,6 +18,12 @@ pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
     let quota = r.quota.max(1) as f32;
     ui.add(egui::ProgressBar::new((done / quota.max(1.0)).min(1.0)).show_percentage());
     ui.label(format!("into {}", r.out_dir.display()));
+    if let Some(fault) = &r.fault {
+        ui.colored_label(
+            Color32::from_rgb(240, 90, 90),
+            format!("recording stopped: {fault}"),
+        );
+    }
     match r.state {
         Some(RecState::Recording { started_ns }) => {
             let secs = snap.t_s - started_ns as f64 * 1e-9;
