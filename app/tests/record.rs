@@ -464,3 +464,60 @@ fn recording_onto_an_existing_file_says_what_to_do() {
     assert_eq!(std::fs::read(&path).unwrap(), b"an earlier take");
     let _ = std::fs::remove_file(&path);
 }
+
+/// D7, the session's side (what the GUI shows): a writer that fails is
+/// seen by the next step as the session's recording fault, and nothing is
+/// queued after it.
+#[test]
+fn the_session_shows_a_failed_writer_and_stops_logging() {
+    use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+    let setup = SimSetup::build(&SimTask {
+        hand: "inspire".into(),
+        ..SimTask::default()
+    })
+    .unwrap();
+    let devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    let mut session = setup
+        .session(devices, false, dexstudio::session::SessionConfig::default())
+        .unwrap();
+    let dir = temp_dir("record-session-fault");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("e.mcap");
+    let now_ns = Arc::new(AtomicU64::new(0));
+    let disk = Disk {
+        file: File::create(&path).unwrap(),
+        now_ns: Arc::clone(&now_ns),
+        full_from_ns: 1,
+        failed_at_ns: Arc::new(AtomicU64::new(u64::MAX)),
+        gate: None,
+    };
+    session
+        .start_recording_on(disk, &path, recorder::EpisodeMeta::default())
+        .unwrap();
+    // The header is on disk; from now on every write fails.
+    now_ns.store(1, Ordering::SeqCst);
+    let mut steps = 0;
+    while session.recording_fault().is_none() {
+        assert!(steps < 20 * 3, "no fault after {steps} steps");
+        session.step().unwrap();
+        steps += 1;
+    }
+    let fault = session.recording_fault().unwrap().to_owned();
+    assert!(fault.contains(&path.display().to_string()), "{fault}");
+    let queued = session.recorder_stats().unwrap().enqueued;
+    for _ in 0..10 {
+        session.step().unwrap();
+    }
+    assert_eq!(session.recorder_stats().unwrap().enqueued, queued);
+    assert_eq!(session.recording_fault(), Some(fault.as_str()));
+    assert!(
+        session
+            .take_recording()
+            .unwrap()
+            .finish(recorder::Outcome::Unlabelled, None)
+            .is_err()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
