@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use retarget::keypoints::N_VALUES;
 use retarget::keypoints::keypoint_name;
-use retarget::keypoints::{N_VALUES, to_flat};
 use retarget::latent::{KeypointErrors, LatentModel, Pca};
 use retarget::latent_train::{TrainConfig, evaluate, train};
 
@@ -84,13 +84,76 @@ fn read_frames(path: &Path) -> Result<Vec<[f64; N_VALUES]>> {
     }
     let mut frames = Vec::new();
     for f in files {
-        for k in keypoints_csv::read(&f)? {
-            let mut flat = [0.0; N_VALUES];
-            to_flat(&k, &mut flat);
-            frames.push(flat);
+        for row in keypoints_csv::Reader::open(&f)? {
+            let row = row?;
+            // The autoencoder would reject the frame and PCA turn it into
+            // NaN errors for every keypoint: refuse it, as training does.
+            if let Some(c) = row.values.iter().position(|v| !v.is_finite()) {
+                bail!(
+                    "{}:{}: {} is {}; NaN or inf keypoints cannot be used (drop or fill the \
+                     frame)",
+                    f.display(),
+                    row.line,
+                    retarget::keypoints::column_names()[c],
+                    row.values[c]
+                );
+            }
+            frames.push(row.values);
         }
     }
     Ok(frames)
+}
+
+/// Refuses an output path before any long work (`flag` names it): a
+/// directory, a missing parent directory, a place that cannot be written.
+/// An existing file is left as it was (it is replaced only at the end).
+pub(crate) fn check_output_file(path: &Path, flag: &str) -> Result<()> {
+    if path.is_dir() {
+        bail!("{flag} {}: is a directory; expected a file", path.display());
+    }
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        bail!(
+            "{flag} {}: directory {} does not exist",
+            path.display(),
+            parent.display()
+        );
+    }
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .with_context(|| format!("{flag} {}: cannot be written", path.display()))?;
+    if !existed {
+        // Only the probe made it; the run writes it when it has something.
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
+/// Fewest frames `latent eval` scores (and fits PCA on): PCA-d fitted on
+/// a handful of frames reproduces them almost exactly, so the comparison
+/// would be meaningless.
+pub const MIN_EVAL_FRAMES: usize = 20;
+
+/// The closing comparison of the table: how far the AE's mean error is
+/// below PCA's, or why there is no percentage to give.
+fn comparison(ae: &KeypointErrors, pca: &KeypointErrors, dim: usize) -> String {
+    // Below a micrometre PCA has fitted the frames exactly (as many frames
+    // as dimensions): a ratio against it means nothing.
+    if !(pca.overall_mean_mm.is_finite() && pca.overall_mean_mm > 1e-3) {
+        return format!("PCA-{dim} reproduces these frames exactly; no comparison");
+    }
+    let gain = 100.0 * (1.0 - ae.overall_mean_mm / pca.overall_mean_mm);
+    if gain >= 0.0 {
+        format!("AE-{dim} is {gain:.0} % below PCA-{dim}")
+    } else {
+        format!("AE-{dim} is {:.0} % above PCA-{dim}", -gain)
+    }
 }
 
 fn print_table(
@@ -115,17 +178,21 @@ fn print_table(
             pca.p95_mm[k]
         )?;
     }
-    let gain = 100.0 * (1.0 - ae.overall_mean_mm / pca.overall_mean_mm.max(1e-12));
     writeln!(
         out,
-        "{:<12} {:>10.2} {:>10.2} {:>10.2} {:>10.2}   (mm; AE-{dim} is {gain:.0} % below PCA-{dim})",
-        "all", ae.overall_mean_mm, ae.overall_p95_mm, pca.overall_mean_mm, pca.overall_p95_mm
+        "{:<12} {:>10.2} {:>10.2} {:>10.2} {:>10.2}   (mm; {})",
+        "all",
+        ae.overall_mean_mm,
+        ae.overall_p95_mm,
+        pca.overall_mean_mm,
+        pca.overall_p95_mm,
+        comparison(ae, pca, dim)
     )?;
     Ok(())
 }
 
 pub fn run_train(args: &TrainLatentArgs) -> Result<()> {
-    let frames = read_frames(&args.input)?;
+    check_output_file(&args.out, "--out")?;
     let config = TrainConfig {
         dim: args.dim,
         seed: args.seed,
@@ -137,6 +204,10 @@ pub fn run_train(args: &TrainLatentArgs) -> Result<()> {
         batch: args.batch,
         ..Default::default()
     };
+    config
+        .validate()
+        .context("training the latent autoencoder")?;
+    let frames = read_frames(&args.input)?;
     let bar = ProgressBar::new(config.max_epochs as u64).with_style(
         ProgressStyle::with_template("{bar:40} epoch {pos}/{len} {msg} eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -189,14 +260,28 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         None => LatentModel::default_model()?,
     };
     let frames = read_frames(&args.input)?;
-    if frames.is_empty() {
-        bail!("{}: no frames", args.input.display());
-    }
+    let enough = |path: &Path, n: usize| -> Result<()> {
+        if n < MIN_EVAL_FRAMES {
+            bail!(
+                "{}: {n} frames; latent eval needs at least {MIN_EVAL_FRAMES} (PCA-{} fitted \
+                 on fewer reproduces them almost exactly, so the comparison means nothing)",
+                path.display(),
+                model.dim
+            );
+        }
+        Ok(())
+    };
+    enough(&args.input, frames.len())?;
     let pca_frames = match &args.pca_on {
-        Some(p) => read_frames(p)?,
+        Some(p) => {
+            let f = read_frames(p)?;
+            enough(p, f.len())?;
+            f
+        }
         None => frames.clone(),
     };
-    let pca = Pca::fit(&pca_frames, model.dim).context("fitting PCA")?;
+    let pca = Pca::fit(&pca_frames, model.dim)
+        .with_context(|| format!("fitting PCA-{} on {} frames", model.dim, pca_frames.len()))?;
     let (ae, pca_err) = evaluate(&mut model, &pca, &frames);
     let report = EvalReport {
         frames: frames.len(),
@@ -213,4 +298,166 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         print_table(&mut out, &report.autoencoder, &report.pca, report.dim)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use retarget::keypoints::to_flat;
+
+    fn dir(name: &str) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("dexstudio-latent-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// `rows` generated frames, with `edit` applied to the flat values of
+    /// each (row index, values).
+    fn csv(path: &Path, rows: usize, edit: impl Fn(usize, &mut [f64; N_VALUES])) {
+        let mut g = retarget::motion::MotionGenerator::new(Default::default());
+        let mut out = std::fs::File::create(path).unwrap();
+        keypoints_csv::write_header(&mut out).unwrap();
+        for r in 0..rows {
+            let mut flat = [0.0; N_VALUES];
+            to_flat(&g.next_frame(), &mut flat);
+            edit(r, &mut flat);
+            let cells: Vec<String> = flat.iter().map(|v| v.to_string()).collect();
+            writeln!(out, "{}", cells.join(",")).unwrap();
+        }
+    }
+
+    fn eval(input: PathBuf) -> Result<()> {
+        run_eval(&EvalArgs {
+            model: None,
+            input,
+            pca_on: None,
+            json: true,
+        })
+    }
+
+    /// D13: NaN/inf frames are refused naming the file, frame and column,
+    /// not scored into NaN tables.
+    #[test]
+    fn eval_refuses_non_finite_frames_by_row() {
+        let d = dir("nan");
+        for (bad, shown) in [
+            (f64::NAN, "NaN"),
+            (f64::INFINITY, "inf"),
+            (f64::NEG_INFINITY, "-inf"),
+        ] {
+            let p = d.join("k.csv");
+            csv(&p, 50, |r, f| {
+                if r == 30 {
+                    f[7] = bad;
+                }
+            });
+            let e = format!("{:#}", eval(p).unwrap_err());
+            assert!(
+                e.contains("k.csv:32: thumb_mcp_y is") && e.contains(shown),
+                "{e}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// D21: one row, or fewer than the minimum, is refused naming the
+    /// minimum; the percentage never divides by a PCA error of ~0.
+    #[test]
+    fn eval_refuses_too_few_frames_and_never_prints_a_runaway_percentage() {
+        let d = dir("few");
+        for rows in [0, 1, 2, 16, MIN_EVAL_FRAMES - 1] {
+            let p = d.join(format!("k{rows}.csv"));
+            csv(&p, rows, |_, _| {});
+            let e = format!("{:#}", eval(p).unwrap_err());
+            assert!(
+                e.contains(&format!("{rows} frames")) && e.contains("at least 20"),
+                "{e}"
+            );
+        }
+        let p = d.join("ok.csv");
+        csv(&p, MIN_EVAL_FRAMES, |_, _| {});
+        eval(p.clone()).unwrap();
+        // --pca-on is held to the same minimum.
+        let few = d.join("few.csv");
+        csv(&few, 3, |_, _| {});
+        let e = format!(
+            "{:#}",
+            run_eval(&EvalArgs {
+                model: None,
+                input: p,
+                pca_on: Some(few),
+                json: true,
+            })
+            .unwrap_err()
+        );
+        assert!(e.contains("few.csv: 3 frames"), "{e}");
+
+        let errors = |mm: f64| KeypointErrors {
+            mean_mm: vec![mm; 21],
+            p95_mm: vec![mm; 21],
+            overall_mean_mm: mm,
+            overall_p95_mm: mm,
+        };
+        assert_eq!(
+            comparison(&errors(1.0), &errors(2.0), 15),
+            "AE-15 is 50 % below PCA-15"
+        );
+        assert_eq!(
+            comparison(&errors(3.0), &errors(2.0), 15),
+            "AE-15 is 50 % above PCA-15"
+        );
+        for tiny in [0.0, 1e-9, f64::NAN] {
+            let c = comparison(&errors(5.0), &errors(tiny), 15);
+            assert!(c.contains("no comparison"), "{tiny}: {c}");
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// `train latent` refuses an unwritable `--out` and bad settings before
+    /// reading the input or training.
+    #[test]
+    fn train_checks_out_and_settings_first() {
+        let d = dir("train");
+        let args = |out: PathBuf| TrainLatentArgs {
+            input: d.join("missing.csv"),
+            out,
+            dim: 15,
+            seed: 0,
+            max_epochs: 1,
+            hidden: vec![8],
+            learning_rate: 1e-3,
+            weight_decay: 1e-5,
+            patience: 1,
+            batch: 16,
+            json: true,
+        };
+        for (out, why) in [
+            (d.clone(), "is a directory"),
+            (d.join("no/such/dir/m.safetensors"), "does not exist"),
+        ] {
+            let e = format!("{:#}", run_train(&args(out)).unwrap_err());
+            assert!(e.contains(why), "{e}");
+        }
+        let e = format!(
+            "{:#}",
+            run_train(&TrainLatentArgs {
+                hidden: vec![100_000],
+                ..args(d.join("m.safetensors"))
+            })
+            .unwrap_err()
+        );
+        assert!(e.contains("hidden width 100000"), "{e}");
+        assert!(!d.join("m.safetensors").exists());
+        // With good settings the missing input is what is reported.
+        let e = format!(
+            "{:#}",
+            run_train(&args(d.join("m.safetensors"))).unwrap_err()
+        );
+        assert!(e.contains("missing.csv"), "{e}");
+        assert!(!d.join("m.safetensors").exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

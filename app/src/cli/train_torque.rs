@@ -24,7 +24,9 @@ pub struct TrainTorqueArgs {
     /// The hand the logs were recorded with.
     #[arg(long)]
     pub hand: String,
-    /// A calibration log, or a directory of them.
+    /// A calibration log, or a directory of them: at least 20 trials,
+    /// half of them loaded, and 10 for each finger the logs tether (so
+    /// that each has training, validation and test trials).
     #[arg(long)]
     pub data: PathBuf,
     /// The calibration bundle to write (safetensors); plots go beside it.
@@ -54,9 +56,15 @@ pub struct TrainTorqueArgs {
     pub no_ablation: bool,
     /// Wall-clock budget per LSTM in seconds (default 150, 40 with
     /// `--quick`; two thirds of it in the ablation); a flat model gets a
-    /// fifth of it.
+    /// fifth of it. At least 5 s, at most a day.
     #[arg(long, value_name = "S")]
     pub budget_s: Option<u64>,
+    /// Write the bundle even when a motor group's held-out error exceeds
+    /// 50 % (RMS error over RMS torque on the loaded validation and test
+    /// trials). Without it such a bundle is refused: nothing is written and
+    /// the command fails; with it, it is written with a warning.
+    #[arg(long)]
+    pub force: bool,
     /// AdamW's peak learning rate (cosine-decayed over the run and halved
     /// on validation plateaus; default 2e-3).
     #[arg(long, value_name = "LR")]
@@ -124,6 +132,50 @@ struct HeldOut {
     /// last 2 s (what a 40-step window still sees), or held longer.
     by_motion: Vec<Share>,
     worst_trials: Vec<Share>,
+}
+
+/// `--budget-s` bounds, s.
+const MIN_BUDGET_S: u64 = 5;
+const MAX_BUDGET_S: u64 = 86_400;
+
+/// Largest held-out RMS error / RMS torque a bundle ships with without
+/// `--force` (the shipped bundles: 5–10 %; a model this far off tells the
+/// contact channel little more than the effort proxy alone).
+pub const MAX_SHIP_RMS_REL: f64 = 0.5;
+
+/// RMS torque error over RMS torque on the loaded validation and test
+/// trials of `group`; `None` when they carry no torque to compare with.
+fn held_out_rms_rel(
+    group: &GroupData,
+    model: &TrainedModel,
+    set: &CalibrationSet,
+) -> Result<Option<f64>> {
+    let (mut err2, mut true2) = (0.0f64, 0.0f64);
+    for series in group
+        .series
+        .iter()
+        .filter(|s| s.loaded && set.split.get(&s.trial).is_some_and(|k| *k != Split::Train))
+    {
+        let pred = model.predict_series(series)?;
+        for (p, y) in pred.iter().zip(&series.y) {
+            err2 += f64::from(p - y).powi(2);
+            true2 += f64::from(*y).powi(2);
+        }
+    }
+    Ok((true2 > 1e-12 && err2.is_finite()).then_some((err2 / true2).sqrt()))
+}
+
+/// The groups whose held-out error is over [`MAX_SHIP_RMS_REL`] (or cannot
+/// be told), as "group: what" lines; empty when the bundle may ship.
+fn unfit_groups(scores: &[(String, Option<f64>)]) -> Vec<String> {
+    scores
+        .iter()
+        .filter_map(|(g, r)| match r {
+            Some(r) if *r <= MAX_SHIP_RMS_REL => None,
+            Some(r) => Some(format!("{g}: {:.0} % held-out RMS error", 100.0 * r)),
+            None => Some(format!("{g}: no loaded held-out trial to score it on")),
+        })
+        .collect()
 }
 
 /// A joint slower than this is still (the Wuji gear's Stribeck speed).
@@ -314,8 +366,23 @@ fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
         }
         let (_, samples) = recorder::calibration::read_samples(file)
             .with_context(|| format!("reading {}", file.display()))?;
+        // Trials are renumbered into LOG_SHIFT bits per log: a trial number
+        // past them (a corrupt log) or too many logs would collide.
+        if let Some(s) = samples.iter().find(|s| s.trial >> LOG_SHIFT != 0) {
+            bail!(
+                "{}: sample at {} ns has trial number {} (at most {}): a corrupt log?",
+                file.display(),
+                s.t_ns,
+                s.trial,
+                (1u32 << LOG_SHIFT) - 1
+            );
+        }
+        let log = u32::try_from(k)
+            .ok()
+            .filter(|k| *k < 1 << (32 - LOG_SHIFT))
+            .with_context(|| format!("more than {} calibration logs", 1u32 << (32 - LOG_SHIFT)))?;
         all.extend(samples.into_iter().map(|mut s| {
-            s.trial += (k as u32) << LOG_SHIFT;
+            s.trial += log << LOG_SHIFT;
             s
         }));
     }
@@ -433,24 +500,14 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     {
         bail!("--learning-rate {lr}: expected a rate between 0 and 1, e.g. 2e-3");
     }
-    let samples = load_samples(&args.hand, &args.data)?;
-    // The grasps are read and checked before the long part.
-    let grasps = args
-        .validate
-        .as_deref()
-        .map(|dir| {
-            crate::cli::grasp_check::Grasps::load(&hand, &args.hand, dir)
-                .with_context(|| format!("reading the grasps in {}", dir.display()))
-        })
-        .transpose()?;
-    let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
-        .context("building the training set")?;
-    let trials = set.split.len();
-    let main = set
-        .groups
-        .iter()
-        .max_by_key(|g| g.series.len())
-        .context("no motor groups")?;
+    if let Some(b) = args.budget_s
+        && !(MIN_BUDGET_S..=MAX_BUDGET_S).contains(&b)
+    {
+        bail!(
+            "--budget-s {b}: expected {MIN_BUDGET_S} to {MAX_BUDGET_S} s per model (a flat \
+             model gets a fifth of it; below {MIN_BUDGET_S} s nothing trains far enough to ship)"
+        );
+    }
     let config = TrainConfig {
         seed: args.seed,
         max_epochs: if args.quick { 8 } else { 30 },
@@ -465,6 +522,44 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             .unwrap_or(TrainConfig::default().learning_rate),
         ..TrainConfig::default()
     };
+    // Model sizes against `calibration::train::limits`, for the features
+    // each group will have, before anything is read or sized.
+    for (name, queries) in control::tick::motor_groups(&hand, &args.hand) {
+        let (Some(q), Some((_, spec))) = (
+            queries.first(),
+            overrides.iter().find(|(g, _)| g.as_str() == name),
+        ) else {
+            continue;
+        };
+        let batch = job_config(&config, "final:", spec).batch;
+        spec.check_size(3 * q.len(), q.len(), batch)
+            .with_context(|| format!("--model {name}={}", spec.label()))?;
+    }
+    // Every path before the logs are read: a bad `--out` would otherwise
+    // surface after the whole training run.
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    super::latent::check_output_file(&args.out, "--out")?;
+    mcap_files(&args.data, "a calibration log")?;
+    // The grasps are read and checked before the long part.
+    let grasps = args
+        .validate
+        .as_deref()
+        .map(|dir| {
+            crate::cli::grasp_check::Grasps::load(&hand, &args.hand, dir)
+                .with_context(|| format!("reading the grasps in {}", dir.display()))
+        })
+        .transpose()?;
+    let samples = load_samples(&args.hand, &args.data)?;
+    let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
+        .context("building the training set")?;
+    let trials = set.split.len();
+    let main = set
+        .groups
+        .iter()
+        .max_by_key(|g| g.series.len())
+        .context("no motor groups")?;
     let mut jobs: Vec<(String, &GroupData, ModelSpec)> = Vec::new();
     if !args.no_ablation {
         for n in [1, 5, 7, 15, 25, 40] {
@@ -560,6 +655,30 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default()
     );
+    // Refuse to ship a bundle that does not know the hand.
+    let mut scores = Vec::new();
+    for (g, m) in &finals {
+        scores.push((
+            g.name.clone(),
+            held_out_rms_rel(g, m, &set).with_context(|| format!("scoring {}", g.name))?,
+        ));
+    }
+    let unfit = unfit_groups(&scores);
+    if !unfit.is_empty() {
+        let why = format!(
+            "the bundle is over the {:.0} % held-out error a bundle may ship with ({}); more \
+             trials (`dexstudio calibrate` without --quick) or a longer --budget-s usually help",
+            100.0 * MAX_SHIP_RMS_REL,
+            unfit.join("; ")
+        );
+        if !args.force {
+            bail!(
+                "{why}; nothing written to {} (--force writes it anyway)",
+                args.out.display()
+            );
+        }
+        eprintln!("WARNING: {why}; writing it anyway (--force)");
+    }
     let mut files = Vec::new();
     for (g, m) in &finals {
         let bytes = m
@@ -568,9 +687,6 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         files.push((g.name.clone(), bytes));
     }
     let bundle = control::predictor::write_bundle(&args.hand, &calibration_id, &files)?;
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
     std::fs::write(&args.out, &bundle)
         .with_context(|| format!("writing {}", args.out.display()))?;
     // Check it loads the way the contact channel loads it.
@@ -777,7 +893,149 @@ mod tests {
             no_ablation: false,
             budget_s: None,
             learning_rate: None,
+            force: false,
         }
+    }
+
+    /// D3, D17, D21: oversized models, a budget too small to train
+    /// anything, and an `--out` that cannot be written are refused before
+    /// any log is read (the `--data` here does not exist: reading it would
+    /// be the error otherwise).
+    #[test]
+    fn arguments_are_checked_before_the_logs_are_read() {
+        let dir = std::env::temp_dir().join(format!("dexstudio-tt-args-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("m.safetensors");
+        let nowhere = dir.join("nowhere");
+        let check = |a: TrainTorqueArgs, why: &str| {
+            let e = format!("{:#}", run(&a).unwrap_err());
+            assert!(e.contains(why), "{why}: {e}");
+            assert!(!e.contains("nowhere"), "the logs were looked at first: {e}");
+        };
+        for (model, why) in [
+            (
+                "thumb=lstm:7:100000:50",
+                "hidden size 100000 must be in 1..=512",
+            ),
+            ("thumb=mlp:100000:64", "history 100000 must be in 1..=200"),
+            (
+                "non_thumb=mlp:200:1024,1024,1024,1024,1024",
+                "parameters for 3 inputs per step; at most 4000000",
+            ),
+        ] {
+            check(
+                TrainTorqueArgs {
+                    models: vec![model.into()],
+                    ..args("inspire", nowhere.clone(), out.clone())
+                },
+                why,
+            );
+        }
+        for b in [0, 4, MAX_BUDGET_S + 1, u64::MAX] {
+            check(
+                TrainTorqueArgs {
+                    budget_s: Some(b),
+                    ..args("inspire", nowhere.clone(), out.clone())
+                },
+                &format!("--budget-s {b}: expected 5 to 86400 s"),
+            );
+        }
+        // --out: a directory, under a file, in a directory that is not
+        // there after all (a parent that cannot be created).
+        let file = dir.join("file");
+        std::fs::write(&file, b"x").unwrap();
+        check(
+            args("inspire", nowhere.clone(), dir.clone()),
+            "is a directory",
+        );
+        check(
+            args("inspire", nowhere.clone(), file.join("m.safetensors")),
+            "creating",
+        );
+        // A good --out is left as it was (absent) and the data is next.
+        let e = format!(
+            "{:#}",
+            run(&args("inspire", nowhere.clone(), out.clone())).unwrap_err()
+        );
+        assert!(e.contains("nowhere") && !out.exists(), "{e}");
+        // An existing --out is not touched by the check.
+        std::fs::write(&out, b"old").unwrap();
+        let _ = run(&args("inspire", nowhere, out.clone()));
+        assert_eq!(std::fs::read(&out).unwrap(), b"old");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A corrupt log's trial number past the per-log renumbering (trials of
+    /// the k-th log become k << 20 + trial) is refused naming the file; it
+    /// overflowed (a panic) for the second log of a directory.
+    #[test]
+    fn trial_numbers_past_the_renumbering_are_refused() {
+        let dir = std::env::temp_dir().join(format!("dexstudio-tt-trial-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let hand = crate::hands::load(&crate::hands::HandSource::Bundled("inspire")).unwrap();
+        let n = hand.model.dof_count();
+        for (name, trial) in [("a.mcap", 0), ("b.mcap", u32::MAX)] {
+            let meta = recorder::EpisodeMeta {
+                hand: "inspire".into(),
+                task: CALIBRATION_TASK.into(),
+                ..Default::default()
+            };
+            let layout = recorder::EpisodeLayout::for_hand("inspire", &hand, &[], "none");
+            let mut w = recorder::EpisodeWriter::create(
+                &dir.join(name),
+                meta,
+                layout,
+                &recorder::RecorderConfig::default(),
+            )
+            .unwrap();
+            let s = RigSample {
+                t_ns: 1,
+                trial,
+                finger: retarget::FingerName::Index,
+                excited: vec![],
+                primitive: control::calibration::PrimitiveKind::Linear,
+                loaded: true,
+                q_rad: vec![0.0; n],
+                q_dot_rad_s: vec![0.0; n],
+                effort_proxy: vec![0.0; n],
+                q_cmd_rad: vec![0.0; n],
+                force_in_root_n: nalgebra::Vector3::zeros(),
+                tau_nm: vec![0.0; n],
+                tether: devices::TetherSetup::string(0.0),
+            };
+            w.write(&recorder::Record::calibration(&s)).unwrap();
+            w.finish(recorder::Outcome::Unlabelled, None).unwrap();
+        }
+        let e = format!(
+            "{:#}",
+            run(&args("inspire", dir.clone(), dir.join("m.safetensors"))).unwrap_err()
+        );
+        assert!(
+            e.contains("b.mcap") && e.contains("trial number 4294967295"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The ship policy: every group at or under 50 % held-out RMS error,
+    /// and scored at all.
+    #[test]
+    fn bundles_over_the_held_out_error_cap_are_named() {
+        assert!(unfit_groups(&[("a".into(), Some(0.05)), ("b".into(), Some(0.5))]).is_empty());
+        let u = unfit_groups(&[
+            ("a".into(), Some(1.35)),
+            ("b".into(), None),
+            ("c".into(), Some(0.2)),
+        ]);
+        assert_eq!(
+            u,
+            vec![
+                "a: 135 % held-out RMS error".to_string(),
+                "b: no loaded held-out trial to score it on".to_string()
+            ]
+        );
     }
 
     #[test]
@@ -868,15 +1126,46 @@ mod tests {
         assert!(!out.exists());
 
         // Tuning: only the bundle's models, one of them chosen by hand.
+        // (A quick log's thumb trained for 2 s is ~60 % off held out: over
+        // the ship cap, so --force.)
         let tuned = dir.join("tuned.safetensors");
         run(&TrainTorqueArgs {
             models: vec!["non_thumb=mlp:1:16".into()],
             no_ablation: true,
             budget_s: Some(10),
             learning_rate: Some(3e-3),
+            force: true,
             ..args("inspire", log.clone(), tuned.clone())
         })
         .unwrap();
+        // D17: a bundle that did not learn the hand (a rate too small to
+        // move the weights) is refused, nothing written, unless --force.
+        let untrained = dir.join("untrained.safetensors");
+        let lazy = || TrainTorqueArgs {
+            models: vec!["non_thumb=mlp:1:4".into()],
+            no_ablation: true,
+            budget_s: Some(MIN_BUDGET_S),
+            learning_rate: Some(1e-9),
+            ..args("inspire", log.clone(), untrained.clone())
+        };
+        let e = format!("{:#}", run(&lazy()).unwrap_err());
+        assert!(
+            e.contains("over the 50 % held-out error") && e.contains("--force"),
+            "{e}"
+        );
+        assert!(!untrained.exists());
+        let forced = run(&TrainTorqueArgs {
+            force: true,
+            ..lazy()
+        });
+        assert!(untrained.exists());
+        // Written; the bundle reader may still refuse the no-load deadband
+        // such a model measures (its own check, after the write).
+        if let Err(e) = forced {
+            let e = format!("{e:#}");
+            assert!(e.contains("re-loading the written bundle"), "{e}");
+        }
+
         let bytes = std::fs::read(&tuned).unwrap();
         let (p, _) =
             control::predictor::predictor_from_bundle(&bytes, "tuned", &hand, "inspire").unwrap();
