@@ -144,6 +144,17 @@ fn three_recorded_episodes_read_back_complete() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The `.mcap` files in `dir`.
+fn episode_files(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |d| {
+        d.filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.path().extension() == Some("mcap".as_ref()))
+        })
+        .count()
+    })
+}
+
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("dexstudio-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -292,8 +303,7 @@ fn a_full_disk_stops_the_episode_within_a_second_and_keeps_what_was_saved() {
     );
     assert_eq!(&cut.path, path);
     assert!(std::fs::metadata(path).unwrap().len() > 0, "kept on disk");
-    let files = std::fs::read_dir(&dir).unwrap().count();
-    assert_eq!(files, 2, "no episode after the failed one");
+    assert_eq!(episode_files(&dir), 2, "no episode after the failed one");
     let failure = report.verdict().unwrap_err();
     assert_eq!(failure.exit_code, 1);
     for part in [
@@ -414,7 +424,7 @@ fn a_signal_finishes_the_episode_as_interrupted_and_exits_128_plus_it() {
         // The first episode's file exists once its recording started (the
         // handlers are installed before).
         let mut polls = 0;
-        while std::fs::read_dir(&dir).map_or(0, |d| d.count()) == 0 {
+        while episode_files(&dir) == 0 {
             assert!(polls < 120_000, "no episode started");
             std::thread::sleep(std::time::Duration::from_millis(1));
             polls += 1;
