@@ -38,6 +38,12 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
     if !(args.tether_m.is_finite() && (0.02..=0.5).contains(&args.tether_m)) {
         bail!("--tether-m must be in [0.02, 0.5] m");
     }
+    if args.out.exists() && !args.out.is_dir() {
+        bail!(
+            "--out {}: is a file; calibrate writes its log into a directory (created if missing)",
+            args.out.display()
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let config = if args.quick {
@@ -149,4 +155,31 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
         path.display()
     );
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    /// D21: `--out FILE` said only "File exists" (from creating the
+    /// directory); it says what --out must be.
+    #[test]
+    fn out_naming_a_file_is_refused_with_what_it_must_be() {
+        let file = std::env::temp_dir().join(format!("dexstudio-cal-out-{}", std::process::id()));
+        std::fs::write(&file, b"x").unwrap();
+        let e = format!(
+            "{:#}",
+            run(&CalibrateArgs {
+                hand: "inspire".into(),
+                out: file.clone(),
+                quick: true,
+                seed: 0,
+                tether_m: 0.12,
+            })
+            .unwrap_err()
+        );
+        assert!(e.contains("is a file") && e.contains("into a directory"), "{e}");
+        let _ = std::fs::remove_file(&file);
+    }
 }
