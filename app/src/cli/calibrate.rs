@@ -179,7 +179,10 @@ mod tests {
             })
             .unwrap_err()
         );
-        assert!(e.contains("is a file") && e.contains("into a directory"), "{e}");
+        assert!(
+            e.contains("is a file") && e.contains("into a directory"),
+            "{e}"
+        );
         let _ = std::fs::remove_file(&file);
     }
 }
