@@ -23,6 +23,19 @@ pub enum Error {
         expected: usize,
         got: usize,
     },
+    /// A G_h calibrated at one rate run in a loop that cannot feed it.
+    #[error(
+        "G_h was calibrated at {model_hz} Hz; a {control_hz} Hz control loop cannot supply its history (run at {model_hz} Hz or faster)"
+    )]
+    SampleRate { control_hz: f64, model_hz: f64 },
+    /// A calibration bundle made for another hand.
+    #[error("{file}: calibrated for {bundle}, not for {hand}: {reason}")]
+    WrongHand {
+        file: String,
+        bundle: String,
+        hand: String,
+        reason: String,
+    },
     #[error(transparent)]
     Hand(#[from] retarget::Error),
 }

@@ -82,6 +82,22 @@ fn check(
 }
 
 impl CompliantParams {
+    /// The joint-space contact stiffness the shipped gains are designed
+    /// for (N·m/rad): the simulated finger pad (1500 N/m) seen at a finger's
+    /// joints (Σ_j L_j² over its levers, ≈ 0.02 m² for a tip contact);
+    /// see the stability condition in `compliant.rs`.
+    pub const DESIGN_STIFFNESS_NM_PER_RAD: f64 = 30.0;
+
+    /// Largest per-tick loop gain k (k_p + k_i Δt) the condition allows.
+    pub const MAX_LOOP_GAIN: f64 = 0.75;
+
+    /// The stability condition of `compliant.rs` on a contact of stiffness
+    /// `k_nm_per_rad` at tick `dt_s`: k (k_p + k_i Δt) ≤ [`Self::MAX_LOOP_GAIN`]
+    /// (the error shrinks every tick without changing sign).
+    pub fn is_stable_on(&self, k_nm_per_rad: f64, dt_s: f64) -> bool {
+        k_nm_per_rad * (self.kp_rad_per_nm + self.ki_rad_per_nm_s * dt_s) <= Self::MAX_LOOP_GAIN
+    }
+
     pub fn validate(&self, file: &str) -> Result<()> {
         check(
             file,

@@ -75,6 +75,9 @@ pub struct ContactTick {
     lower: Vec<f64>,
     upper: Vec<f64>,
     last_safe: Vec<f64>,
+    /// Per dof: |τ̂| below this reads as no load (the calibration's
+    /// no-contact deadband; 0 = none).
+    deadband_nm: Vec<f64>,
     out: TickOutput,
     tau_finger: [f64; MAX_FINGER_JOINTS],
 }
@@ -141,14 +144,21 @@ impl ContactTick {
                 .collect(),
             fault: InputFault::default(),
         };
+        let mut controller = CompliantController::new(n, params.compliant);
+        for g in &fingers {
+            if let Some(l) = g.lateral {
+                controller.set_lateral(g.dofs[l], true);
+            }
+        }
         Ok(Self {
             lower: m.dof_lower().collect(),
             upper: m.dof_upper().collect(),
             jac: Matrix3xX::zeros(n),
-            controller: CompliantController::new(n, params.compliant),
+            controller,
             poses,
             fingers,
             last_safe: rest,
+            deadband_nm: vec![0.0; n],
             out,
             predictor,
             params,
@@ -171,6 +181,38 @@ impl ContactTick {
         self.params.compliant = p;
         self.controller.set_params(p);
         Ok(())
+    }
+
+    /// Sets the no-contact deadband per dof (N·m; see
+    /// `calibration::deadband`): G_h's |τ̂| is reduced by it (a soft
+    /// threshold), so a free finger reads 0 and a load reads its excess.
+    pub fn set_no_load_deadband(&mut self, deadband_nm: &[f64]) -> Result<()> {
+        self.check_dims(&[("no-load deadband", deadband_nm)])?;
+        if let Some(&bad) = deadband_nm.iter().find(|d| !(d.is_finite() && **d >= 0.0)) {
+            return Err(Error::Parse {
+                file: "no-load deadband".into(),
+                reason: format!("{bad} N·m is not a non-negative torque"),
+            });
+        }
+        self.deadband_nm.copy_from_slice(deadband_nm);
+        Ok(())
+    }
+
+    /// Whether `dof` is a finger's abduction joint (it retreats away from
+    /// its load, either way).
+    pub fn is_lateral(&self, dof: usize) -> bool {
+        self.controller.is_lateral(dof)
+    }
+
+    pub fn no_load_deadband(&self) -> &[f64] {
+        &self.deadband_nm
+    }
+
+    /// Clears the controller's integrators and lateral retreat directions
+    /// (an e-stop, a reset, a new episode: a retreat wound up before must
+    /// not carry over).
+    pub fn reset(&mut self) {
+        self.controller.reset();
     }
 
     pub fn output(&self) -> &TickOutput {
@@ -204,6 +246,9 @@ impl ContactTick {
         // G_h: history → τ.
         self.predictor.push(q, q_dot, effort_proxy)?;
         self.predictor.predict(&mut self.out.tau_nm);
+        for (t, &d) in self.out.tau_nm.iter_mut().zip(&self.deadband_nm) {
+            *t = t.signum() * (t.abs() - d).max(0.0);
+        }
         Ok(self.control(q, q_ref, dt_s))
     }
 
@@ -281,14 +326,24 @@ impl ContactTick {
             let state = &mut self.out.fingers[fi];
             state.tip = fingertip_force(&jf, g.n, tau);
             state.descriptors = descriptors(tau, g.lateral);
-            // τ_des = |J_linᵀ f_d| with f_d along the tip's closing direction.
+            // τ_des = |J_linᵀ f_d| with f_d along the tip's closing direction
+            // for the flexion joints. The closing direction is nearly
+            // orthogonal to a lateral joint's motion (its τ_des would be ≈ 0,
+            // so any sideways torque would make it retreat), so its target is
+            // f_d along its own motion: |J_col| f_d, a sideways tip force of
+            // f_d.
             let dir = if closing.norm() > 1e-9 {
                 closing.normalize()
             } else {
                 Vector3::zeros()
             };
             for i in 0..g.n {
-                self.out.tau_des_nm[g.dofs[i]] = (jf.column(i).dot(&dir) * f_d).abs();
+                let col = jf.column(i);
+                self.out.tau_des_nm[g.dofs[i]] = if Some(i) == g.lateral {
+                    col.norm() * f_d
+                } else {
+                    (col.dot(&dir) * f_d).abs()
+                };
             }
         }
         self.out.q_ref_rad.copy_from_slice(q_ref);

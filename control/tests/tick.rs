@@ -203,7 +203,8 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(32))]
 
     /// Whatever q_ref and loads arrive, the command is inside the limits and
-    /// never closes past a (clamped) reference.
+    /// never closes past a (clamped) reference; a lateral joint, which
+    /// yields away from its load either way, stays within o_max of it.
     #[test]
     fn commands_stay_inside_joint_limits(hand in 0usize..4, refs in proptest::collection::vec(-5.0f64..5.0, 20), loads in proptest::collection::vec(-3.0f64..3.0, 20)) {
         let name = bundled::HANDS[hand].name;
@@ -218,7 +219,12 @@ proptest! {
             let cmd = t.step(&q, &qd, &proxy, &q_ref, 0.05).unwrap().to_vec();
             for (j, d) in m.dofs.iter().enumerate() {
                 prop_assert!(cmd[j] >= d.lower && cmd[j] <= d.upper);
-                prop_assert!(cmd[j] <= q_ref[j].clamp(d.lower, d.upper) + 1e-12);
+                let r = q_ref[j].clamp(d.lower, d.upper);
+                if t.is_lateral(j) {
+                    prop_assert!((cmd[j] - r).abs() <= t.params().compliant.o_max_rad + 1e-12);
+                } else {
+                    prop_assert!(cmd[j] <= r + 1e-12);
+                }
             }
         }
     }

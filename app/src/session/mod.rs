@@ -51,8 +51,12 @@ pub use stats::{SessionStats, Stage};
 pub const MAX_RATE_HZ: f64 = 500.0;
 
 /// Identifier recorded when no calibration exists for a hand family and a
-/// synthetic G_h stands in.
+/// synthetic G_h stands in (only with [`SessionConfig::uncalibrated`]).
 pub const UNCALIBRATED: &str = "uncalibrated-synthetic";
+
+/// Identifier recorded when no calibration exists for a hand family and
+/// the compliant controller is off (position control, τ reads 0).
+pub const NO_CALIBRATION: &str = "none-position-control";
 
 /// Where τ comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,6 +86,10 @@ pub struct SessionConfig {
     pub torque: TorqueSource,
     /// Overrides the hand family's default f_d.
     pub force_target_n: Option<f64>,
+    /// For a hand with no calibration: run the compliant controller on a
+    /// synthetic (random-weight) G_h anyway. Off, such a hand runs position
+    /// control (τ reads 0, the controller never retreats).
+    pub uncalibrated: bool,
 }
 
 impl Default for SessionConfig {
@@ -97,6 +105,7 @@ impl Default for SessionConfig {
             recorder_wait: Some(Duration::from_secs(5)),
             torque: TorqueSource::Calibrated,
             force_target_n: None,
+            uncalibrated: false,
         }
     }
 }
@@ -198,6 +207,8 @@ pub struct Session {
     tick: ContactTick,
     relay: ClutchRelay,
     calibration_id: String,
+    /// No calibration and no `uncalibrated`: τ is 0, the controller idle.
+    position_only: bool,
     // Per-tick buffers (sized once).
     state: HandState,
     psi: Vec<f64>,
@@ -276,16 +287,33 @@ impl Session {
                 .validate("--force-n")
                 .context("force target")?;
         }
-        let (predictor, calibration_id) =
-            match control::calibration::shipped_predictor(&hand, hand_name)
-                .with_context(|| format!("loading the shipped calibration for {hand_name}"))?
-            {
-                Some(p) => p,
-                None => (
+        let shipped = control::calibration::shipped_predictor(&hand, hand_name)
+            .with_context(|| format!("loading the shipped calibration for {hand_name}"))?;
+        let mut position_only = false;
+        let (predictor, deadband_nm, calibration_id) = match shipped {
+            Some((mut p, info)) => {
+                // G_h reads its history at the rig's rate whatever the loop's.
+                if config.torque == TorqueSource::Calibrated {
+                    p.set_sample_rates(config.rate_hz, info.sample_rate_hz)
+                        .with_context(|| format!("the {hand_name} calibration"))?;
+                }
+                let deadband = info.deadband_for(&hand);
+                (p, deadband, info.calibration_id)
+            }
+            None => {
+                position_only = config.torque == TorqueSource::Calibrated && !config.uncalibrated;
+                let id = if position_only {
+                    NO_CALIBRATION
+                } else {
+                    UNCALIBRATED
+                };
+                (
                     control::tick::synthetic_predictor(&hand, hand_name, 0)?,
-                    UNCALIBRATED.to_owned(),
-                ),
-            };
+                    vec![0.0; n],
+                    id.to_owned(),
+                )
+            }
+        };
         // With the simulator's true torque, the recordings say so (their τ
         // is then a label G_h can be checked against).
         let calibration_id = if config.torque == TorqueSource::Ideal {
@@ -293,7 +321,10 @@ impl Session {
         } else {
             calibration_id
         };
-        let tick = ContactTick::new(hand.clone(), params, predictor)?;
+        let mut tick = ContactTick::new(hand.clone(), params, predictor)?;
+        if config.torque == TorqueSource::Calibrated {
+            tick.set_no_load_deadband(&deadband_nm)?;
+        }
         let retargeter = Retargeter::new(hand.clone(), config.retarget.clone())?;
         let rest = hand.model.rest_configuration();
         let mut state = HandState::zeros(n);
@@ -329,6 +360,7 @@ impl Session {
             tick,
             relay: ClutchRelay::new(),
             calibration_id,
+            position_only,
             psi: vec![0.0; retarget::latent::DEFAULT_DIM],
             decoded: [Vector3::zeros(); retarget::keypoints::N_KEYPOINTS],
             keypoints: [Vector3::zeros(); retarget::keypoints::N_KEYPOINTS],
@@ -384,6 +416,12 @@ impl Session {
 
     pub fn calibration_id(&self) -> &str {
         &self.calibration_id
+    }
+
+    /// Whether τ comes from a real calibration (or the simulator's truth):
+    /// false for position control and for the synthetic stand-in.
+    pub fn is_calibrated(&self) -> bool {
+        self.calibration_id != UNCALIBRATED && self.calibration_id != NO_CALIBRATION
     }
 
     pub fn compliant_params(&self) -> CompliantParams {
@@ -477,8 +515,10 @@ impl Session {
             SessionCommand::ReleaseEStop => {
                 if self.safety.estop {
                     self.safety.estop = false;
-                    // Continue from where the hand and arm are now.
+                    // Continue from where the hand and arm are now, with no
+                    // retreat wound up before the stop.
                     self.q_ref.copy_from_slice(&self.state.q_rad);
+                    self.tick.reset();
                     self.reanchor = true;
                 }
             }
@@ -499,6 +539,18 @@ impl Session {
                 p.kp_rad_per_nm = kp_rad_per_nm;
                 p.ki_rad_per_nm_s = ki_rad_per_nm_s;
                 p.kd_rad_s_per_nm = kd_rad_s_per_nm;
+                p.validate("live settings").context("controller gains")?;
+                let k = CompliantParams::DESIGN_STIFFNESS_NM_PER_RAD;
+                if !p.is_stable_on(k, 1.0 / self.config.rate_hz) {
+                    bail!(
+                        "gains k_p {kp_rad_per_nm}, k_i {ki_rad_per_nm_s} break the stability \
+                         condition at {} Hz: k (k_p + k_i Δt) = {:.2} > {} on the {k} N·m/rad \
+                         finger-pad contact (see control::compliant)",
+                        self.config.rate_hz,
+                        k * (kp_rad_per_nm + ki_rad_per_nm_s / self.config.rate_hz),
+                        CompliantParams::MAX_LOOP_GAIN
+                    );
+                }
                 self.tick.set_compliant(p).context("controller gains")?;
             }
         }
@@ -732,6 +784,11 @@ impl Session {
             let stepped = match (self.config.torque, self.io.true_torque.as_mut()) {
                 (TorqueSource::Ideal, Some(f)) => {
                     f(&mut self.tau_true);
+                    self.tick
+                        .step_with_torque(&self.state.q_rad, &self.tau_true, &self.q_ref, dt_s)
+                }
+                _ if self.position_only => {
+                    self.tau_true.fill(0.0);
                     self.tick
                         .step_with_torque(&self.state.q_rad, &self.tau_true, &self.q_ref, dt_s)
                 }

@@ -231,6 +231,17 @@ fn live_settings_outside_the_validated_ranges_are_refused() {
         })
         .unwrap_err();
     assert!(format!("{e:#}").contains("kp"), "{e:#}");
+    // Gains inside the ranges but unstable at the session's rate (the gains
+    // shipped before: k_p 0.05, k_i 1.0 limit-cycle at 20 Hz) are refused.
+    let e = r
+        .session
+        .apply(&SessionCommand::SetGains {
+            kp_rad_per_nm: 0.05,
+            ki_rad_per_nm_s: 1.0,
+            kd_rad_s_per_nm: 0.0,
+        })
+        .unwrap_err();
+    assert!(format!("{e:#}").contains("stability condition"), "{e:#}");
     // A bad rate is refused at construction.
     let setup = &r.setup;
     let devices = setup
@@ -300,8 +311,14 @@ fn the_workflow_saves_discards_counts_and_waits_for_the_reset() {
     let mut again = Workflow::new(&dir, "inspire", "pick_place", "guava", 50).unwrap();
     again.recount().unwrap();
     assert_eq!(again.successes, 1);
-    let files = std::fs::read_dir(&dir).unwrap().count();
-    assert_eq!(files, 2);
+    let episodes = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        })
+        .count();
+    assert_eq!(episodes, 2);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -368,4 +385,45 @@ proptest! {
             prop_assert!(in_limits(s.hand(), s.q_ref()));
         }
     }
+}
+
+/// A hand with no shipped calibration runs position control (τ reads 0, the
+/// controller never retreats, the episode says so) unless the session asks
+/// for the synthetic G_h with `uncalibrated`; either way it is not
+/// reported as calibrated.
+#[test]
+fn a_hand_without_calibration_needs_uncalibrated_to_run_the_controller() {
+    let setup = SimSetup::build(&SimTask {
+        hand: "wuji".into(),
+        object: devices::sim::ObjectKind::Guava,
+        ..SimTask::default()
+    })
+    .unwrap();
+    for (uncalibrated, id) in [(false, NO_CALIBRATION), (true, UNCALIBRATED)] {
+        let devices = setup
+            .devices(&InputSource::Scripted, Cameras::None)
+            .unwrap();
+        // The wuji model under a name no calibration is shipped for.
+        let mut s = Session::new(
+            "my_new_hand",
+            setup.hand.clone(),
+            devices,
+            Box::new(SimClock::fast(setup.sim.clone())),
+            SessionConfig {
+                uncalibrated,
+                ..SessionConfig::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.calibration_id(), id);
+        assert!(!s.is_calibrated());
+        // Into the grasp: with position control nothing reads as load.
+        run_s(&mut s, 5.0);
+        if !uncalibrated {
+            assert!(s.output().tau_nm.iter().all(|t| *t == 0.0));
+            assert!(s.output().retreat_rad.iter().all(|r| *r == 0.0));
+        }
+    }
+    // The shipped hand is calibrated.
+    assert!(rig("wuji").session.is_calibrated());
 }

@@ -139,6 +139,13 @@ impl Primitive {
         }
     }
 
+    /// A sinusoid's or sawtooth's frequency, Hz (others are unchanged).
+    pub fn set_frequency_hz(&mut self, hz: f64) {
+        if matches!(self.kind, PrimitiveKind::Sinusoid | PrimitiveKind::Sawtooth) {
+            self.a = hz;
+        }
+    }
+
     /// The unit shape at `t_s` ∈ [0, duration].
     pub fn unit(&self, t_s: f64) -> f64 {
         let t = t_s.clamp(0.0, self.duration_s);
@@ -180,6 +187,9 @@ pub struct Trial {
     pub held: Vec<(usize, f64)>,
     /// The string is attached (false: a no-load trial).
     pub loaded: bool,
+    /// A no-load trial moving the whole finger at once (see
+    /// [`PlanConfig::free_motion_trials_per_finger`]).
+    pub free_motion: bool,
     /// How the string is tied: slack, the spring in series, the direction
     /// of the pull.
     pub tether: TetherSetup,
@@ -228,6 +238,13 @@ pub struct PlanConfig {
     /// load its flexion both ways (−0.3…+0.6 N·m), so the pull goes all
     /// round (π: with the closing direction too).
     pub max_lateral_thumb_pair_rad: f64,
+    /// No-load trials per finger that move every joint of the finger at
+    /// once over most of its range at up to full servo speed — the motion a
+    /// free hand makes in use (opening, closing, pinching), which the
+    /// one-joint trials around equilibria never reach. They teach G_h, and
+    /// measure its no-contact deadband on, what a finger touching nothing
+    /// reads.
+    pub free_motion_trials_per_finger: usize,
     pub seed: u64,
 }
 
@@ -245,6 +262,7 @@ impl PlanConfig {
             max_lateral_rad: 45f64.to_radians(),
             max_lateral_thumb_rad: 80f64.to_radians(),
             max_lateral_thumb_pair_rad: std::f64::consts::PI,
+            free_motion_trials_per_finger: 20,
             seed,
         }
     }
@@ -265,6 +283,7 @@ impl PlanConfig {
         Self {
             spacing_rad: 20f64.to_radians(),
             trials_per_angle: 6,
+            free_motion_trials_per_finger: 6,
             ..Self::full(seed)
         }
     }
@@ -279,6 +298,13 @@ fn angles(lower: f64, upper: f64, spacing: f64) -> Vec<f64> {
     let n = ((b - a) / spacing).floor() as usize + 1;
     (0..n).map(|k| a + k as f64 * spacing).collect()
 }
+
+/// The primitives of the free-motion trials.
+const FREE_MOTION_KINDS: [PrimitiveKind; 3] = [
+    PrimitiveKind::Sinusoid,
+    PrimitiveKind::Sawtooth,
+    PrimitiveKind::RandomWalk,
+];
 
 /// The trial plan for a hand, shuffled (seeded).
 pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
@@ -318,6 +344,7 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                 excited,
                 held,
                 loaded: rng.uniform() >= config.no_load_share,
+                free_motion: false,
                 tether: TetherSetup {
                     slack_m: 0.002 * rng.uniform(),
                     // Log-uniform spring rate, so that loads build up at
@@ -355,6 +382,45 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                     push(&mut rng, f.name, fd, vec![(d, eq)]);
                 }
             }
+        }
+    }
+    // Free motion: every joint of the finger at once, no string, fast
+    // primitives over most of the range (their own stream of draws, so
+    // the trials above are the same with or without them).
+    let mut free_rng = Rng::new(config.seed ^ 0xf4ee_0000_0000_0001);
+    for f in &hand.fingers {
+        for _ in 0..config.free_motion_trials_per_finger {
+            let kind = FREE_MOTION_KINDS[(free_rng.uniform() * 3.0) as usize % 3];
+            let excited = f
+                .dofs
+                .iter()
+                .map(|&d| {
+                    let (lo, hi) = (dofs[d].lower, dofs[d].upper);
+                    let range = hi - lo;
+                    let mut p = Primitive::sample(
+                        kind,
+                        &mut free_rng,
+                        config.trial_s,
+                        0.3 * range,
+                        0.5 * range,
+                    );
+                    if kind == PrimitiveKind::Sinusoid {
+                        // 0.5–2 Hz: a hand opening and closing in use.
+                        p.set_frequency_hz(0.5 + 1.5 * free_rng.uniform());
+                    }
+                    (d, 0.5 * (lo + hi) - p.bias_rad, p)
+                })
+                .collect();
+            trials.push(Trial {
+                index: 0,
+                finger: f.name,
+                excited,
+                held: Vec::new(),
+                loaded: false,
+                free_motion: true,
+                tether: TetherSetup::string(0.0),
+                duration_s: config.trial_s,
+            });
         }
     }
     // Random order, so that slow drifts (temperature) do not align with
@@ -457,7 +523,7 @@ mod tests {
         // range, pulling up to the largest angle sideways; both sides and
         // both ends of the spring range occur.
         let c = PlanConfig::full(1);
-        for t in &full {
+        for t in full.iter().filter(|t| !t.free_motion) {
             let s = t.tether;
             assert!(
                 s.spring_n_per_m >= c.spring_n_per_m.0 && s.spring_n_per_m <= c.spring_n_per_m.1
@@ -471,9 +537,24 @@ mod tests {
         assert!(share(&|t| t.tether.lateral_rad < -0.5 * c.max_lateral_rad) >= 1);
         assert!(share(&|t| t.tether.spring_n_per_m < 500.0) >= 1);
         assert!(share(&|t| t.tether.spring_n_per_m > 1_500.0) >= 1);
-        // Some trials are no-load.
+        // Some trials are no-load; among them, per finger, the free-motion
+        // trials move every joint at once over most of its range.
         let unloaded = full.iter().filter(|t| !t.loaded).count();
         assert!(unloaded > full.len() / 20 && unloaded < full.len() / 5);
+        for f in &hand.fingers {
+            let free: Vec<_> = full
+                .iter()
+                .filter(|t| t.free_motion && t.finger == f.name)
+                .collect();
+            assert_eq!(free.len(), c.free_motion_trials_per_finger);
+            for t in free {
+                assert!(!t.loaded && t.excited.len() == f.dofs.len());
+                for (d, _, p) in &t.excited {
+                    let range = dofs[*d].upper - dofs[*d].lower;
+                    assert!(p.amplitude_rad >= 0.3 * range - 1e-12);
+                }
+            }
+        }
         // Commands stay inside the joint limits.
         let lower: Vec<f64> = dofs.iter().map(|d| d.lower).collect();
         let upper: Vec<f64> = dofs.iter().map(|d| d.upper).collect();

@@ -8,6 +8,7 @@
 //! [`RigSample`]s.
 
 pub mod dataset;
+pub mod deadband;
 pub mod excitation;
 #[cfg(feature = "train")]
 mod fused;
@@ -86,12 +87,17 @@ pub fn shipped_bundle(hand_name: &str) -> Option<(&'static str, &'static [u8])> 
     }
 }
 
-/// G_h from the shipped bundle, with its calibration id; `None` for a hand
-/// family nothing is shipped for.
+/// G_h from the shipped bundle, with what it was calibrated on; `None` for
+/// a hand family nothing is shipped for.
 pub fn shipped_predictor(
     hand: &retarget::Hand,
     hand_name: &str,
-) -> crate::Result<Option<(crate::predictor::TorquePredictor, String)>> {
+) -> crate::Result<
+    Option<(
+        crate::predictor::TorquePredictor,
+        crate::predictor::BundleInfo,
+    )>,
+> {
     shipped_bundle(hand_name)
         .map(|(file, bytes)| crate::predictor::predictor_from_bundle(bytes, file, hand, hand_name))
         .transpose()
@@ -109,10 +115,12 @@ mod tests {
             let hand = retarget::bundled::find(name)
                 .and_then(|b| b.load().ok())
                 .expect("hand");
-            let (mut p, id) = shipped_predictor(&hand, name)
+            let (mut p, info) = shipped_predictor(&hand, name)
                 .expect("load")
                 .expect("shipped");
+            let id = &info.calibration_id;
             assert!(id.starts_with(&name[..4]), "{id}");
+            assert_eq!(info.sample_rate_hz, 20.0);
             let n = hand.model.dof_count();
             let q = vec![0.3; n];
             let qd = vec![0.0; n];

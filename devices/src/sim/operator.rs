@@ -159,6 +159,9 @@ pub struct ScriptedOperator {
     rng: Rng,
     tremor_hz: f64,
     tremor_phase: [f64; 3],
+    /// From this time on the operator holds still where the script was then
+    /// (the glove noise goes on); `None`: the script runs to its end.
+    freeze_at_s: Option<f64>,
 }
 
 fn min_jerk(u: f64) -> f64 {
@@ -831,6 +834,7 @@ impl ScriptedOperator {
             rng,
             tremor_hz,
             tremor_phase,
+            freeze_at_s: None,
         })
     }
 
@@ -880,8 +884,23 @@ impl ScriptedOperator {
             .find(|s| t_s < s.start_s + s.duration_s)
     }
 
+    /// The time the script's first `phase` segment ends, s.
+    pub fn phase_end_s(&self, phase: Phase) -> Option<f64> {
+        self.segments
+            .iter()
+            .find(|s| s.phase == phase)
+            .map(|s| s.start_s + s.duration_s)
+    }
+
+    /// Holds still from `t_s` on: hand and wrist stay where the script had
+    /// them at `t_s` (a steady hold, e.g. to watch a grasp settle).
+    pub fn freeze_at(&mut self, t_s: f64) {
+        self.freeze_at_s = Some(t_s);
+    }
+
     /// The operator's phase at `t_s`.
     pub fn phase(&self, t_s: f64) -> Phase {
+        let t_s = self.freeze_at_s.map_or(t_s, |f| t_s.min(f));
         self.segment(t_s).map_or(Phase::Done, |s| s.phase)
     }
 
@@ -898,6 +917,7 @@ impl ScriptedOperator {
     /// Everything the operator emits at `t_s` (noise drawn from the script's
     /// seeded stream: call in time order for a reproducible episode).
     pub fn sample(&mut self, t_s: f64) -> OperatorSample {
+        let t_s = self.freeze_at_s.map_or(t_s, |f| t_s.min(f));
         let last = self.segments.last().copied();
         let (seg, u) = match self.segment(t_s) {
             Some(s) => (*s, ((t_s - s.start_s) / s.duration_s).clamp(0.0, 1.0)),

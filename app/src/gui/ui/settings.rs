@@ -161,11 +161,11 @@ pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiComm
         let (mut kp, mut ki, mut kd) = (p.kp_rad_per_nm, p.ki_rad_per_nm_s, p.kd_rad_s_per_nm);
         let mut changed = false;
         changed |= ui
-            .add(egui::Slider::new(&mut kp, 0.0..=50.0).text("K_p rad/N·m"))
+            .add(egui::Slider::new(&mut kp, 0.0..=0.05).text("K_p rad/N·m"))
             .changed();
         changed |= ui
             .add(
-                egui::Slider::new(&mut ki, 1e-3..=500.0)
+                egui::Slider::new(&mut ki, 1e-2..=5.0)
                     .logarithmic(true)
                     .text("K_i rad/(N·m·s)"),
             )

@@ -111,6 +111,30 @@ pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
             ui.end_row();
         }
     });
-    ui.label(format!("calibration: {}", snap.calibration_id));
+    calibration_label(ui, &snap.calibration_id);
     commands
+}
+
+/// The calibration in use; in red when τ is not a calibrated estimate.
+fn calibration_label(ui: &mut Ui, calibration_id: &str) {
+    let red = Color32::from_rgb(220, 40, 40);
+    match calibration_id {
+        crate::session::UNCALIBRATED => {
+            ui.colored_label(
+                red,
+                "UNCALIBRATED: G_h has random weights (--uncalibrated): the forces and \
+                 retreats shown are not real",
+            );
+        }
+        crate::session::NO_CALIBRATION => {
+            ui.colored_label(
+                red,
+                "no calibration for this hand: position control (the compliant controller \
+                 is off; --uncalibrated runs it on a synthetic G_h)",
+            );
+        }
+        id => {
+            ui.label(format!("calibration: {id}"));
+        }
+    }
 }
