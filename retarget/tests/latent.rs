@@ -24,8 +24,10 @@ fn frames(seed: u64, seconds: f64, mix: MotionMix, operators: usize) -> Vec<[f64
         .collect()
 }
 
-/// Issue 4's target: AE-15 at least 30 % below PCA-15 on held-out motion
-/// (another seed, so other operators, and another gesture mix). PCA is
+/// Issue 4's target: AE-15 at least 30 % below PCA-15 on held-out generated
+/// motion (another seed, so other operators, and another gesture mix; the
+/// shipped model measures 30.4 % and 38 %). Generated hands only: on real
+/// people's keypoints it is not (issue 30). PCA is
 /// fitted on the training recipe (10 min, seed 1, 300 operators, balanced).
 #[test]
 fn shipped_model_beats_pca_on_held_out_motion() {
@@ -58,7 +60,7 @@ fn shipped_model_beats_pca_on_held_out_motion() {
             100.0 * gain
         );
         assert!(
-            gain >= 0.20,
+            gain >= 0.30,
             "AE-15 only {:.0} % below PCA-15",
             100.0 * gain
         );
