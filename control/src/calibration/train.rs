@@ -1619,6 +1619,25 @@ mod tests {
                 "{e}"
             );
         }
+        // Windows copy each step's features n times: a history of 200 over
+        // a log of 10⁹ steps is refused on the count alone (the series'
+        // buffers are never touched).
+        let mut huge = g.clone();
+        huge.series.truncate(1);
+        huge.series[0].steps = 1_000_000_000;
+        let e = train(
+            &huge,
+            &split,
+            &ModelSpec::mlp(200, &[8]),
+            &TrainConfig::default(),
+            &mut |_, _, _| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("GiB of windows") && e.contains("shorter history"),
+            "{e}"
+        );
         // The parameter count agrees with the networks actually built.
         let cfg = TrainConfig {
             max_epochs: 1,
