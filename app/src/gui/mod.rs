@@ -38,6 +38,11 @@ pub struct GuiArgs {
     pub screenshot: Option<PathBuf>,
     #[arg(long, hide = true, default_value_t = 60)]
     pub frames: u32,
+    /// For a hand with no calibration: run the compliant controller on a
+    /// synthetic G_h anyway (shown in red; without it such a hand runs
+    /// position control).
+    #[arg(long)]
+    pub uncalibrated: bool,
 }
 
 /// The default dataset directory: `./dexstudio-data`.
@@ -48,6 +53,7 @@ pub fn default_out_dir() -> PathBuf {
 pub fn run(args: GuiArgs) -> Result<()> {
     let mut task = SimTask {
         object: devices::sim::ObjectKind::Guava,
+        uncalibrated: args.uncalibrated,
         ..SimTask::default()
     };
     if let Some(h) = args.hand {

@@ -33,6 +33,9 @@ pub struct SimTask {
     pub object: ObjectKind,
     pub seed: u64,
     pub squeeze: f64,
+    /// A hand with no calibration runs the compliant controller on a
+    /// synthetic G_h (`--uncalibrated`) instead of position control.
+    pub uncalibrated: bool,
 }
 
 impl Default for SimTask {
@@ -44,6 +47,7 @@ impl Default for SimTask {
             object: ObjectKind::Mango,
             seed: 0,
             squeeze: 1.0,
+            uncalibrated: false,
         }
     }
 }
@@ -241,6 +245,7 @@ impl SimSetup {
             clock,
             super::SessionConfig {
                 retarget: devices::sim::operator::deterministic_retarget_config(),
+                uncalibrated: config.uncalibrated || self.task.uncalibrated,
                 ..config
             },
         )
