@@ -7,10 +7,10 @@
 //! claims (a header declaring 10¹⁵ elements is refused before anything that
 //! size is allocated: the test process would abort otherwise).
 //!
-//! Seeded, so a failure reproduces. `DEXSTUDIO_FUZZ_CASES` sets the cases
+//! Seeded, so a failure reproduces. `FUZZ_CASES` sets the cases
 //! per harness (default 300, a few seconds in CI); e.g.
-//! `DEXSTUDIO_FUZZ_CASES=200000 cargo test -p control --test fuzz_formats`
-//! for a long run, and `DEXSTUDIO_FUZZ_SEED` another seed.
+//! `FUZZ_CASES=200000 cargo test -p control --test fuzz_formats`
+//! for a long run, and `FUZZ_SEED` another seed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -23,14 +23,14 @@ use control::predictor::{
 use control::tick::{synthetic_lstm, synthetic_mlp};
 
 fn cases() -> usize {
-    std::env::var("DEXSTUDIO_FUZZ_CASES")
+    std::env::var("FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300)
 }
 
 fn seed() -> u64 {
-    std::env::var("DEXSTUDIO_FUZZ_SEED")
+    std::env::var("FUZZ_SEED")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(0x5afe)

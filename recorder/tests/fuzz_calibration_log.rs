@@ -6,9 +6,9 @@
 //! refuses with an error; never a panic. Values a bit flip can turn into
 //! NaN or inf never reach training.
 //!
-//! Seeded; `DEXSTUDIO_FUZZ_CASES` sets the cases (default 200), e.g.
-//! `DEXSTUDIO_FUZZ_CASES=20000 cargo test -p recorder --test fuzz_calibration_log`;
-//! `DEXSTUDIO_FUZZ_SEED` another seed.
+//! Seeded; `FUZZ_CASES` sets the cases (default 200), e.g.
+//! `FUZZ_CASES=20000 cargo test -p recorder --test fuzz_calibration_log`;
+//! `FUZZ_SEED` another seed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -22,14 +22,14 @@ use control::calibration::{PrimitiveKind, RigSample};
 use recorder::{EpisodeMeta, EpisodeWriter, Outcome, Record, RecorderConfig};
 
 fn cases() -> usize {
-    std::env::var("DEXSTUDIO_FUZZ_CASES")
+    std::env::var("FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(200)
 }
 
 fn seed() -> u64 {
-    std::env::var("DEXSTUDIO_FUZZ_SEED")
+    std::env::var("FUZZ_SEED")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(0xca1)

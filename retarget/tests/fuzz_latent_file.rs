@@ -4,9 +4,9 @@
 //! file, or a model that runs; never a panic, and never an allocation sized
 //! by what the header claims (the process would abort).
 //!
-//! Seeded; `DEXSTUDIO_FUZZ_CASES` sets the cases (default 300), e.g.
-//! `DEXSTUDIO_FUZZ_CASES=100000 cargo test -p retarget --test fuzz_latent_file`;
-//! `DEXSTUDIO_FUZZ_SEED` another seed.
+//! Seeded; `FUZZ_CASES` sets the cases (default 300), e.g.
+//! `FUZZ_CASES=100000 cargo test -p retarget --test fuzz_latent_file`;
+//! `FUZZ_SEED` another seed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -17,14 +17,14 @@ use retarget::latent::{DEFAULT_MODEL, LatentModel, to_safetensors};
 use retarget::motion::MotionGenerator;
 
 fn cases() -> usize {
-    std::env::var("DEXSTUDIO_FUZZ_CASES")
+    std::env::var("FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300)
 }
 
 fn seed() -> u64 {
-    std::env::var("DEXSTUDIO_FUZZ_SEED")
+    std::env::var("FUZZ_SEED")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(0x1a7e)
