@@ -93,8 +93,7 @@ fn corpus() -> Vec<(String, String)> {
 }
 
 /// Positions of numbers in attribute values (digits, sign, dot, exponent).
-fn number_spans(text: &str) -> Vec<(usize, usize)> {
-    let b = text.as_bytes();
+fn number_spans(b: &[u8]) -> Vec<(usize, usize)> {
     let mut spans = Vec::new();
     let mut i = 0;
     while i < b.len() {
@@ -137,8 +136,7 @@ fn mutate(rng: &mut Rng, text: &str) -> Vec<u8> {
             3 => b[at] = b"<>/\"'=&;!?- \n\0"[rng.below(14)],
             4 | 5 => {
                 // A number becomes something hostile.
-                let s = String::from_utf8_lossy(&b).into_owned();
-                let spans = number_spans(&s);
+                let spans = number_spans(&b);
                 if spans.is_empty() {
                     continue;
                 }
@@ -155,9 +153,9 @@ fn mutate(rng: &mut Rng, text: &str) -> Vec<u8> {
             }
             _ => {
                 // Rename something: a link or joint name loses a character.
-                let s = String::from_utf8_lossy(&b).into_owned();
-                if let Some(p) = s[at.min(s.len())..].find("name=\"") {
-                    let q = at.min(s.len()) + p + 6;
+                let pat = b"name=\"";
+                if let Some(p) = b[at..].windows(pat.len()).position(|w| w == pat) {
+                    let q = at + p + pat.len();
                     if q < b.len() {
                         b.remove(q);
                     }
@@ -235,6 +233,9 @@ fn check_hand(text: &str) -> Result<(), String> {
             return Err(format!("finger {} is {len} m long", f.name.as_str()));
         }
     }
+    // What `hands` shows, `retarget` can drive.
+    retarget::solver::Retargeter::new(hand, retarget::solver::RetargetConfig::default())
+        .map_err(|e| format!("hand loads but the retargeter refuses it: {e}"))?;
     Ok(())
 }
 
