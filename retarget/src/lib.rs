@@ -14,6 +14,12 @@
 //! Frames: every pose is `root_from_link`, in the URDF root link's frame;
 //! lengths in metres, angles in radians.
 //!
+//! Input limits: a URDF is at most [`model::MAX_URDF_BYTES`] (8 MiB) and
+//! nested at most [`model::MAX_URDF_DEPTH`] (64) deep, a finger mapping at
+//! most [`fingers::MAX_MAPPING_BYTES`] (1 MiB); loading is linear in the
+//! size and every malformed or non-physical value is an [`Error`] naming
+//! the file, the element and, where known, the line.
+//!
 //! Feature flags: `train` — the latent autoencoder trainer
 //! ([`latent_train`], candle on the CPU); inference needs nothing extra.
 
