@@ -116,3 +116,23 @@ pub fn show(ui: &mut Ui, snap: &Snapshot) -> Vec<UiCommand> {
     }
     commands
 }
+
+#[cfg(test)]
+mod tests {
+    use egui_kittest::Harness;
+    use egui_kittest::kittest::Queryable;
+
+    use super::*;
+
+    /// A writer that stopped (a full disk) is in the panel, in words.
+    #[test]
+    fn a_stopped_writer_is_shown() {
+        let mut snap = Snapshot::default();
+        snap.recording.fault = Some("e.mcap: no space left on device".into());
+        let mut h = Harness::new_ui(|ui| {
+            show(ui, &snap);
+        });
+        h.run();
+        h.get_by_label_contains("recording stopped: e.mcap: no space left on device");
+    }
+}
