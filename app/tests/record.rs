@@ -21,19 +21,11 @@ fn three_recorded_episodes_read_back_complete() {
     let dir = std::env::temp_dir().join(format!("dexstudio-record-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let report = run(&RecordArgs {
-        hand: "inspire".into(),
         task: Task::PickPlace,
         object: "guava".into(),
-        episodes: 3,
-        out: dir.clone(),
-        seed: 0,
-        rate_hz: 20.0,
         cameras: CameraMode::Sync,
-        ideal_torque: false,
-        raw_keypoints: false,
-        force_n: None,
         quota: 50,
-        json: true,
+        ..RecordArgs::test_args("inspire", dir.clone(), 3)
     })
     .unwrap();
     assert_eq!(report.episodes.len(), 3);
