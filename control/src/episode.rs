@@ -143,10 +143,13 @@ pub fn run_episode_observed(
         .ok_or_else(|| EpisodeError::UnknownHand(hand_name.to_string()))?;
     let hand = bundled.load()?;
     let mut world = SimWorld::new(hand_name, hand.clone(), world_config)?;
-    let obj = world.add_object(
+    // Turned as the operator turns its grasp (a scene's yaw; a round
+    // object's own turn does not change its shape).
+    let obj = world.add_object_turned(
         operator.object,
         operator.object_xy_m[0],
         operator.object_xy_m[1],
+        operator.object_yaw_rad,
     );
     let mut op = ScriptedOperator::new(hand_name, &hand, operator)?;
     let mut retarget = Retargeter::new(

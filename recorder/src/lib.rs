@@ -35,7 +35,7 @@ pub mod schema;
 pub mod writer;
 
 pub use error::{RecorderError, Result};
-pub use meta::{Annotations, EpisodeMeta, Outcome, Segment};
+pub use meta::{Annotations, EpisodeMeta, Outcome, SceneMeta, Segment, VerdictMeta};
 
 pub use reader::EpisodeReader;
 pub use record::Record;

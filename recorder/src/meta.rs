@@ -57,6 +57,49 @@ pub struct EpisodeMeta {
     /// Identifier of the torque calibration (G_h models) in use.
     pub calibration_id: String,
     pub seed: Option<u64>,
+    /// Where the episode put the object and started the hand (simulated
+    /// scenes); `None` in files from before scenes, and for real episodes.
+    pub scene: Option<SceneMeta>,
+    /// What the judge saw in the world's truth (simulated episodes);
+    /// written when the episode is finished.
+    pub verdict: Option<VerdictMeta>,
+}
+
+/// A simulated episode's scene (keys `scene_*`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneMeta {
+    /// The scene seed it was drawn from; `None` for the nominal scene.
+    pub seed: Option<u64>,
+    /// The object frame's x, y on the table (world), m.
+    pub object_xy_m: [f64; 2],
+    /// The object's turn about world z from its rest orientation, rad.
+    pub object_yaw_rad: f64,
+    /// The hand root's start position (world), m.
+    pub start_root_xyz_m: [f64; 3],
+    /// The hand root's start yaw about world z from the nominal start, rad.
+    pub start_yaw_rad: f64,
+}
+
+/// The judge's verdict on an episode and why (keys `verdict`,
+/// `verdict_reason`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VerdictMeta {
+    pub success: bool,
+    pub reason: String,
+}
+
+fn floats(text: &str) -> Option<Vec<f64>> {
+    text.split(',')
+        .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect()
+}
+
+fn join(values: &[f64]) -> String {
+    values
+        .iter()
+        .map(|v| format!("{v}"))
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Now, as Unix nanoseconds (for `EpisodeMeta::wall_start_unix_ns`).
@@ -88,6 +131,22 @@ impl EpisodeMeta {
         if let Some(seed) = self.seed {
             put("seed", seed.to_string());
         }
+        if let Some(sc) = &self.scene {
+            if let Some(seed) = sc.seed {
+                put("scene_seed", seed.to_string());
+            }
+            put("scene_object_xy_m", join(&sc.object_xy_m));
+            put("scene_object_yaw_rad", join(&[sc.object_yaw_rad]));
+            put("scene_start_root_xyz_m", join(&sc.start_root_xyz_m));
+            put("scene_start_yaw_rad", join(&[sc.start_yaw_rad]));
+        }
+        if let Some(v) = &self.verdict {
+            put(
+                "verdict",
+                if v.success { "success" } else { "failure" }.into(),
+            );
+            put("verdict_reason", v.reason.clone());
+        }
         m
     }
 
@@ -110,7 +169,48 @@ impl EpisodeMeta {
                 reason: format!("{o:?} is not success, failure or unlabelled"),
             })?,
         };
+        let vector = |k: &str, n: usize| -> Result<Option<Vec<f64>>> {
+            m.get(k)
+                .map(|v| {
+                    floats(v)
+                        .filter(|x| x.len() == n)
+                        .ok_or_else(|| RecorderError::Invalid {
+                            what: format!("episode metadata `{k}`"),
+                            reason: format!("{v:?} is not {n} finite comma-separated numbers"),
+                        })
+                })
+                .transpose()
+        };
+        let scene = match vector("scene_object_xy_m", 2)? {
+            None => None,
+            Some(xy) => {
+                let one = |k: &str| -> Result<f64> { Ok(vector(k, 1)?.map_or(0.0, |v| v[0])) };
+                let start = vector("scene_start_root_xyz_m", 3)?.unwrap_or_else(|| vec![0.0; 3]);
+                Some(SceneMeta {
+                    seed: number("scene_seed")?,
+                    object_xy_m: [xy[0], xy[1]],
+                    object_yaw_rad: one("scene_object_yaw_rad")?,
+                    start_root_xyz_m: [start[0], start[1], start[2]],
+                    start_yaw_rad: one("scene_start_yaw_rad")?,
+                })
+            }
+        };
+        let verdict = match m.get("verdict").map(String::as_str) {
+            None => None,
+            Some(v @ ("success" | "failure")) => Some(VerdictMeta {
+                success: v == "success",
+                reason: text("verdict_reason"),
+            }),
+            Some(v) => {
+                return Err(RecorderError::Invalid {
+                    what: "episode metadata `verdict`".into(),
+                    reason: format!("{v:?} is not success or failure"),
+                });
+            }
+        };
         Ok(Self {
+            scene,
+            verdict,
             hand: text("hand"),
             task: text("task"),
             object: text("object"),
@@ -326,10 +426,34 @@ mod tests {
             software_version: "0.1.0".into(),
             calibration_id: "wuji-default".into(),
             seed: Some(3),
+            scene: None,
+            verdict: None,
         };
         assert_eq!(EpisodeMeta::from_map(&m.to_map()).unwrap(), m);
         let mut bad = m.to_map();
         bad.insert("outcome".into(), "maybe".into());
+        assert!(EpisodeMeta::from_map(&bad).is_err());
+        // A scene and a verdict round-trip; files without them still read.
+        let judged = EpisodeMeta {
+            scene: Some(SceneMeta {
+                seed: Some(7),
+                object_xy_m: [0.031, -0.0425],
+                object_yaw_rad: -0.3,
+                start_root_xyz_m: [-0.26, 0.01, 0.27],
+                start_yaw_rad: 0.05,
+            }),
+            verdict: Some(VerdictMeta {
+                success: false,
+                reason: "dropped at 5.2 s during transport".into(),
+            }),
+            ..m.clone()
+        };
+        assert_eq!(EpisodeMeta::from_map(&judged.to_map()).unwrap(), judged);
+        let mut bad = judged.to_map();
+        bad.insert("scene_object_xy_m".into(), "1,nan".into());
+        assert!(EpisodeMeta::from_map(&bad).is_err());
+        let mut bad = judged.to_map();
+        bad.insert("verdict".into(), "maybe".into());
         assert!(EpisodeMeta::from_map(&bad).is_err());
     }
 

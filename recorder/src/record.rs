@@ -180,6 +180,13 @@ pub enum Record {
         n: usize,
         links_in_root: [PoseRec; MAX_LINKS],
     },
+    /// The task object's true pose in the world (simulator ground truth):
+    /// `/world/object` (`foxglove.PoseInFrame`) and the `object` frame on
+    /// `/tf`.
+    ObjectPose {
+        t_ns: u64,
+        object_in_world: PoseRec,
+    },
     /// A camera frame: colour (PNG), depth (16UC1), calibration and the
     /// camera's pose on `/tf`.
     Camera(RgbdFrame),
@@ -225,6 +232,7 @@ impl Record {
             | Self::Phase { t_ns, .. }
             | Self::Faults { t_ns, .. }
             | Self::LinkPoses { t_ns, .. }
+            | Self::ObjectPose { t_ns, .. }
             | Self::Calibration { t_ns, .. } => *t_ns,
             Self::Camera(f) => f.t_ns,
         }
@@ -248,6 +256,7 @@ impl Record {
             Self::Phase { .. } => topic::PHASE,
             Self::Faults { .. } => topic::FAULTS,
             Self::LinkPoses { .. } => topic::TF,
+            Self::ObjectPose { .. } => topic::OBJECT_POSE,
             Self::Calibration { .. } => topic::CALIBRATION,
             Self::Camera(_) => return None,
         })

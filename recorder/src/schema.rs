@@ -37,6 +37,8 @@ pub mod topic {
     pub const PHASE: &str = "/task/phase";
     pub const FAULTS: &str = "/faults";
     pub const TF: &str = "/tf";
+    /// The task object's true pose (simulated episodes).
+    pub const OBJECT_POSE: &str = "/world/object";
     pub const ANNOTATIONS: &str = "/annotations";
     pub const CALIBRATION: &str = "/calibration/sample";
 
@@ -106,6 +108,7 @@ pub fn schema_name_of(topic_name: &str) -> Option<String> {
         PHASE => Some(TASK_PHASE.name),
         FAULTS => Some(INPUT_FAULTS.name),
         TF => Some("foxglove.FrameTransforms"),
+        OBJECT_POSE => Some("foxglove.PoseInFrame"),
         ANNOTATIONS => Some("foxglove.Event"),
         topic::CALIBRATION => Some(CALIBRATION_SAMPLE.name),
         _ => None,

@@ -153,6 +153,8 @@ pub(crate) fn mcap_options(library: &str, config: &RecorderConfig) -> mcap::Writ
 
 /// The world frame on `/tf`.
 pub const WORLD_FRAME: &str = "world";
+/// The task object's frame on `/tf` (child of `world`).
+pub const OBJECT_FRAME: &str = "object";
 
 /// The optical frame of a camera on `/tf` (x right, y down, z forward).
 pub fn camera_frame(camera: &str) -> String {
@@ -315,6 +317,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             me.add_channel(t, s.name, s.data)?;
         }
         me.add_foxglove_channel::<fg::FrameTransforms>(topic::TF)?;
+        me.add_foxglove_channel::<fg::PoseInFrame>(topic::OBJECT_POSE)?;
         for c in me.layout.cameras.clone() {
             me.add_camera(&c)?;
         }
@@ -439,6 +442,34 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                     .map(|(child, p)| frame_transform(t_ns, &self.layout.root_frame, child, p))
                     .collect();
                 self.encode_emit(topic::TF, t_ns, &fg::FrameTransforms { transforms })?;
+            }
+            Record::ObjectPose {
+                object_in_world, ..
+            } => {
+                let [x, y, z, w] = object_in_world.orientation_xyzw;
+                let [px, py, pz] = object_in_world.position_m;
+                let pose = fg::PoseInFrame {
+                    timestamp: Some(timestamp(t_ns)),
+                    frame_id: WORLD_FRAME.into(),
+                    pose: Some(fg::Pose {
+                        position: Some(fg::Vector3 {
+                            x: px,
+                            y: py,
+                            z: pz,
+                        }),
+                        orientation: Some(fg::Quaternion { x, y, z, w }),
+                    }),
+                };
+                self.encode_emit(topic::OBJECT_POSE, t_ns, &pose)?;
+                let tf = fg::FrameTransforms {
+                    transforms: vec![frame_transform(
+                        t_ns,
+                        WORLD_FRAME,
+                        OBJECT_FRAME,
+                        object_in_world,
+                    )],
+                };
+                self.encode_emit(topic::TF, t_ns, &tf)?;
             }
             Record::EndEffector { ee_in_world, .. } => {
                 let msg = self.to_proto(record);
@@ -657,7 +688,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 pull_lateral_rad: tether[1],
                 slack_m: tether[2],
             }),
-            Record::LinkPoses { .. } | Record::Camera(_) => return None,
+            Record::LinkPoses { .. } | Record::ObjectPose { .. } | Record::Camera(_) => {
+                return None;
+            }
         })
     }
 
@@ -904,6 +937,7 @@ enum Command {
     Finish {
         outcome: Outcome,
         annotations: Option<Annotations>,
+        verdict: Option<meta::VerdictMeta>,
     },
     /// Stop without finishing (the file is deleted after).
     Discard,
@@ -1092,9 +1126,20 @@ impl Recorder {
     /// waits for the thread. An error means the writer had stopped; what it
     /// wrote before is in the file (`repair` recovers it).
     pub fn finish(
+        self,
+        outcome: Outcome,
+        annotations: Option<Annotations>,
+    ) -> Result<FinishedEpisode> {
+        self.finish_judged(outcome, annotations, None)
+    }
+
+    /// [`Self::finish`] with the judge's verdict (and its reason) written
+    /// into the episode metadata.
+    pub fn finish_judged(
         mut self,
         outcome: Outcome,
         annotations: Option<Annotations>,
+        verdict: Option<meta::VerdictMeta>,
     ) -> Result<FinishedEpisode> {
         // A blocking send is right here: finishing happens off the tick.
         let sent = self
@@ -1103,6 +1148,7 @@ impl Recorder {
             .send(Command::Finish {
                 outcome,
                 annotations,
+                verdict,
             })
             .is_ok();
         let joined = self.join();
@@ -1155,6 +1201,7 @@ impl Drop for Recorder {
             let _ = self.handle.tx.send(Command::Finish {
                 outcome: Outcome::Unlabelled,
                 annotations: None,
+                verdict: None,
             });
             let _ = self.join();
         }
@@ -1213,7 +1260,11 @@ fn run_writer<W: Write + Seek>(
             Command::Finish {
                 outcome,
                 annotations,
+                verdict,
             } => {
+                if verdict.is_some() {
+                    writer.meta.verdict = verdict;
+                }
                 let n = writer.counts.messages;
                 return match writer.finish(outcome, annotations.as_ref()) {
                     Ok(_) => Ok(n),

@@ -62,20 +62,20 @@ fn every_channel_round_trips() {
     assert_eq!(hand.fingers, layout.fingers);
 
     // Every channel has a schema and one message per time (the /tf channel
-    // carries links, end effector and camera: three per time).
+    // carries links, end effector, object and camera: four per time).
     let channels = r.channels();
     for c in &channels {
         assert!(!c.schema.is_empty(), "{}", c.topic);
         assert_eq!(c.message_encoding, "protobuf");
         assert_eq!(c.schema_encoding, "protobuf");
         let expected = match c.topic.as_str() {
-            topic::TF => 3 * times.len() as u64,
+            topic::TF => 4 * times.len() as u64,
             topic::ANNOTATIONS => 4,
             _ => times.len() as u64,
         };
         assert_eq!(c.messages, expected, "{}", c.topic);
     }
-    assert_eq!(channels.len(), 14 + 1 + 3 + 1);
+    assert_eq!(channels.len(), 14 + 1 + 1 + 3 + 1);
 
     // Values decode to what was written.
     let joints: Vec<(u64, v1::HandJointState)> = r.read_topic(topic::HAND_JOINTS).unwrap();
@@ -160,6 +160,16 @@ fn every_channel_round_trips() {
         .unwrap();
     assert_eq!(link_tf.1.transforms[0].parent_frame_id, layout.root_frame);
     assert_eq!(link_tf.1.transforms[2].child_frame_id, layout.links[2]);
+    // The object's true pose: its own topic, and the `object` frame.
+    let object: Vec<(u64, fg::PoseInFrame)> = r.read_topic(topic::OBJECT_POSE).unwrap();
+    assert_eq!(object.len(), times.len());
+    assert_eq!(object[0].1.frame_id, "world");
+    assert_eq!(object[0].1.pose.unwrap().position.unwrap().x, 0.02);
+    let object_tf = tf
+        .iter()
+        .find(|(_, m)| m.transforms.iter().any(|f| f.child_frame_id == "object"))
+        .unwrap();
+    assert_eq!(object_tf.1.transforms[0].parent_frame_id, "world");
     let events: Vec<(u64, fg::Event)> = r.read_topic(topic::ANNOTATIONS).unwrap();
     assert_eq!(events.len(), 4);
     let (hand_name, rig) = recorder::calibration::read_samples(&path).unwrap();

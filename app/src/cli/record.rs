@@ -20,13 +20,14 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use devices::sim::Phase;
+use devices::sim::SceneSpec;
 use indicatif::{ProgressBar, ProgressStyle};
 use recorder::{Annotations, Outcome};
 use serde::Serialize;
 
 use crate::cli::sim::Task;
 use crate::cli::{Failure, seed_range};
+use crate::session::judge::Judge;
 use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
 use crate::session::workflow::{RecCommand, Saved, Workflow};
 use crate::session::{EpisodeSink, Session, SessionConfig, TorqueSource};
@@ -57,6 +58,16 @@ pub struct RecordArgs {
     /// Seed of the first episode; episode i uses seed + i.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Seed of the first episode's scene; episode i draws its scene from
+    /// scene-seed + i (default: --seed). A scene puts the object anywhere in
+    /// ±6 cm × ±6 cm around the nominal spot, turned (any yaw if round,
+    /// ±30° if not), and jitters the hand's start by ±3 cm, ±8°
+    /// (`devices::sim::SceneSpec`).
+    #[arg(long)]
+    pub scene_seed: Option<u64>,
+    /// Every episode at the nominal spot (no drawn scene).
+    #[arg(long, conflicts_with = "scene_seed")]
+    pub nominal_scene: bool,
     /// Control rate, Hz (1–500).
     #[arg(long, default_value_t = 20.0)]
     pub rate_hz: f64,
@@ -90,6 +101,8 @@ impl RecordArgs {
             episodes,
             out,
             seed: 0,
+            scene_seed: None,
+            nominal_scene: false,
             rate_hz: 20.0,
             cameras: CameraMode::None,
             ideal_torque: false,
@@ -119,6 +132,10 @@ pub struct RecordedEpisode {
     pub dropped: u64,
     pub carried_m: f64,
     pub crushed: bool,
+    /// The judge's reason for the outcome (world truth).
+    pub verdict: String,
+    /// The scene seed (`None`: the nominal scene).
+    pub scene_seed: Option<u64>,
 }
 
 /// Why a run ended before its last episode was recorded whole.
@@ -303,11 +320,17 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
             args.out.display()
         );
     }
+    // Scene seeds are hashed, so wrapping past the largest is harmless.
+    let scene_first = args.scene_seed.unwrap_or(args.seed);
+    let scene_of = |i: usize| {
+        (!args.nominal_scene).then(|| SceneSpec::draw(object, scene_first.wrapping_add(i as u64)))
+    };
     let base = SimTask {
         hand: args.hand.clone(),
         task: args.task.kind(),
         object,
         seed: args.seed,
+        scene: scene_of(0),
         ..SimTask::default()
     };
     let first = SimSetup::build(&base)?;
@@ -348,6 +371,7 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
         bar.set_message(format!("{}/{}", i + 1, args.episodes));
         let task = SimTask {
             seed,
+            scene: scene_of(i),
             ..base.clone()
         };
         let setup = match setup.take() {
@@ -375,6 +399,7 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
         }
         let mut session = setup.session(devices, false, config)?;
         workflow.seed = Some(seed);
+        workflow.scene = Some(task.scene_meta());
         let path = match hooks.sink.as_mut() {
             Some(open) => workflow.start_on(&mut session, |p| open(i, p))?,
             None => {
@@ -387,24 +412,12 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
         };
         let t0 = session.now_ns();
         let end = t0 + (per_episode_s * 1e9) as u64;
-        let mut carried_m = 0.0;
-        let rest = object.spec().rest_height_m;
-        let obj = setup.object;
+        let mut judge = Judge::for_setup(&setup);
         let done_before = i as f64 * per_episode_s;
         let mut signal = None;
         while session.now_ns() < end {
             session.step()?;
-            // The physics' view of the task: the object's height while the
-            // operator transports it.
-            setup.sim.with_shared(|s| {
-                let t = s.world.time_s();
-                if s.operator.as_ref().map(|o| o.phase(t)) == Some(Phase::Transport) {
-                    carried_m = s
-                        .world
-                        .object_pose(obj)
-                        .map_or(0.0, |p| (p.translation.vector.z - rest).max(0.0));
-                }
-            });
+            judge.observe_sim(&setup);
             let now = session.now_ns();
             bar.set_position((done_before + (now - t0) as f64 * 1e-9) as u64);
             if let Some(progress) = hooks.progress.as_mut() {
@@ -427,9 +440,8 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
             }
         }
         let at_s = session.now_ns().saturating_sub(t0) as f64 * 1e-9;
-        let crushed = setup
-            .sim
-            .with_world(|w| w.crush_events().iter().any(|c| c.object == obj));
+        let verdict = judge.verdict();
+        let (carried_m, crushed) = (verdict.carried_m, verdict.crushed);
         let stats = session.stats();
         latency.extend_from_slice(stats.glove_to_command_us.values());
         ticks.extend_from_slice(stats.tick_us.values());
@@ -450,7 +462,7 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
                     ..Annotations::default()
                 }),
             ),
-            None if !crushed && carried_m > 0.02 => (Outcome::Success, None),
+            None if verdict.success => (Outcome::Success, None),
             None => (Outcome::Failure, None),
         };
         let before = recorder.stats();
@@ -465,8 +477,11 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
                 dropped,
                 carried_m,
                 crushed,
+                verdict: verdict.reason.clone(),
+                scene_seed: task.scene.as_ref().and_then(|s| s.seed),
             };
-        match recorder.finish(outcome, annotations) {
+        let judged = (fault.is_none() && signal.is_none()).then(|| verdict.to_meta());
+        match recorder.finish_judged(outcome, annotations, judged) {
             Ok(done) if fault.is_none() => {
                 let lost = done.stats.dropped();
                 dropped += lost;
@@ -544,12 +559,11 @@ pub fn print(args: &RecordArgs, report: &RecordReport) -> Result<()> {
     for e in &report.episodes {
         if e.complete {
             println!(
-                "{} [{}] {} messages, carried {:.0} mm{}{}",
+                "{} [{}] {} messages: {}{}",
                 e.path.display(),
                 e.outcome,
                 e.messages,
-                e.carried_m * 1e3,
-                if e.crushed { ", crushed" } else { "" },
+                e.verdict,
                 if e.dropped > 0 {
                     format!(", {} dropped", e.dropped)
                 } else {

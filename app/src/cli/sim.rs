@@ -5,8 +5,10 @@ use clap::{Args, ValueEnum};
 use control::episode::{Controller, run_episode_observed};
 use std::path::PathBuf;
 
+use crate::session::judge::{Criteria, Judge};
+use crate::session::sim::SimTask;
 use crate::sim_recording::SimRecording;
-use devices::sim::{OperatorConfig, Phase, TaskKind, WorldConfig};
+use devices::sim::{OperatorConfig, Phase, SceneSpec, TaskKind, WorldConfig};
 use serde::Serialize;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -53,6 +55,15 @@ pub struct SimArgs {
     pub squeeze: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Seed of the scene (default: --seed): the object anywhere in ±6 cm ×
+    /// ±6 cm around the nominal spot, turned (any yaw if round, ±30° if
+    /// not), the hand's start jittered by ±3 cm, ±8°
+    /// (`devices::sim::SceneSpec`).
+    #[arg(long)]
+    pub scene_seed: Option<u64>,
+    /// The object at the nominal spot, the hand at the nominal start.
+    #[arg(long, conflicts_with = "scene_seed")]
+    pub nominal_scene: bool,
     /// Control rate, Hz (the world steps at 1 kHz).
     #[arg(long, default_value_t = 50.0)]
     pub rate_hz: f64,
@@ -77,6 +88,12 @@ struct Report {
     lifted_m: f64,
     carried_m: f64,
     crushed: bool,
+    /// The judge's verdict (world truth) and why.
+    success: bool,
+    verdict: String,
+    scene_seed: Option<u64>,
+    object_xy_m: [f64; 2],
+    object_yaw_rad: f64,
     max_grip_n: f64,
     phases: Vec<(String, f64)>,
 }
@@ -92,7 +109,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
     if !(args.squeeze.is_finite() && (0.0..=2.0).contains(&args.squeeze)) {
         bail!("--squeeze must be in [0, 2]");
     }
-    let operator = OperatorConfig {
+    let scene = if args.nominal_scene {
+        SceneSpec::nominal(object)
+    } else {
+        SceneSpec::draw(object, args.scene_seed.unwrap_or(args.seed))
+    };
+    scene.validate().context("refusing the episode's scene")?;
+    let mut operator = OperatorConfig {
         task: match args.task {
             Task::PickPlace => TaskKind::PickPlace,
             Task::Handover => TaskKind::Handover,
@@ -102,6 +125,16 @@ pub fn run(args: &SimArgs) -> Result<()> {
         seed: args.seed,
         ..OperatorConfig::default()
     };
+    scene.apply_to(&mut operator);
+    let sim_task = SimTask {
+        hand: args.hand.clone(),
+        task: operator.task,
+        object,
+        seed: args.seed,
+        squeeze: args.squeeze,
+        scene: Some(scene.clone()),
+        ..SimTask::default()
+    };
     let controller = match args.controller {
         ControllerKind::Position => Controller::Position,
         ControllerKind::Compliant => Controller::Compliant {
@@ -110,6 +143,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     };
     let world = WorldConfig {
         seed: args.seed,
+        root_in_world: scene.start_root_in_world,
         ..WorldConfig::default()
     };
     let mut recording = match &args.record {
@@ -124,12 +158,14 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 wall_start_unix_ns: recorder::meta::unix_now_ns(),
                 software_version: env!("CARGO_PKG_VERSION").into(),
                 seed: Some(args.seed),
+                scene: Some(sim_task.scene_meta()),
                 ..Default::default()
             },
             args.force_n,
         )?),
         None => None,
     };
+    let mut judge = Judge::new(&operator, Criteria::default());
     let e = run_episode_observed(
         &args.hand,
         operator.clone(),
@@ -137,6 +173,15 @@ pub fn run(args: &SimArgs) -> Result<()> {
         args.rate_hz,
         world,
         &mut |v| {
+            let crushed = v.world.crush_events().iter().any(|c| c.object == v.object);
+            if let Some(p) = v.world.object_pose(v.object) {
+                judge.observe(
+                    v.t_ns as f64 * 1e-9,
+                    v.operator.phase,
+                    p.translation.vector,
+                    crushed,
+                );
+            }
             if let Some(r) = recording.as_mut() {
                 r.on_tick(v);
             }
@@ -144,6 +189,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     )
     .with_context(|| format!("simulating {} with {}", object.name(), args.hand))?;
     let rest = object.spec().rest_height_m;
+    let verdict = judge.verdict();
     let mut phases: Vec<(String, f64)> = Vec::new();
     for f in &e.frames {
         if phases.last().is_none_or(|(p, _)| p != f.phase.name()) {
@@ -163,21 +209,25 @@ pub fn run(args: &SimArgs) -> Result<()> {
         lifted_m: (e.max_height_in(Phase::Lift) - rest).max(0.0),
         carried_m: (e.last_height_in(Phase::Transport) - rest).max(0.0),
         crushed: e.crushed,
+        success: verdict.success,
+        verdict: verdict.reason.clone(),
+        scene_seed: scene.seed,
+        object_xy_m: scene.object_xy_m,
+        object_yaw_rad: scene.object_yaw_rad,
         max_grip_n: e.frames.iter().map(|f| f.grip_force_n).fold(0.0, f64::max),
         phases,
     };
     let recorded = match recording {
         Some(r) => {
-            // Scripted episodes are labelled by what the physics shows:
-            // carried above the table at the end of transport, not crushed.
-            let outcome = if !report.crushed && report.carried_m > 0.02 {
+            // Scripted episodes are labelled by the judge (world truth).
+            let outcome = if verdict.success {
                 recorder::Outcome::Success
             } else {
                 recorder::Outcome::Failure
             };
             let done = r
                 .recorder
-                .finish(outcome, None)
+                .finish_judged(outcome, None, Some(verdict.to_meta()))
                 .context("finishing the recording")?;
             Some((done, outcome))
         }
@@ -212,6 +262,17 @@ pub fn run(args: &SimArgs) -> Result<()> {
             .map(|(p, t)| format!("{p} {t:.1}s"))
             .collect();
         println!("  phases: {}", line.join(" → "));
+        println!(
+            "  scene {}: object at ({:.0}, {:.0}) mm, yaw {:.0}° · {}: {}",
+            report
+                .scene_seed
+                .map_or_else(|| "nominal".to_owned(), |s| format!("seed {s}")),
+            report.object_xy_m[0] * 1e3,
+            report.object_xy_m[1] * 1e3,
+            report.object_yaw_rad.to_degrees(),
+            if report.success { "success" } else { "failure" },
+            report.verdict
+        );
     }
     if let Some((done, outcome)) = recorded {
         eprintln!(
@@ -236,6 +297,8 @@ pub fn test_args(object: &str) -> SimArgs {
         force_n: 2.0,
         squeeze: 1.0,
         seed: 0,
+        scene_seed: None,
+        nominal_scene: false,
         rate_hz: 50.0,
         json: true,
         record: None,

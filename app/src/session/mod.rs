@@ -20,6 +20,7 @@
 //! until released; live settings go through the controller's validation.
 
 pub mod clock;
+pub mod judge;
 pub mod manual;
 pub mod sim;
 pub mod stats;
@@ -118,6 +119,8 @@ impl<T: Write + Seek + Send> EpisodeSink for T {}
 pub type PhaseFn = Box<dyn FnMut() -> Option<&'static str> + Send>;
 /// Writes the true joint torque into the buffer (simulator ground truth).
 pub type TorqueFn = Box<dyn FnMut(&mut [f64]) + Send>;
+/// The task object's true pose in the world (simulator ground truth).
+pub type ObjectPoseFn = Box<dyn FnMut() -> Option<nalgebra::Isometry3<f64>> + Send>;
 
 /// The devices a session drives.
 pub struct SessionDevices {
@@ -132,6 +135,8 @@ pub struct SessionDevices {
     pub phase: Option<PhaseFn>,
     /// The true joint torque (simulator ground truth) into the buffer.
     pub true_torque: Option<TorqueFn>,
+    /// The task object's true pose, recorded on `/world/object` and `/tf`.
+    pub object_pose: Option<ObjectPoseFn>,
 }
 
 impl std::fmt::Debug for SessionDevices {
@@ -182,6 +187,7 @@ struct Io {
     cameras: Vec<Box<dyn RgbdCamera>>,
     phase: Option<PhaseFn>,
     true_torque: Option<TorqueFn>,
+    object_pose: Option<ObjectPoseFn>,
 }
 
 /// A recording in progress: the recorder and the tick's scratch buffers.
@@ -338,6 +344,7 @@ impl Session {
             cameras,
             phase,
             true_torque,
+            object_pose,
         } = devices;
         let io = Io {
             glove,
@@ -348,6 +355,7 @@ impl Session {
             cameras,
             phase,
             true_torque,
+            object_pose,
         };
         hand_dev.read(&mut state).context("reading the hand")?;
         let guard = JointLimitGuard::new(hand_dev);
@@ -958,6 +966,14 @@ impl Session {
             }
         }
         log(Record::link_poses(now, &rec.links));
+        if let Some(pose_of) = self.io.object_pose.as_mut()
+            && let Some(p) = pose_of()
+        {
+            log(Record::ObjectPose {
+                t_ns: now,
+                object_in_world: recorder::record::PoseRec::from_isometry(&p),
+            });
+        }
         if let Some(phase_of) = self.io.phase.as_mut()
             && let Some(phase) = phase_of()
             && rec.last_phase != Some(phase)

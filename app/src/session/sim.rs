@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use devices::sim::{
-    CameraConfig, ObjectKind, OperatorConfig, ScriptedOperator, Sim, SimCamera, SimWorld,
-    SyncSimCamera, TaskKind, WorldConfig,
+    CameraConfig, ObjectKind, OperatorConfig, SceneSpec, ScriptedOperator, Sim, SimCamera,
+    SimWorld, SyncSimCamera, TaskKind, WorldConfig,
 };
 
 use super::SessionDevices;
@@ -36,6 +36,9 @@ pub struct SimTask {
     /// A hand with no calibration runs the compliant controller on a
     /// synthetic G_h (`--uncalibrated`) instead of position control.
     pub uncalibrated: bool,
+    /// Where the object rests and the hand starts; `None`: the nominal
+    /// scene of `object` ([`SceneSpec::nominal`]).
+    pub scene: Option<SceneSpec>,
 }
 
 impl Default for SimTask {
@@ -48,6 +51,7 @@ impl Default for SimTask {
             seed: 0,
             squeeze: 1.0,
             uncalibrated: false,
+            scene: None,
         }
     }
 }
@@ -82,14 +86,36 @@ impl SimTask {
         }
     }
 
+    /// The episode's scene: the one it carries, or the nominal one.
+    pub fn scene(&self) -> SceneSpec {
+        self.scene
+            .clone()
+            .unwrap_or_else(|| SceneSpec::nominal(self.object))
+    }
+
+    /// The scene as episode metadata.
+    pub fn scene_meta(&self) -> recorder::SceneMeta {
+        let s = self.scene();
+        let p = s.start_root_in_world.translation.vector;
+        recorder::SceneMeta {
+            seed: s.seed,
+            object_xy_m: s.object_xy_m,
+            object_yaw_rad: s.object_yaw_rad,
+            start_root_xyz_m: [p.x, p.y, p.z],
+            start_yaw_rad: s.start_yaw_rad(),
+        }
+    }
+
     pub fn operator_config(&self) -> OperatorConfig {
-        OperatorConfig {
+        let mut config = OperatorConfig {
             task: self.task,
             object: self.object,
             squeeze: self.squeeze,
             seed: self.seed,
             ..OperatorConfig::default()
-        }
+        };
+        self.scene().apply_to(&mut config);
+        config
     }
 }
 
@@ -126,7 +152,18 @@ pub enum Cameras {
 }
 
 impl SimSetup {
+    /// Builds the world of a task; a scene off the table or out of the
+    /// arm's reach is refused with the reason before anything runs.
     pub fn build(task: &SimTask) -> Result<Self> {
+        let scene = task.scene();
+        if scene.object != task.object {
+            anyhow::bail!(
+                "the scene is drawn for the {} but the task's object is the {}",
+                scene.object.name(),
+                task.object.name()
+            );
+        }
+        scene.validate().context("refusing the episode's scene")?;
         let hand_name = task.hand_name();
         let hand = task.load_hand()?;
         let mut world = SimWorld::new(
@@ -139,7 +176,12 @@ impl SimSetup {
         )
         .with_context(|| format!("building the simulated world for {hand_name}"))?;
         let config = task.operator_config();
-        let object = world.add_object(config.object, config.object_xy_m[0], config.object_xy_m[1]);
+        let object = world.add_object_turned(
+            config.object,
+            scene.object_xy_m[0],
+            scene.object_xy_m[1],
+            scene.object_yaw_rad,
+        );
         let operator = ScriptedOperator::new(&hand_name, &hand, config.clone())
             .with_context(|| format!("planning the scripted operator for {hand_name}"))?;
         world.teleport_arm(&config.start_root_in_world);
@@ -202,6 +244,8 @@ impl SimSetup {
         }
         let phase_sim = sim.clone();
         let torque_sim = sim.clone();
+        let pose_sim = sim.clone();
+        let object = self.object;
         Ok(SessionDevices {
             glove,
             tracker,
@@ -220,6 +264,9 @@ impl SimSetup {
             }),
             true_torque: Some(Box::new(move |out: &mut [f64]| {
                 torque_sim.with_world(|w| out.copy_from_slice(w.true_torque_nm()));
+            })),
+            object_pose: Some(Box::new(move || {
+                pose_sim.with_world(|w| w.object_pose(object))
             })),
         })
     }

@@ -52,6 +52,8 @@ pub struct Workflow {
     pub object: String,
     pub operator: String,
     pub seed: Option<u64>,
+    /// The scene of the next episode (simulated), into its metadata.
+    pub scene: Option<recorder::SceneMeta>,
     pub quota: usize,
     /// Pause after each saved or discarded episode, s.
     pub reset_s: f64,
@@ -75,6 +77,7 @@ impl Workflow {
             object: object.to_owned(),
             operator: "operator".into(),
             seed: None,
+            scene: None,
             quota,
             reset_s: 0.0,
             state: RecState::Idle,
@@ -124,6 +127,7 @@ impl Workflow {
             wall_start_unix_ns: recorder::meta::unix_now_ns(),
             software_version: env!("CARGO_PKG_VERSION").into(),
             seed: self.seed,
+            scene: self.scene.clone(),
             ..Default::default()
         }
     }

@@ -11,6 +11,7 @@ pub mod handles;
 pub mod objects;
 pub mod operator;
 pub mod render;
+pub mod scene;
 pub mod world;
 
 pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, SyncSimCamera, look_at};
@@ -23,6 +24,7 @@ pub use operator::{
     GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,
 };
 pub use render::{Renderer, RgbdImage, Scene, ScenePart};
+pub use scene::{SceneError, SceneSpec};
 pub use world::{
     ArmParams, ContactParams, CrushEvent, HandContact, PersonPull, SimObject, SimWorld, Tether,
     Touched, WorldConfig,

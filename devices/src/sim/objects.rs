@@ -328,14 +328,28 @@ impl ObjectKind {
     /// The bodies of an object at rest, frames in the world given the table
     /// position (x, y) of the first: one body for most, three stacked cups.
     pub fn bodies(self, x_m: f64, y_m: f64) -> Vec<(ObjectSpec, Isometry3<f64>)> {
+        self.bodies_turned(x_m, y_m, 0.0)
+    }
+
+    /// [`ObjectKind::bodies`] turned by `yaw_rad` about world z (each body
+    /// about its own vertical axis: the stack stays a stack).
+    pub fn bodies_turned(
+        self,
+        x_m: f64,
+        y_m: f64,
+        yaw_rad: f64,
+    ) -> Vec<(ObjectSpec, Isometry3<f64>)> {
         let spec = self.spec();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad);
         let n = if self == Self::StackedCups { 3 } else { 1 };
         let h = 2.0 * spec.rest_height_m;
         (0..n)
             .map(|i| {
                 let z = spec.rest_height_m + h * f64::from(i);
-                let pose =
-                    Isometry3::from_parts(Translation3::new(x_m, y_m, z), spec.rest_rotation);
+                let pose = Isometry3::from_parts(
+                    Translation3::new(x_m, y_m, z),
+                    turn * spec.rest_rotation,
+                );
                 let mut s = spec.clone();
                 if i > 0 {
                     // Upper cups take a lighter shade so they can be told apart.

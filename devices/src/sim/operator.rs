@@ -80,6 +80,10 @@ pub struct OperatorConfig {
     pub object: ObjectKind,
     /// Where the object rests (its frame's x, y on the table).
     pub object_xy_m: [f64; 2],
+    /// How far the operator turns its grasp about world z to follow the
+    /// object's yaw (approach, grasp and place), rad; 0 for the rest
+    /// orientation (see `scene::SceneSpec::grasp_yaw_rad`).
+    pub object_yaw_rad: f64,
     /// Where to put it down (pick-and-place).
     pub place_xy_m: [f64; 2],
     /// Where the person's hand waits (handover), world.
@@ -103,6 +107,7 @@ impl Default for OperatorConfig {
             task: TaskKind::PickPlace,
             object: ObjectKind::Mango,
             object_xy_m: [0.0, 0.0],
+            object_yaw_rad: 0.0,
             place_xy_m: [0.0, 0.18],
             handover_point_m: [0.05, 0.25, 0.25],
             squeeze: 1.0,
@@ -549,7 +554,9 @@ impl ScriptedOperator {
         let fist = find(Gesture::Close).unwrap_or(grasp);
         let site = pinch_point_in_root(hand, aim.gesture)? + aim.offset_in_root_m;
         // Human variation in the roll of the wrist (±4°).
-        let rot = grasp_rotation(aim.roll_rad + rng.range(-1.0, 1.0) * 4f64.to_radians());
+        // The grasp turns with the object (a scene's yaw).
+        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), config.object_yaw_rad)
+            * grasp_rotation(aim.roll_rad + rng.range(-1.0, 1.0) * 4f64.to_radians());
         let vary = |rng: &mut Rng, s: f64| 1.0 + s * rng.range(-1.0, 1.0);
         let jitter = |rng: &mut Rng, mm: f64| {
             Vector3::new(rng.normal(), rng.normal(), 0.3 * rng.normal()) * mm * 1e-3

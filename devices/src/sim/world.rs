@@ -212,8 +212,16 @@ struct ArmState {
     a_m_s2: Vector3<f64>,
 }
 
-/// The table's top surface: a thin fixed box.
-const TABLE_HALF_M: [f64; 3] = [0.6, 0.45, 0.02];
+/// The table's top surface: a thin fixed box centred on the world's x, y
+/// origin (half sizes, m).
+pub const TABLE_HALF_M: [f64; 3] = [0.6, 0.45, 0.02];
+/// Where the arm stands (its base, world, m): behind the hand's start, at
+/// the table's height. The arm is kinematic; scenes are checked against
+/// this base and [`ARM_REACH_M`].
+pub const ARM_BASE_IN_WORLD_M: [f64; 3] = [-0.45, 0.0, 0.0];
+/// How far from its base the arm can put the hand root, m (a UR5e-class
+/// arm's 0.85 m less the wrist and a margin).
+pub const ARM_REACH_M: f64 = 0.7;
 
 /// The simulated world. Advance it with [`SimWorld::step`]; read it through
 /// the device handles ([`super::Sim`]) or the ground-truth accessors.
@@ -612,8 +620,21 @@ impl SimWorld {
     /// Places `kind` on the table at (x, y) (and the cups above it for the
     /// stack). Returns the index of its first body.
     pub fn add_object(&mut self, kind: ObjectKind, x_m: f64, y_m: f64) -> usize {
+        self.add_object_turned(kind, x_m, y_m, 0.0)
+    }
+
+    /// Places `kind` on the table at (x, y), turned by `yaw_rad` about
+    /// world z from its rest orientation (a scene's pose). Returns the index
+    /// of its first body.
+    pub fn add_object_turned(
+        &mut self,
+        kind: ObjectKind,
+        x_m: f64,
+        y_m: f64,
+        yaw_rad: f64,
+    ) -> usize {
         let first = self.objects.len();
-        for (spec, pose) in kind.bodies(x_m, y_m) {
+        for (spec, pose) in kind.bodies_turned(x_m, y_m, yaw_rad) {
             self.add_body(spec, pose);
         }
         first

@@ -164,6 +164,13 @@ pub fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
             n: n_links,
             links_in_root: links,
         },
+        Record::ObjectPose {
+            t_ns,
+            object_in_world: PoseRec {
+                position_m: [0.02, -0.01, 0.03 + s],
+                orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            },
+        },
         Record::Camera(frame(t_ns, "scene")),
         Record::calibration(&control::calibration::RigSample {
             t_ns,

@@ -1,0 +1,382 @@
+//! The judge: whether a simulated episode succeeded, from the world's
+//! truth (the object's true pose and the crush events), in one place for
+//! `dexstudio record`, `dexstudio sim` and the rollouts to come.
+//!
+//! The rule (defaults in [`Criteria::default`]): the object must be
+//! - lifted: at least [`Criteria::lift_min_m`] above its rest height,
+//!   continuously for at least [`Criteria::hold_min_s`] while the operator
+//!   lifts and carries it (lift, transport, reposition);
+//! - carried, not dropped: once lifted it stays that high until the carry
+//!   ends (falling back below the mark before the place / handover phase is
+//!   a drop);
+//! - placed (pick-and-place): at the end it rests on the table (its height
+//!   within [`Criteria::rest_tolerance_m`] of its rest height) within
+//!   [`Criteria::place_tolerance_m`] of the place spot; or handed over
+//!   (handover): at the end it is off the table, within
+//!   [`Criteria::handover_tolerance_m`] of the person's grip;
+//! - not crushed: no crush event on it, ever.
+//!
+//! The first rule broken, in that order of precedence (crushed first), is
+//! the reason given.
+
+use devices::sim::{OperatorConfig, Phase, TaskKind};
+use nalgebra::Vector3;
+
+/// The thresholds of the rule.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Criteria {
+    /// How far above its rest height the object counts as lifted, m.
+    pub lift_min_m: f64,
+    /// How long it must stay lifted, s.
+    pub hold_min_s: f64,
+    /// How far from the place spot (horizontally) it may end, m. Wide on
+    /// purpose: the scripted operator presses the clutch mid-transport and
+    /// does not correct for the re-anchoring afterwards, so a good episode
+    /// sets the object down 6–18 cm from the spot (measured, inspire ·
+    /// guava, seeds 0–9).
+    pub place_tolerance_m: f64,
+    /// How far from its rest height a placed object may end, m.
+    pub rest_tolerance_m: f64,
+    /// How far from the person's grip a handed-over object may end, m.
+    pub handover_tolerance_m: f64,
+}
+
+impl Default for Criteria {
+    fn default() -> Self {
+        Self {
+            lift_min_m: 0.02,
+            hold_min_s: 0.5,
+            place_tolerance_m: 0.20,
+            rest_tolerance_m: 0.015,
+            handover_tolerance_m: 0.10,
+        }
+    }
+}
+
+/// What the judge decided and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    pub success: bool,
+    /// One line: what was seen ("lifted 92 mm for 2.4 s, carried, placed
+    /// 12 mm from the spot") or the rule broken ("dropped at 5.2 s in
+    /// transport, 1.1 s after lifting").
+    pub reason: String,
+    /// Highest height above rest while lifting or carrying, m.
+    pub max_lift_m: f64,
+    /// Longest continuous time lifted, s.
+    pub lifted_s: f64,
+    /// Height above rest at the end of the carry, m.
+    pub carried_m: f64,
+    pub crushed: bool,
+}
+
+impl Verdict {
+    /// The verdict as episode metadata.
+    pub fn to_meta(&self) -> recorder::VerdictMeta {
+        recorder::VerdictMeta {
+            success: self.success,
+            reason: self.reason.clone(),
+        }
+    }
+}
+
+fn carrying(phase: Phase) -> bool {
+    matches!(phase, Phase::Lift | Phase::Transport | Phase::Reposition)
+}
+
+/// Watches one episode sample by sample (no allocation) and gives the
+/// verdict at the end.
+#[derive(Clone, Debug)]
+pub struct Judge {
+    criteria: Criteria,
+    task: TaskKind,
+    rest_height_m: f64,
+    place_xy_m: [f64; 2],
+    person_grip_m: Vector3<f64>,
+    max_lift_m: f64,
+    /// When the current lifted span began.
+    lifted_since_s: Option<f64>,
+    longest_lift_s: f64,
+    dropped_at: Option<(f64, Phase, f64)>,
+    crushed_at_s: Option<f64>,
+    carried_m: f64,
+    last: Option<Vector3<f64>>,
+}
+
+impl Judge {
+    /// A judge for the task and object of an operator's script.
+    pub fn new(config: &OperatorConfig, criteria: Criteria) -> Self {
+        let h = config.handover_point_m;
+        Self {
+            criteria,
+            task: config.task,
+            rest_height_m: config.object.spec().rest_height_m,
+            place_xy_m: config.place_xy_m,
+            // Where the simulated person holds what it takes (see
+            // `ScriptedOperator::person_pull`).
+            person_grip_m: Vector3::new(h[0], h[1] + 0.25, h[2]),
+            max_lift_m: 0.0,
+            lifted_since_s: None,
+            longest_lift_s: 0.0,
+            dropped_at: None,
+            crushed_at_s: None,
+            carried_m: 0.0,
+            last: None,
+        }
+    }
+
+    /// One instant: time, the operator's phase, the object's true centre
+    /// (world) and whether it has been crushed by now.
+    pub fn observe(&mut self, t_s: f64, phase: Phase, object_m: Vector3<f64>, crushed: bool) {
+        if crushed && self.crushed_at_s.is_none() {
+            self.crushed_at_s = Some(t_s);
+        }
+        self.last = Some(object_m);
+        let lift = object_m.z - self.rest_height_m;
+        if !carrying(phase) {
+            if let Some(since) = self.lifted_since_s.take() {
+                self.longest_lift_s = self.longest_lift_s.max(t_s - since);
+            }
+            return;
+        }
+        self.max_lift_m = self.max_lift_m.max(lift);
+        self.carried_m = lift.max(0.0);
+        if lift >= self.criteria.lift_min_m {
+            let since = *self.lifted_since_s.get_or_insert(t_s);
+            self.longest_lift_s = self.longest_lift_s.max(t_s - since);
+        } else if let Some(since) = self.lifted_since_s.take() {
+            // Fell back below the mark while still being carried.
+            if self.dropped_at.is_none() && phase != Phase::Lift {
+                self.dropped_at = Some((t_s, phase, t_s - since));
+            }
+        }
+    }
+
+    /// A judge of a simulated episode (its operator's task and object).
+    pub fn for_setup(setup: &super::sim::SimSetup) -> Self {
+        Self::new(&setup.task.operator_config(), Criteria::default())
+    }
+
+    /// Observes a simulated world now: the operator's phase, the task
+    /// object's true pose and its crush events.
+    pub fn observe_sim(&mut self, setup: &super::sim::SimSetup) {
+        let obj = setup.object;
+        setup.sim.with_shared(|s| {
+            let t = s.world.time_s();
+            let (Some(phase), Some(p)) = (
+                s.operator.as_ref().map(|o| o.phase(t)),
+                s.world.object_pose(obj),
+            ) else {
+                return;
+            };
+            let crushed = s.world.crush_events().iter().any(|c| c.object == obj);
+            self.observe(t, phase, p.translation.vector, crushed);
+        });
+    }
+
+    pub fn verdict(&self) -> Verdict {
+        let c = &self.criteria;
+        let fail = |reason: String| (false, reason);
+        let (success, reason) = if let Some(t) = self.crushed_at_s {
+            fail(format!("crushed at {t:.1} s"))
+        } else if self.max_lift_m < c.lift_min_m {
+            fail(format!(
+                "never lifted: at most {:.0} mm above its rest (needs {:.0} mm)",
+                self.max_lift_m.max(0.0) * 1e3,
+                c.lift_min_m * 1e3
+            ))
+        } else if let Some((t, phase, after_s)) = self.dropped_at {
+            fail(format!(
+                "dropped at {t:.1} s in {}, {after_s:.1} s after lifting",
+                phase.name()
+            ))
+        } else if self.longest_lift_s < c.hold_min_s {
+            fail(format!(
+                "lifted {:.0} mm but only for {:.2} s (needs {:.1} s)",
+                self.max_lift_m * 1e3,
+                self.longest_lift_s,
+                c.hold_min_s
+            ))
+        } else if self.carried_m < c.lift_min_m {
+            fail(format!(
+                "not carried: {:.0} mm above its rest when the carry ended",
+                self.carried_m * 1e3
+            ))
+        } else {
+            let lifted = format!(
+                "lifted {:.0} mm for {:.1} s, carried",
+                self.max_lift_m * 1e3,
+                self.longest_lift_s
+            );
+            let end = self.last.unwrap_or_else(Vector3::zeros);
+            match self.task {
+                TaskKind::PickPlace => {
+                    let off = (end.x - self.place_xy_m[0]).hypot(end.y - self.place_xy_m[1]);
+                    let dz = end.z - self.rest_height_m;
+                    if dz.abs() > c.rest_tolerance_m {
+                        fail(format!(
+                            "{lifted}, not placed: it ended {:.0} mm from its rest height",
+                            dz * 1e3
+                        ))
+                    } else if off > c.place_tolerance_m {
+                        fail(format!(
+                            "{lifted}, placed {:.0} mm from the spot (at most {:.0} mm)",
+                            off * 1e3,
+                            c.place_tolerance_m * 1e3
+                        ))
+                    } else {
+                        (
+                            true,
+                            format!("{lifted}, placed {:.0} mm from the spot", off * 1e3),
+                        )
+                    }
+                }
+                TaskKind::Handover => {
+                    let off = (end - self.person_grip_m).norm();
+                    let up = end.z - self.rest_height_m;
+                    if up < c.lift_min_m || off > c.handover_tolerance_m {
+                        fail(format!(
+                            "{lifted}, not handed over: it ended {:.0} mm from the person's grip",
+                            off * 1e3
+                        ))
+                    } else {
+                        (
+                            true,
+                            format!("{lifted}, handed over ({:.0} mm from the grip)", off * 1e3),
+                        )
+                    }
+                }
+            }
+        };
+        Verdict {
+            success,
+            reason,
+            max_lift_m: self.max_lift_m.max(0.0),
+            lifted_s: self.longest_lift_s,
+            carried_m: self.carried_m,
+            crushed: self.crushed_at_s.is_some(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use devices::sim::ObjectKind;
+
+    /// A synthetic pick-and-place trace at 100 Hz: rest until 2 s, lift to
+    /// `height(t)` while carrying from 2 s to 6 s, then place at `end`.
+    fn judge(height: impl Fn(f64) -> f64, end: [f64; 3], crushed_at_s: Option<f64>) -> Verdict {
+        let config = OperatorConfig {
+            object: ObjectKind::Guava,
+            ..OperatorConfig::default()
+        };
+        let rest = config.object.spec().rest_height_m;
+        let mut j = Judge::new(&config, Criteria::default());
+        for i in 0..800 {
+            let t = f64::from(i) * 0.01;
+            let phase = match t {
+                t if t < 2.0 => Phase::Grasp,
+                t if t < 3.0 => Phase::Lift,
+                t if t < 6.0 => Phase::Transport,
+                t if t < 7.0 => Phase::Place,
+                _ => Phase::Retreat,
+            };
+            let p = if t < 6.0 {
+                Vector3::new(
+                    0.0,
+                    0.18 * ((t - 2.0) / 4.0).clamp(0.0, 1.0),
+                    rest + height(t),
+                )
+            } else {
+                Vector3::from(end)
+            };
+            j.observe(t, phase, p, crushed_at_s.is_some_and(|c| t >= c));
+        }
+        j.verdict()
+    }
+
+    fn lift(t: f64) -> f64 {
+        if t < 2.0 {
+            0.0
+        } else {
+            (0.1 * (t - 2.0)).min(0.08)
+        }
+    }
+
+    #[test]
+    fn lifted_carried_and_placed_succeeds() {
+        let rest = ObjectKind::Guava.spec().rest_height_m;
+        let v = judge(lift, [0.01, 0.18, rest], None);
+        assert!(v.success, "{}", v.reason);
+        assert!(v.reason.contains("placed 10 mm"), "{}", v.reason);
+        assert!((v.max_lift_m - 0.08).abs() < 1e-9);
+        assert!(v.lifted_s > 3.0);
+    }
+
+    #[test]
+    fn lifted_then_dropped_fails_saying_when() {
+        let rest = ObjectKind::Guava.spec().rest_height_m;
+        let v = judge(
+            |t| if t < 4.0 { lift(t) } else { 0.0 },
+            [0.0, 0.1, rest],
+            None,
+        );
+        assert!(!v.success);
+        assert!(
+            v.reason.starts_with("dropped at 4.0 s in transport"),
+            "{}",
+            v.reason
+        );
+    }
+
+    #[test]
+    fn crushed_fails_even_when_carried() {
+        let rest = ObjectKind::Guava.spec().rest_height_m;
+        let v = judge(lift, [0.0, 0.18, rest], Some(2.5));
+        assert!(!v.success && v.crushed);
+        assert_eq!(v.reason, "crushed at 2.5 s");
+    }
+
+    #[test]
+    fn never_lifted_fails() {
+        let rest = ObjectKind::Guava.spec().rest_height_m;
+        let v = judge(
+            |t| if t > 2.0 { 0.005 } else { 0.0 },
+            [0.0, 0.0, rest],
+            None,
+        );
+        assert!(!v.success);
+        assert!(
+            v.reason.starts_with("never lifted: at most 5 mm"),
+            "{}",
+            v.reason
+        );
+    }
+
+    #[test]
+    fn a_brief_lift_or_a_bad_placement_fails() {
+        let rest = ObjectKind::Guava.spec().rest_height_m;
+        // Above the mark for 0.3 s, in the lift phase only.
+        let v = judge(
+            |t| if (2.2..2.5).contains(&t) { 0.03 } else { 0.0 },
+            [0.0, 0.0, rest],
+            None,
+        );
+        assert!(!v.success);
+        assert!(v.reason.contains("but only for 0.2"), "{}", v.reason);
+        let v = judge(lift, [0.0, 0.45, rest], None);
+        assert!(
+            !v.success && v.reason.contains("placed 270 mm"),
+            "{}",
+            v.reason
+        );
+        let v = judge(lift, [0.0, 0.18, rest + 0.05], None);
+        assert!(
+            !v.success && v.reason.contains("not placed"),
+            "{}",
+            v.reason
+        );
+    }
+}
