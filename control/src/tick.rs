@@ -184,8 +184,11 @@ impl ContactTick {
     }
 
     /// Sets the no-contact deadband per dof (N·m; see
-    /// `calibration::deadband`): G_h's |τ̂| is reduced by it (a soft
-    /// threshold), so a free finger reads 0 and a load reads its excess.
+    /// `calibration::deadband`): the tip forces and descriptors are computed
+    /// from |τ̂| reduced by it (a soft threshold), so a free finger reads no
+    /// force and a load reads its excess. The controller and `tau_nm` keep
+    /// the raw estimate (the controller regulates it against τ_des, which a
+    /// free finger's noise stays under).
     pub fn set_no_load_deadband(&mut self, deadband_nm: &[f64]) -> Result<()> {
         self.check_dims(&[("no-load deadband", deadband_nm)])?;
         if let Some(&bad) = deadband_nm.iter().find(|d| !(d.is_finite() && **d >= 0.0)) {
@@ -246,9 +249,6 @@ impl ContactTick {
         // G_h: history → τ.
         self.predictor.push(q, q_dot, effort_proxy)?;
         self.predictor.predict(&mut self.out.tau_nm);
-        for (t, &d) in self.out.tau_nm.iter_mut().zip(&self.deadband_nm) {
-            *t = t.signum() * (t.abs() - d).max(0.0);
-        }
         Ok(self.control(q, q_ref, dt_s))
     }
 
@@ -320,7 +320,11 @@ impl ContactTick {
                 if Some(i) != g.lateral {
                     closing += col;
                 }
-                self.tau_finger[i] = self.out.tau_nm[g.dofs[i]];
+                // What the finger senses: |τ̂| less the no-contact
+                // deadband (a free finger reads no force). The controller
+                // regulates the raw estimate against τ_des, unbiased.
+                let t = self.out.tau_nm[g.dofs[i]];
+                self.tau_finger[i] = t.signum() * (t.abs() - self.deadband_nm[g.dofs[i]]).max(0.0);
             }
             let tau = &self.tau_finger[..g.n];
             let state = &mut self.out.fingers[fi];

@@ -82,7 +82,7 @@ fn mutate(rng: &mut Rng, original: &[u8], data_end: usize) -> (Vec<u8>, String) 
     let mut b = original.to_vec();
     let len = b.len();
     let in_data = rng.below(2) == 0;
-    let mut at_any = |rng: &mut Rng| {
+    let at_any = |rng: &mut Rng| {
         if in_data {
             rng.below(data_end)
         } else {

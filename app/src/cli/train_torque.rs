@@ -69,6 +69,13 @@ pub struct TrainTorqueArgs {
     /// on validation plateaus; default 2e-3).
     #[arg(long, value_name = "LR")]
     pub learning_rate: Option<f64>,
+    /// Train nothing: re-pack this existing bundle's models into `--out`
+    /// with what newer bundles carry (the rig's sample rate, the hand's
+    /// joints, the no-contact deadband measured on every no-load trial of
+    /// `--data`, which must be a fresh log: `dexstudio calibrate` with a
+    /// seed the bundle was not trained on).
+    #[arg(long, value_name = "BUNDLE")]
+    pub repack: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -344,6 +351,71 @@ pub(crate) fn mcap_files(path: &Path, what: &str) -> Result<Vec<PathBuf>> {
 }
 
 /// Every rig sample of the logs, trials renumbered across files.
+/// The bundle of `files` with what it was calibrated on: the rig's rate (from
+/// the log's timestamps), the hand's joints and the no-contact deadband
+/// measured on the validation no-load trials (`calibration::deadband`).
+fn bundle_with_deadband(
+    hand_name: &str,
+    hand: &retarget::Hand,
+    calibration_id: String,
+    files: &[(String, Vec<u8>)],
+    samples: &[RigSample],
+    include: impl Fn(u32) -> bool,
+) -> Result<Vec<u8>> {
+    use control::calibration::deadband;
+    let m = &hand.model;
+    let mut info = control::predictor::BundleInfo {
+        hand: hand_name.to_owned(),
+        calibration_id,
+        sample_rate_hz: deadband::sample_rate_hz(samples)
+            .context("the log is too short to tell the rig's sample rate")?,
+        joint_names: m
+            .dofs
+            .iter()
+            .map(|d| m.joints[d.joint].name.clone())
+            .collect(),
+        no_load_deadband_nm: Vec::new(),
+    };
+    let plain = control::predictor::write_bundle(&info, files)?;
+    let measured = deadband::no_load_deadband(samples, include, m.dof_count(), || {
+        control::predictor::predictor_from_bundle(&plain, "<new bundle>", hand, hand_name)
+            .map(|(p, _)| p)
+    })?;
+    match measured {
+        Some(d) => info.no_load_deadband_nm = d,
+        None => return Ok(plain),
+    }
+    Ok(control::predictor::write_bundle(&info, files)?)
+}
+
+/// `--repack`: the models of `old` with new metadata, written to `--out`.
+fn repack(
+    args: &TrainTorqueArgs,
+    old: &Path,
+    hand: &retarget::Hand,
+    samples: &[RigSample],
+) -> Result<()> {
+    let bytes = std::fs::read(old).with_context(|| format!("reading {}", old.display()))?;
+    let name = old.to_string_lossy();
+    let files = control::predictor::bundle_files(&bytes, &name)?;
+    let (_, calibration_id) = control::predictor::bundle_hand_and_id(&bytes, &name)?;
+    // A bundle re-packed on a fresh log was fitted on none of its trials.
+    let bundle = bundle_with_deadband(&args.hand, hand, calibration_id, &files, samples, |_| true)?;
+    let (_, info) = control::predictor::predictor_from_bundle(&bundle, &name, hand, &args.hand)
+        .context("re-loading the re-packed bundle")?;
+    std::fs::write(&args.out, &bundle)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "re-packed {} into {}: {} Hz, {} joints, no-load deadband (N·m) {:?}",
+        old.display(),
+        args.out.display(),
+        info.sample_rate_hz,
+        info.joint_names.len(),
+        info.no_load_deadband_nm
+    );
+    Ok(())
+}
+
 fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
     let mut all = Vec::new();
     for (k, file) in mcap_files(path, "a calibration log")?.iter().enumerate() {
@@ -552,6 +624,9 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         })
         .transpose()?;
     let samples = load_samples(&args.hand, &args.data)?;
+    if let Some(old) = &args.repack {
+        return repack(args, old, &hand, &samples);
+    }
     let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
         .context("building the training set")?;
     let trials = set.split.len();
@@ -686,7 +761,14 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
             .context("the chosen model has no runtime format")?;
         files.push((g.name.clone(), bytes));
     }
-    let bundle = control::predictor::write_bundle(&args.hand, &calibration_id, &files)?;
+    let bundle = bundle_with_deadband(
+        &args.hand,
+        &hand,
+        calibration_id,
+        &files,
+        &samples,
+        control::calibration::deadband::validation(&set.split),
+    )?;
     std::fs::write(&args.out, &bundle)
         .with_context(|| format!("writing {}", args.out.display()))?;
     // Check it loads the way the contact channel loads it.
@@ -893,6 +975,7 @@ mod tests {
             no_ablation: false,
             budget_s: None,
             learning_rate: None,
+            repack: None,
             force: false,
         }
     }

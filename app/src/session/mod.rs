@@ -91,6 +91,9 @@ pub struct SessionConfig {
     /// synthetic (random-weight) G_h anyway. Off, such a hand runs position
     /// control (τ reads 0, the controller never retreats).
     pub uncalibrated: bool,
+    /// Position control: the compliant controller off (τ reads 0, q_cmd =
+    /// q_ref) — the baseline the compliant controller is compared with.
+    pub position_control: bool,
 }
 
 impl Default for SessionConfig {
@@ -107,6 +110,7 @@ impl Default for SessionConfig {
             torque: TorqueSource::Calibrated,
             force_target_n: None,
             uncalibrated: false,
+            position_control: false,
         }
     }
 }
@@ -296,6 +300,7 @@ impl Session {
         let shipped = control::calibration::shipped_predictor(&hand, hand_name)
             .with_context(|| format!("loading the shipped calibration for {hand_name}"))?;
         let mut position_only = false;
+        let position_control = config.position_control;
         let (predictor, deadband_nm, calibration_id) = match shipped {
             Some((mut p, info)) => {
                 // G_h reads its history at the rig's rate whatever the loop's.
@@ -327,6 +332,7 @@ impl Session {
         } else {
             calibration_id
         };
+        position_only |= position_control;
         let mut tick = ContactTick::new(hand.clone(), params, predictor)?;
         if config.torque == TorqueSource::Calibrated {
             tick.set_no_load_deadband(&deadband_nm)?;
@@ -790,13 +796,13 @@ impl Session {
             }
         } else {
             let stepped = match (self.config.torque, self.io.true_torque.as_mut()) {
-                (TorqueSource::Ideal, Some(f)) => {
-                    f(&mut self.tau_true);
+                _ if self.position_only => {
+                    self.tau_true.fill(0.0);
                     self.tick
                         .step_with_torque(&self.state.q_rad, &self.tau_true, &self.q_ref, dt_s)
                 }
-                _ if self.position_only => {
-                    self.tau_true.fill(0.0);
+                (TorqueSource::Ideal, Some(f)) => {
+                    f(&mut self.tau_true);
                     self.tick
                         .step_with_torque(&self.state.q_rad, &self.tau_true, &self.q_ref, dt_s)
                 }

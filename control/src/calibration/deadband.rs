@@ -11,7 +11,9 @@
 //! for reporting), or every no-load trial of a fresh log when an existing
 //! bundle is re-packed — including the free-motion trials that move a whole
 //! finger at full speed as a free hand does. The contact channel subtracts
-//! it from |τ̂| (a soft threshold: below it reads 0, above it the excess).
+//! it from |τ̂| before it computes tip forces and descriptors (a soft
+//! threshold: below it reads 0, above it the excess); the controller keeps
+//! the raw estimate.
 
 use std::collections::BTreeMap;
 
@@ -20,7 +22,7 @@ use super::dataset::Split;
 use crate::predictor::TorquePredictor;
 
 /// Share of the validation no-load samples each dof's deadband covers.
-pub const NO_LOAD_QUANTILE: f64 = 0.995;
+pub const NO_LOAD_QUANTILE: f64 = 0.999;
 
 /// The validation trials of a split: the held-out trials a deadband may be
 /// measured on when the bundle was trained on the same log.
