@@ -76,6 +76,11 @@ pub struct RecordArgs {
     /// τ from the shipped calibration (G_h) or the simulator's truth.
     #[arg(long)]
     pub ideal_torque: bool,
+    /// For a hand with no calibration: run the compliant controller on a
+    /// synthetic G_h anyway (the episodes say `uncalibrated-synthetic`);
+    /// without it such a hand records under position control.
+    #[arg(long)]
+    pub uncalibrated: bool,
     /// Fingertip force target f_d of the compliant controller, N (default:
     /// the hand family's, `assets/control/`).
     #[arg(long)]
@@ -106,6 +111,7 @@ impl RecordArgs {
             rate_hz: 20.0,
             cameras: CameraMode::None,
             ideal_torque: false,
+            uncalibrated: false,
             force_n: None,
             raw_keypoints: false,
             quota: 50,
@@ -392,6 +398,7 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
             },
             latent: !args.raw_keypoints,
             force_target_n: args.force_n,
+            uncalibrated: args.uncalibrated,
             ..SessionConfig::default()
         };
         if let Some(adjust) = &hooks.config {
