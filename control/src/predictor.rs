@@ -1191,7 +1191,7 @@ mod tests {
         let hand = retarget::bundled::find("wuji")
             .and_then(|b| b.load().ok())
             .expect("wuji");
-        let mut rng = retarget::motion::Rng::new(2);
+        let mut rng = retarget::rng::Rng::new(2);
         let files = vec![
             (
                 "j1j2".to_string(),
@@ -1247,7 +1247,7 @@ mod tests {
     /// carried them) is refused with what is missing.
     #[test]
     fn bundles_without_rate_or_joints_are_refused() {
-        let mut rng = retarget::motion::Rng::new(3);
+        let mut rng = retarget::rng::Rng::new(3);
         let files = [(
             "j3j4".to_string(),
             synthetic_lstm(&mut rng, 5, 3, 1, 8, 2).expect("lstm"),
@@ -1275,7 +1275,7 @@ mod tests {
     /// is refused.
     #[test]
     fn history_is_read_at_the_calibrated_rate() {
-        let mut rng = retarget::motion::Rng::new(5);
+        let mut rng = retarget::rng::Rng::new(5);
         let bytes = synthetic_lstm(&mut rng, 6, 3, 1, 8, 2).expect("lstm");
         let model = TorqueModel::from_safetensors(&bytes, "m").expect("model");
         let make = || {
@@ -1318,7 +1318,7 @@ mod tests {
     /// dispatched one agree.
     #[test]
     fn portable_and_dispatched_kernels_agree() {
-        let mut rng = retarget::motion::Rng::new(11);
+        let mut rng = retarget::rng::Rng::new(11);
         for (bytes, queries) in [
             (
                 synthetic_lstm(&mut rng, 25, 3, 1, 64, 2).expect("lstm"),

@@ -411,7 +411,7 @@ pub fn motor_groups(hand: &Hand, hand_name: &str) -> Vec<(&'static str, Vec<Vec<
 /// and benchmarks until calibration ships trained models. Not a predictor of
 /// anything.
 pub fn synthetic_predictor(hand: &Hand, hand_name: &str, seed: u64) -> Result<TorquePredictor> {
-    let mut rng = retarget::motion::Rng::new(seed);
+    let mut rng = retarget::rng::Rng::new(seed);
     let mut groups = Vec::new();
     for (name, queries) in motor_groups(hand, hand_name) {
         if queries.is_empty() {
@@ -435,13 +435,13 @@ pub fn synthetic_predictor(hand: &Hand, hand_name: &str, seed: u64) -> Result<To
     TorquePredictor::new(groups, hand.model.dof_count())
 }
 
-fn random(rng: &mut retarget::motion::Rng, n: usize, scale: f64) -> Vec<f32> {
+fn random(rng: &mut retarget::rng::Rng, n: usize, scale: f64) -> Vec<f32> {
     (0..n).map(|_| (rng.normal() * scale) as f32).collect()
 }
 
 fn norm_tensors(
     w: ModelWriter,
-    rng: &mut retarget::motion::Rng,
+    rng: &mut retarget::rng::Rng,
     features: usize,
     outputs: usize,
 ) -> ModelWriter {
@@ -452,7 +452,7 @@ fn norm_tensors(
 }
 
 pub fn synthetic_mlp(
-    rng: &mut retarget::motion::Rng,
+    rng: &mut retarget::rng::Rng,
     history: usize,
     features: usize,
     outputs: usize,
@@ -480,7 +480,7 @@ pub fn synthetic_mlp(
 }
 
 pub fn synthetic_lstm(
-    rng: &mut retarget::motion::Rng,
+    rng: &mut retarget::rng::Rng,
     history: usize,
     features: usize,
     outputs: usize,

@@ -187,7 +187,7 @@ fn load(bytes: &[u8]) -> bool {
 }
 
 fn bases() -> Vec<Vec<u8>> {
-    let mut rng = retarget::motion::Rng::new(3);
+    let mut rng = retarget::rng::Rng::new(3);
     vec![
         synthetic_mlp(&mut rng, 3, 6, 2, &[8, 4]).unwrap(),
         synthetic_lstm(&mut rng, 4, 3, 1, 4, 2).unwrap(),
@@ -286,7 +286,7 @@ fn headers_declaring_huge_or_wrong_tensors_are_refused_before_allocating() {
     }
     // An LSTM asking for a huge hidden state, and an MLP for a huge layer
     // whose bytes are all there (16 MB): refused on the declared size.
-    let mut rng = retarget::motion::Rng::new(1);
+    let mut rng = retarget::rng::Rng::new(1);
     let lstm = synthetic_lstm(&mut rng, 4, 3, 1, 4, 2).unwrap();
     let n = u64::from_le_bytes(lstm[..8].try_into().unwrap()) as usize;
     let header = std::str::from_utf8(&lstm[8..8 + n]).unwrap();

@@ -5,7 +5,7 @@
 
 use control::predictor::{Group, ModelKind, ModelWriter, TorqueModel, TorquePredictor, fast_tanh};
 use control::tick::{synthetic_lstm, synthetic_mlp};
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 use safetensors::SafeTensors;
 
 fn read(bytes: &[u8], name: &str) -> (Vec<usize>, Vec<f64>) {

@@ -16,7 +16,7 @@ fn bench(c: &mut Criterion) {
     w.add_object(ObjectKind::StackedCups, 0.1, 0.2);
     let sim = Sim::new(w, None, Some(obj));
     let mut scene = Scene::default();
-    let mut rng = retarget::motion::Rng::new(1);
+    let mut rng = retarget::rng::Rng::new(1);
     for config in [CameraConfig::scene(Some(obj)), CameraConfig::wrist()] {
         let mut r = match Renderer::new(config.width, config.height) {
             Ok(r) => r,

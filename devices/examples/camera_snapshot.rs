@@ -16,7 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sim = Sim::new(w, None, Some(obj));
     sim.advance(0.2);
     let mut scene = Scene::default();
-    let mut rng = retarget::motion::Rng::new(1);
+    let mut rng = retarget::rng::Rng::new(1);
     for config in [CameraConfig::scene(Some(obj)), CameraConfig::wrist()] {
         let mut r = Renderer::new(config.width, config.height)?;
         let (frame, template) = render_now(&sim, &mut r, &config, &mut scene, &mut rng)?;

@@ -34,7 +34,7 @@ fn base_frames() -> Vec<RgbdFrame> {
         let sim = Sim::new(w, None, Some(obj));
         sim.advance(0.2);
         let mut scene = Scene::default();
-        let mut rng = retarget::motion::Rng::new(1);
+        let mut rng = retarget::rng::Rng::new(1);
         let mut out = Vec::new();
         for config in [
             CameraConfig::scene(None),
@@ -73,7 +73,7 @@ fn base_frames() -> Vec<RgbdFrame> {
 /// hand moves, depth noise redrawn), so compression sees changing images.
 fn frame_bank() -> Vec<Vec<RgbdFrame>> {
     let base = base_frames();
-    let mut rng = retarget::motion::Rng::new(9);
+    let mut rng = retarget::rng::Rng::new(9);
     CAMERAS
         .iter()
         .zip(base)

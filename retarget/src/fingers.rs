@@ -26,89 +26,27 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Location, Result};
+use crate::human::HumanHand;
+use crate::keypoints::FingerName;
 use crate::kinematics::LinkPoses;
 use crate::model::HandModel;
 use crate::transform::Transform3;
 
-/// The five human fingers, in keypoint order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FingerName {
-    Thumb,
-    Index,
-    Middle,
-    Ring,
-    Pinky,
-}
-
-impl FingerName {
-    pub const ALL: [FingerName; 5] = [
-        FingerName::Thumb,
-        FingerName::Index,
-        FingerName::Middle,
-        FingerName::Ring,
-        FingerName::Pinky,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FingerName::Thumb => "thumb",
-            FingerName::Index => "index",
-            FingerName::Middle => "middle",
-            FingerName::Ring => "ring",
-            FingerName::Pinky => "pinky",
-        }
-    }
-
-    /// Position in keypoint order (thumb 0 … pinky 4).
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    fn from_hint(text: &str) -> Option<FingerName> {
-        let t = text.to_ascii_lowercase();
-        if t.contains("thumb") {
-            Some(FingerName::Thumb)
-        } else if t.contains("index") {
-            Some(FingerName::Index)
-        } else if t.contains("middle") {
-            Some(FingerName::Middle)
-        } else if t.contains("ring") {
-            Some(FingerName::Ring)
-        } else if t.contains("pinky") || t.contains("little") {
-            Some(FingerName::Pinky)
-        } else {
-            None
-        }
-    }
-}
-
-/// Bone lengths of the reference adult hand (metres), the one the glove
-/// motion generator and the human-to-robot scale use. Per finger: base joint
-/// (MCP; CMC→MCP for the thumb's first entry) to PIP, PIP to DIP, DIP to tip.
-pub mod human {
-    use super::FingerName;
-
-    /// Thumb: CMC→MCP, MCP→IP, IP→tip. Fingers: MCP→PIP, PIP→DIP, DIP→tip.
-    pub fn segments_m(finger: FingerName) -> [f64; 3] {
-        match finger {
-            FingerName::Thumb => [0.046, 0.032, 0.027],
-            FingerName::Index => [0.046, 0.026, 0.022],
-            FingerName::Middle => [0.050, 0.030, 0.024],
-            FingerName::Ring => [0.047, 0.029, 0.024],
-            FingerName::Pinky => [0.037, 0.021, 0.021],
-        }
-    }
-
-    /// The finger's length from the joint the robot chain starts at to the
-    /// tip (MCP→tip; for the thumb MCP→tip, since robot thumbs start at
-    /// their base rotation and lengths are compared from the MCP).
-    pub fn chain_length_m(finger: FingerName) -> f64 {
-        let s = segments_m(finger);
-        match finger {
-            FingerName::Thumb => s[1] + s[2],
-            _ => s[0] + s[1] + s[2],
-        }
+/// The finger a link or joint name says it belongs to, if any.
+fn finger_name_hint(text: &str) -> Option<FingerName> {
+    let t = text.to_ascii_lowercase();
+    if t.contains("thumb") {
+        Some(FingerName::Thumb)
+    } else if t.contains("index") {
+        Some(FingerName::Index)
+    } else if t.contains("middle") {
+        Some(FingerName::Middle)
+    } else if t.contains("ring") {
+        Some(FingerName::Ring)
+    } else if t.contains("pinky") || t.contains("little") {
+        Some(FingerName::Pinky)
+    } else {
+        None
     }
 }
 
@@ -695,11 +633,11 @@ fn detect(
         // Names along the chain, tip first (tips are most often named).
         let mut l = tip;
         loop {
-            if let Some(n) = FingerName::from_hint(&model.links[l].name) {
+            if let Some(n) = finger_name_hint(&model.links[l].name) {
                 return Some(n);
             }
             if let Some(j) = model.links[l].parent_joint
-                && let Some(n) = FingerName::from_hint(&model.joints[j].name)
+                && let Some(n) = finger_name_hint(&model.joints[j].name)
             {
                 return Some(n);
             }
@@ -901,7 +839,7 @@ fn finger_length(model: &HandModel, poses: &LinkPoses, f: &Finger) -> f64 {
 /// non-thumb fingers: the scale that makes "robot wrist→tip vs scaled human
 /// wrist→tip" comparable.
 fn estimate_scale(model: &HandModel, poses: &LinkPoses, fingers: &[Finger]) -> f64 {
-    let human_hand = crate::motion::HumanHand::reference();
+    let human_hand = HumanHand::reference();
     let use_thumb = fingers.iter().all(|f| f.name == FingerName::Thumb);
     let ratios: Vec<f64> = fingers
         .iter()

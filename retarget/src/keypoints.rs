@@ -9,8 +9,43 @@
 //! (5–8); middle (9–12); ring (13–16); pinky (17–20).
 
 use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
 
-use crate::fingers::FingerName;
+/// The five human fingers, in keypoint order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FingerName {
+    Thumb,
+    Index,
+    Middle,
+    Ring,
+    Pinky,
+}
+
+impl FingerName {
+    pub const ALL: [FingerName; 5] = [
+        FingerName::Thumb,
+        FingerName::Index,
+        FingerName::Middle,
+        FingerName::Ring,
+        FingerName::Pinky,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FingerName::Thumb => "thumb",
+            FingerName::Index => "index",
+            FingerName::Middle => "middle",
+            FingerName::Ring => "ring",
+            FingerName::Pinky => "pinky",
+        }
+    }
+
+    /// Position in keypoint order (thumb 0 … pinky 4).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
 
 pub const N_KEYPOINTS: usize = 21;
 pub const N_VALUES: usize = N_KEYPOINTS * 3;
@@ -258,7 +293,7 @@ pub fn validate(k: &Keypoints) -> Result<(), Rejection> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::motion::HumanHand;
+    use crate::human::HumanHand;
     use nalgebra::{Rotation3, Translation3};
 
     fn sample() -> Keypoints {

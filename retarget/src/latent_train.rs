@@ -11,7 +11,7 @@ use crate::keypoints::N_VALUES;
 use crate::latent::{
     KeypointErrors, LatentModel, LayerWeights, Pca, keypoint_errors, to_safetensors,
 };
-use crate::motion::Rng;
+use crate::rng::Rng;
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct TrainConfig {

@@ -6,9 +6,11 @@
 //! ([`kinematics`]), and the finger chains of a hand found automatically or
 //! from a TOML mapping ([`Hand`], [`FingerMapping`]). The project's own hands
 //! are embedded ([`bundled`]). The keypoint layout and its converters
-//! ([`keypoints`]), a human-like glove motion generator ([`motion`]), the
-//! Huber retargeter R_h of paper Eq. 1 ([`solver`]) and its quality metrics
-//! ([`metrics`]).
+//! ([`keypoints`]) and its finger names ([`FingerName`]), the human hand
+//! model and its gesture poses ([`human`]), a human-like glove motion
+//! generator ([`motion`]) and the seeded generator every crate draws from
+//! ([`rng`]), the Huber retargeter R_h of paper Eq. 1 ([`solver`]) and its
+//! quality metrics ([`metrics`]).
 //!
 //! No I/O besides reading the file a caller names, no threads, no GUI.
 //! Frames: every pose is `root_from_link`, in the URDF root link's frame;
@@ -27,6 +29,7 @@ pub mod bundled;
 pub mod error;
 pub mod filter;
 pub mod fingers;
+pub mod human;
 pub mod keypoints;
 pub mod kinematics;
 pub mod latent;
@@ -35,11 +38,13 @@ pub mod latent_train;
 pub mod metrics;
 pub mod model;
 pub mod motion;
+pub mod rng;
 pub mod solver;
 pub mod transform;
 
 pub use error::{Error, Location, Result};
-pub use fingers::{Finger, FingerMapping, FingerName, Hand};
+pub use fingers::{Finger, FingerMapping, Hand};
+pub use keypoints::FingerName;
 pub use kinematics::LinkPoses;
 pub use model::{HandModel, JointKind};
 pub use transform::Transform3;

@@ -7,8 +7,7 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::fingers::FingerName;
-use crate::keypoints::{Keypoints, finger_keypoints};
+use crate::keypoints::{FingerName, Keypoints, finger_keypoints};
 use crate::kinematics::LinkPoses;
 use crate::solver::{Outcome, Retargeter};
 

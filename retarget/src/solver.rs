@@ -25,8 +25,9 @@ use nalgebra::{Matrix3, Matrix3xX, Vector3};
 
 use crate::error::{Error, Result};
 use crate::filter::{OneEuro, OneEuroConfig};
-use crate::fingers::{FingerName, Hand, human};
-use crate::keypoints::{Keypoints, Rejection, finger_keypoints, validate};
+use crate::fingers::Hand;
+use crate::human;
+use crate::keypoints::{FingerName, Keypoints, Rejection, finger_keypoints, validate};
 use crate::kinematics::LinkPoses;
 
 /// Largest number of independent dofs one finger may have.

@@ -258,7 +258,7 @@ fn two_fingers_and_disabled_fingers() {
 
 #[test]
 fn operator_scale_from_an_open_hand() {
-    use retarget::motion::HumanHand;
+    use retarget::human::HumanHand;
     let human = HumanHand::reference();
     let open = human.keypoints(&human.open_pose());
     let mut r = bundled_retargeter("wuji");

@@ -8,7 +8,8 @@ use std::sync::{Arc, Mutex};
 
 use devices::{GloveSample, TrackerSample};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use retarget::motion::{Gesture, HandPose, HumanHand, Rng};
+use retarget::human::{Gesture, HandPose, HumanHand};
+use retarget::rng::Rng;
 
 /// The poses the operator blends, in slider order.
 pub const POSES: [&str; 4] = ["open", "power grasp", "pinch", "tripod"];

@@ -7,7 +7,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use retarget::Hand;
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 use super::{CalibrationError, RigSample};
 use crate::tick::motor_groups;

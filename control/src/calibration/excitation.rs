@@ -5,7 +5,7 @@
 //! thumb's first two joints, and no-load trials (string absent).
 
 use devices::TetherSetup;
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 use retarget::{FingerName, Hand};
 
 /// The six primitive shapes.

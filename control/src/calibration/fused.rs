@@ -22,7 +22,7 @@
 //! job.
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 /// Named weights: (name, shape, values) — the trainer's snapshot format.
 pub(super) type Weights = Vec<(String, Vec<usize>, Vec<f32>)>;

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 use super::CalibrationError;
 use super::dataset::{GroupData, Split, Windows};

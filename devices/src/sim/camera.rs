@@ -14,7 +14,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 use super::handles::Sim;
 use super::render::{Renderer, RgbdImage, Scene};

@@ -27,7 +27,7 @@
 //! velocity term and noise (MLP and LSTM tie).
 
 use crate::types::HandFamily;
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 /// Parameters of the Wuji-family proxy (one set for every joint; each joint
 /// draws its own ±5 % variation from the seed).

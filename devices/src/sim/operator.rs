@@ -12,8 +12,9 @@
 //! re-anchor (see [`crate::clutch::ClutchRelay`]).
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use retarget::human::{FINGER_RANGE, Gesture, HandPose, HumanHand, THUMB_RANGE};
 use retarget::keypoints::Keypoints;
-use retarget::motion::{FINGER_RANGE, Gesture, HandPose, HumanHand, Rng, THUMB_RANGE};
+use retarget::rng::Rng;
 use retarget::solver::{RetargetConfig, Retargeter};
 use retarget::{FingerName, Hand};
 

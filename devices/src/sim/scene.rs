@@ -6,7 +6,7 @@
 use std::f64::consts::PI;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 
 use super::objects::{ObjectKind, Primitive};
 use super::operator::OperatorConfig;

@@ -28,7 +28,7 @@ use rapier3d_f64::parry::query::{
 use rapier3d_f64::pipeline::PhysicsWorld;
 use retarget::kinematics::LinkPoses;
 use retarget::model::Shape;
-use retarget::motion::Rng;
+use retarget::rng::Rng;
 use retarget::{FingerName, Hand, Transform3};
 
 use super::effort::EffortProxy;
