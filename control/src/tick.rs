@@ -15,7 +15,7 @@ use crate::contact::{
 };
 use crate::error::{Error, Result};
 use crate::params::ControlParams;
-use crate::predictor::{Group, ModelKind, ModelWriter, TorqueModel, TorquePredictor};
+use crate::predictor::{Group, ModelKind, ModelWriter, TorqueModel, TorquePredictor, motor_groups};
 
 /// Which inputs were bad.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -372,39 +372,6 @@ impl ContactTick {
 
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
-}
-
-/// Motor groups of a hand (paper Table S3): group name and its queries
-/// (each the dofs whose features a query reads and whose torques it returns).
-/// Wuji family: `j1j2` pairs (MCP flexion + abduction) and pooled `j3j4`
-/// singles (PIP, DIP), thumb included; a finger without an abduction dof
-/// (wuji15) puts its j1 into the pooled singles. Inspire: `non_thumb`
-/// singles and a `thumb` pair.
-pub fn motor_groups(hand: &Hand, hand_name: &str) -> Vec<(&'static str, Vec<Vec<usize>>)> {
-    if hand_name.starts_with("inspire") {
-        let mut singles = Vec::new();
-        let mut thumb = Vec::new();
-        for f in &hand.fingers {
-            if f.name == FingerName::Thumb && f.dofs.len() == 2 {
-                thumb.push(f.dofs.clone());
-            } else {
-                singles.extend(f.dofs.iter().map(|&d| vec![d]));
-            }
-        }
-        vec![("non_thumb", singles), ("thumb", thumb)]
-    } else {
-        let mut pairs = Vec::new();
-        let mut singles = Vec::new();
-        for f in &hand.fingers {
-            if f.dofs.len() >= 4 {
-                pairs.push(vec![f.dofs[0], f.dofs[1]]);
-                singles.extend(f.dofs[2..].iter().map(|&d| vec![d]));
-            } else {
-                singles.extend(f.dofs.iter().map(|&d| vec![d]));
-            }
-        }
-        vec![("j1j2", pairs), ("j3j4", singles)]
-    }
 }
 
 /// Seeded random weights in the shipped layout (Table S3 shapes): for tests

@@ -12,8 +12,9 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use control::params::ControlParams;
+use control::predictor::motor_groups;
 use control::predictor::{Group, ModelKind, ModelWriter, TorqueModel, TorquePredictor};
-use control::tick::{ContactTick, motor_groups, synthetic_predictor};
+use control::tick::{ContactTick, synthetic_predictor};
 use nalgebra::{Matrix3xX, Vector3};
 use proptest::prelude::*;
 use retarget::{LinkPoses, bundled};

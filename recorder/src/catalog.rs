@@ -19,9 +19,35 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::error::{IoContext, Result};
+use crate::error::{IoContext, RecorderError, Result};
 use crate::meta::Outcome;
 use crate::reader::EpisodeReader;
+
+/// `path` itself if it is a file, or the `.mcap` files of the directory
+/// `path`, sorted; `what` names one file in errors ("an episode").
+pub fn mcap_files(path: &Path, what: &'static str) -> Result<Vec<PathBuf>> {
+    if path.is_file() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    if !path.is_dir() {
+        return Err(RecorderError::NotFileOrDirectory {
+            path: path.to_path_buf(),
+            what,
+        });
+    }
+    let mut out: Vec<PathBuf> = std::fs::read_dir(path)
+        .at(path)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    out.sort();
+    if out.is_empty() {
+        return Err(RecorderError::NoMcapFiles {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(out)
+}
 
 /// The default quota per hand and task.
 pub const DEFAULT_QUOTA: usize = 50;

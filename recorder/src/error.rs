@@ -70,6 +70,13 @@ pub enum RecorderError {
     Invalid { what: String, reason: String },
     #[error("image: {0}")]
     Image(String),
+    /// A path that should name an episode file or a directory of them is
+    /// neither.
+    #[error("{path} is neither {what} nor a directory")]
+    NotFileOrDirectory { path: PathBuf, what: &'static str },
+    /// A directory of episodes holds no `.mcap` file.
+    #[error("no .mcap files in {path}")]
+    NoMcapFiles { path: PathBuf },
 }
 
 pub type Result<T, E = RecorderError> = std::result::Result<T, E>;

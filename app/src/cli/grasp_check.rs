@@ -68,7 +68,7 @@ impl Grasps {
     pub fn load(hand: &retarget::Hand, hand_name: &str, path: &Path) -> Result<Self> {
         let n = hand.model.dof_count();
         let mut episodes = Vec::new();
-        for ep in crate::cli::train_torque::mcap_files(path, "an episode")? {
+        for ep in recorder::catalog::mcap_files(path, "an episode")? {
             let mut reader = recorder::EpisodeReader::open(&ep)
                 .with_context(|| format!("reading {}", ep.display()))?;
             let meta = reader.meta()?;
@@ -139,7 +139,7 @@ impl Grasps {
         // Each dof's (group, joint within the group's queries) row.
         let mut rows: Vec<(String, usize)> = Vec::new();
         let mut row_of = vec![None; n];
-        for (name, queries) in control::tick::motor_groups(hand, hand_name) {
+        for (name, queries) in control::predictor::motor_groups(hand, hand_name) {
             for q in &queries {
                 for (joint, &d) in q.iter().enumerate() {
                     let key = (name.to_string(), joint);

@@ -329,27 +329,6 @@ struct Report {
     seconds: f64,
 }
 
-/// `path` itself, or the `.mcap` files of the directory `path` (sorted);
-/// `what` names one file in errors.
-pub(crate) fn mcap_files(path: &Path, what: &str) -> Result<Vec<PathBuf>> {
-    if path.is_file() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    if !path.is_dir() {
-        bail!("{} is neither {what} nor a directory", path.display());
-    }
-    let mut out: Vec<PathBuf> = std::fs::read_dir(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    out.sort();
-    if out.is_empty() {
-        bail!("no .mcap files in {}", path.display());
-    }
-    Ok(out)
-}
-
 /// Every rig sample of the logs, trials renumbered across files.
 /// The bundle of `files` with what it was calibrated on: the rig's rate (from
 /// the log's timestamps), the hand's joints and the no-contact deadband
@@ -418,7 +397,10 @@ fn repack(
 
 fn load_samples(hand: &str, path: &Path) -> Result<Vec<RigSample>> {
     let mut all = Vec::new();
-    for (k, file) in mcap_files(path, "a calibration log")?.iter().enumerate() {
+    for (k, file) in recorder::catalog::mcap_files(path, "a calibration log")?
+        .iter()
+        .enumerate()
+    {
         let meta = recorder::EpisodeReader::open(file)
             .and_then(|r| r.meta())
             .with_context(|| format!("reading {}", file.display()))?;
@@ -560,7 +542,7 @@ fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(Str
 pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let started = Instant::now();
     let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
-    let group_names: Vec<String> = control::tick::motor_groups(&hand, &args.hand)
+    let group_names: Vec<String> = control::predictor::motor_groups(&hand, &args.hand)
         .into_iter()
         .filter(|(_, queries)| !queries.is_empty())
         .map(|(name, _)| name.to_string())
@@ -596,7 +578,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     };
     // Model sizes against `calibration::train::limits`, for the features
     // each group will have, before anything is read or sized.
-    for (name, queries) in control::tick::motor_groups(&hand, &args.hand) {
+    for (name, queries) in control::predictor::motor_groups(&hand, &args.hand) {
         let (Some(q), Some((_, spec))) = (
             queries.first(),
             overrides.iter().find(|(g, _)| g.as_str() == name),
@@ -613,7 +595,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     super::latent::check_output_file(&args.out, "--out")?;
-    mcap_files(&args.data, "a calibration log")?;
+    recorder::catalog::mcap_files(&args.data, "a calibration log")?;
     // The grasps are read and checked before the long part.
     let grasps = args
         .validate

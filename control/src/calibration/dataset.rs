@@ -10,7 +10,7 @@ use retarget::Hand;
 use retarget::rng::Rng;
 
 use super::{CalibrationError, RigSample};
-use crate::tick::motor_groups;
+use crate::predictor::motor_groups;
 
 /// One query's time series within one trial.
 #[derive(Clone, Debug, PartialEq)]
