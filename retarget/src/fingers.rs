@@ -377,16 +377,20 @@ impl Hand {
 /// shorter than this is a wrist or an arm's last joint, not a finger.
 pub const MIN_FINGER_LENGTH_M: f64 = 0.005;
 
+/// Largest number of independent dofs one finger may have (the retargeter's
+/// per-finger buffers are this size).
+pub const MAX_FINGER_DOFS: usize = 8;
+
 /// What every hand must satisfy, detected or mapped: a finger is at least
 /// [`MIN_FINGER_LENGTH_M`] long, has at most
-/// [`crate::solver::MAX_FINGER_DOFS`] independent dofs and shares none with
+/// [`MAX_FINGER_DOFS`] independent dofs and shares none with
 /// another finger; an automatically found hand has at least two fingers.
 fn check_fingers(
     model: &HandModel,
     poses: &LinkPoses,
     fingers: &[Finger],
 ) -> std::result::Result<(), String> {
-    let max_dofs = crate::solver::MAX_FINGER_DOFS;
+    let max_dofs = MAX_FINGER_DOFS;
     let mut owner: Vec<Option<FingerName>> = vec![None; model.dofs.len()];
     for f in fingers {
         let name = f.name.as_str();

@@ -25,13 +25,10 @@ use nalgebra::{Matrix3, Matrix3xX, Vector3};
 
 use crate::error::{Error, Result};
 use crate::filter::{OneEuro, OneEuroConfig};
-use crate::fingers::Hand;
+use crate::fingers::{Hand, MAX_FINGER_DOFS};
 use crate::human;
 use crate::keypoints::{FingerName, Keypoints, Rejection, finger_keypoints, validate};
 use crate::kinematics::LinkPoses;
-
-/// Largest number of independent dofs one finger may have.
-pub const MAX_FINGER_DOFS: usize = 8;
 
 /// Parameters of the objective and the solver.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
