@@ -39,8 +39,14 @@ pub fn load(source: &HandSource<'_>) -> Result<Hand> {
                 None => None,
             };
             let label = mapping.unwrap_or(urdf);
-            Hand::new(model, mapping_file.as_ref(), label)
-                .with_context(|| format!("finding the fingers of {}", urdf.display()))
+            // Named by the file's stem, as records name it; the family
+            // follows the name unless the mapping names one.
+            let name = urdf
+                .file_stem()
+                .map_or_else(|| model.name.clone(), |s| s.to_string_lossy().into_owned());
+            Ok(Hand::new(model, mapping_file.as_ref(), label)
+                .with_context(|| format!("finding the fingers of {}", urdf.display()))?
+                .with_name(name))
         }
     }
 }

@@ -47,7 +47,7 @@ impl SimRecording {
         let hand = retarget::bundled::find(hand_name)
             .with_context(|| format!("no bundled hand {hand_name:?}"))?
             .load()?;
-        let layout = EpisodeLayout::for_hand(hand_name, &hand, &[], SIM_TRUE_TORQUE);
+        let layout = EpisodeLayout::for_hand(&hand, &[], SIM_TRUE_TORQUE);
         let slots = EpisodeLayout::link_slots(&hand);
         let n_links = layout.links.len();
         let recorder = Recorder::start(path, meta, layout, RecorderConfig::default())

@@ -452,7 +452,7 @@ fn recording_onto_an_existing_file_says_what_to_do() {
     let path = temp_dir("record-exists.mcap");
     std::fs::write(&path, "an earlier take").unwrap();
     let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    let layout = recorder::EpisodeLayout::for_hand("inspire", &hand, &[], "none");
+    let layout = recorder::EpisodeLayout::for_hand(&hand, &[], "none");
     let e = recorder::Recorder::start(
         &path,
         recorder::EpisodeMeta::default(),

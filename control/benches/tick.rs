@@ -5,7 +5,9 @@
 //! Weights are seeded random in the Table S3 shapes (cost does not depend
 //! on their values). `predict_only` isolates G_h; `shipped_predict` is the
 //! shipped calibration bundle (what a session runs: for Wuji the Table S3
-//! LSTMs, which validated better than the MLPs trained beside them).
+//! LSTMs, which validated better than the MLPs trained beside them);
+//! `shipped_predict_100hz` the same in a 100 Hz loop (the 20 Hz history read
+//! back at its own spacing, interpolated).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -18,11 +20,11 @@ use std::hint::black_box;
 fn ticks(c: &mut Criterion) {
     for name in ["wuji", "inspire"] {
         let hand = bundled::find(name).unwrap().load().unwrap();
-        let mut predictor = synthetic_predictor(&hand, name, 1).unwrap();
+        let mut predictor = synthetic_predictor(&hand, 1).unwrap();
         let mut t = ContactTick::new(
             hand.clone(),
-            ControlParams::for_hand(name).unwrap(),
-            synthetic_predictor(&hand, name, 1).unwrap(),
+            ControlParams::for_family(retarget::HandFamily::from_hand_name(name)).unwrap(),
+            synthetic_predictor(&hand, 1).unwrap(),
         )
         .unwrap();
         let q = hand.model.mid_configuration();
@@ -42,13 +44,25 @@ fn ticks(c: &mut Criterion) {
                 black_box(tau[0])
             })
         });
-        let (mut shipped, _) = control::calibration::shipped_predictor(&hand, name)
+        let (mut shipped, _) = control::calibration::shipped_predictor(&hand)
             .unwrap()
             .unwrap();
         for _ in 0..30 {
             shipped.push(&q, &qd, &proxy).unwrap();
         }
         c.bench_function(&format!("{name}/shipped_predict"), |b| {
+            b.iter(|| {
+                shipped.predict(&mut tau);
+                black_box(tau[0])
+            })
+        });
+        // The shipped bundle in a 100 Hz loop: its 20 Hz history read every
+        // fifth tick back (what a session at 100 Hz runs each tick).
+        shipped.set_sample_rates(100.0, 20.0).unwrap();
+        for _ in 0..150 {
+            shipped.push(&q, &qd, &proxy).unwrap();
+        }
+        c.bench_function(&format!("{name}/shipped_predict_100hz"), |b| {
             b.iter(|| {
                 shipped.predict(&mut tau);
                 black_box(tau[0])

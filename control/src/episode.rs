@@ -142,7 +142,7 @@ pub fn run_episode_observed(
     let bundled = retarget::bundled::find(hand_name)
         .ok_or_else(|| EpisodeError::UnknownHand(hand_name.to_string()))?;
     let hand = bundled.load()?;
-    let mut world = SimWorld::new(hand_name, hand.clone(), world_config)?;
+    let mut world = SimWorld::new(hand.clone(), world_config)?;
     // Turned as the operator turns its grasp (a scene's yaw; a round
     // object's own turn does not change its shape).
     let obj = world.add_object_turned(
@@ -151,16 +151,16 @@ pub fn run_episode_observed(
         operator.object_xy_m[1],
         operator.object_yaw_rad,
     );
-    let mut op = ScriptedOperator::new(hand_name, &hand, operator)?;
+    let mut op = ScriptedOperator::new(&hand, operator)?;
     let mut retarget = Retargeter::new(
         hand.clone(),
         devices::sim::operator::deterministic_retarget_config(),
     )?;
-    let mut params = ControlParams::for_hand(hand_name)?;
+    let mut params = ControlParams::for_family(hand.family)?;
     if let Controller::Compliant { force_target_n } = controller {
         params.compliant.force_target_n = force_target_n;
     }
-    let predictor = synthetic_predictor(&hand, hand_name, 0)?;
+    let predictor = synthetic_predictor(&hand, 0)?;
     let mut tick = ContactTick::new(hand.clone(), params, predictor)?;
     let mut relay = ClutchRelay::new();
     let dt = 1.0 / control_hz;

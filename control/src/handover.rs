@@ -135,7 +135,9 @@ mod tests {
     use crate::params::ControlParams;
 
     fn params() -> HandoverParams {
-        ControlParams::for_hand("wuji").expect("defaults").handover
+        ControlParams::for_family(retarget::HandFamily::Wuji)
+            .expect("defaults")
+            .handover
     }
 
     #[test]

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use retarget::HandFamily;
+
 use crate::error::{Error, Result};
 
 /// The compliant one-sided controller (paper Eqs. 4–5).
@@ -269,9 +271,10 @@ impl ControlParams {
         Ok(p)
     }
 
-    /// The shipped defaults for a bundled hand name (`wuji*` or `inspire`).
-    pub fn for_hand(name: &str) -> Result<Self> {
-        if name.starts_with("inspire") {
+    /// The shipped defaults for a hand family (a hand of no known family
+    /// gets Wuji's).
+    pub fn for_family(family: HandFamily) -> Result<Self> {
+        if family == HandFamily::Inspire {
             Self::from_toml_str(INSPIRE_TOML, "assets/control/inspire.toml")
         } else {
             Self::from_toml_str(WUJI_TOML, "assets/control/wuji.toml")
@@ -286,7 +289,8 @@ mod tests {
     #[test]
     fn shipped_files_parse_and_carry_table_s4() {
         for hand in ["wuji", "inspire"] {
-            let p = ControlParams::for_hand(hand).expect("defaults");
+            let p = ControlParams::for_family(retarget::HandFamily::from_hand_name(hand))
+                .expect("defaults");
             assert_eq!(p.steady_grasp.tau_star_nm, 0.10);
             assert_eq!(p.steady_grasp.tau_max_nm, 0.15);
             assert_eq!(p.steady_grasp.k_a_nm_s2_per_m, 0.05);

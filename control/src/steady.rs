@@ -43,7 +43,7 @@ mod tests {
     use crate::params::ControlParams;
 
     fn params() -> SteadyGraspParams {
-        ControlParams::for_hand("wuji")
+        ControlParams::for_family(retarget::HandFamily::Wuji)
             .expect("defaults")
             .steady_grasp
     }

@@ -377,16 +377,16 @@ fn finite(v: &[f64]) -> bool {
 /// Seeded random weights in the shipped layout (Table S3 shapes): for tests
 /// and benchmarks until calibration ships trained models. Not a predictor of
 /// anything.
-pub fn synthetic_predictor(hand: &Hand, hand_name: &str, seed: u64) -> Result<TorquePredictor> {
+pub fn synthetic_predictor(hand: &Hand, seed: u64) -> Result<TorquePredictor> {
     let mut rng = retarget::rng::Rng::new(seed);
     let mut groups = Vec::new();
-    for (name, queries) in motor_groups(hand, hand_name) {
+    for (name, queries) in motor_groups(hand) {
         if queries.is_empty() {
             continue;
         }
         let joints = queries[0].len();
         let features = 3 * joints;
-        let bytes = if hand_name.starts_with("inspire") {
+        let bytes = if hand.family == retarget::HandFamily::Inspire {
             let widths: &[usize] = if joints == 1 {
                 &[64, 32]
             } else {

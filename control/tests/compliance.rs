@@ -71,7 +71,9 @@ fn settle(run: &[(f64, f64)]) -> (f64, f64) {
 #[test]
 fn shipped_gains_settle_at_every_rate() {
     for hand in ["wuji", "inspire"] {
-        let p = ControlParams::for_hand(hand).unwrap().compliant;
+        let p = ControlParams::for_family(retarget::HandFamily::from_hand_name(hand))
+            .unwrap()
+            .compliant;
         let k_max = CompliantParams::DESIGN_STIFFNESS_NM_PER_RAD;
         for rate in RATES_HZ {
             assert!(
@@ -99,7 +101,9 @@ fn the_old_gains_limit_cycle_at_20_hz() {
     let old = CompliantParams {
         kp_rad_per_nm: 0.05,
         ki_rad_per_nm_s: 1.0,
-        ..ControlParams::for_hand("wuji").unwrap().compliant
+        ..ControlParams::for_family(retarget::HandFamily::Wuji)
+            .unwrap()
+            .compliant
     };
     let k = CompliantParams::DESIGN_STIFFNESS_NM_PER_RAD;
     assert!(!old.is_stable_on(k, 0.05));
@@ -115,8 +119,8 @@ fn a_lateral_push_from_either_side_makes_the_finger_yield_away() {
     let hand = bundled::find("wuji").unwrap().load().unwrap();
     let n = hand.model.dof_count();
     let index = hand.finger(FingerName::Index).unwrap().dofs.clone();
-    let params = ControlParams::for_hand("wuji").unwrap();
-    let predictor = synthetic_predictor(&hand, "wuji", 0).unwrap();
+    let params = ControlParams::for_family(retarget::HandFamily::Wuji).unwrap();
+    let predictor = synthetic_predictor(&hand, 0).unwrap();
     let mut tick = ContactTick::new(hand.clone(), params, predictor).unwrap();
     let lateral = *index.iter().find(|&&d| tick.is_lateral(d)).unwrap();
     let k = 5.0;

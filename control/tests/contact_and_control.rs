@@ -116,7 +116,9 @@ fn tip_force_round_trip_on_every_bundled_finger() {
 }
 
 fn params() -> CompliantParams {
-    ControlParams::for_hand("wuji").unwrap().compliant
+    ControlParams::for_family(retarget::HandFamily::Wuji)
+        .unwrap()
+        .compliant
 }
 
 proptest! {

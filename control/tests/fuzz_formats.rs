@@ -336,13 +336,13 @@ fn headers_declaring_huge_or_wrong_tensors_are_refused_before_allocating() {
 #[test]
 fn mutated_bundles_are_errors_or_working_predictors() {
     let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    let (_, shipped) = control::calibration::shipped_bundle("inspire").unwrap();
+    let (_, shipped) = control::calibration::shipped_bundle(retarget::HandFamily::Inspire).unwrap();
     let mut rng = Rng::new(seed() ^ 0xb0d1e);
     for _ in 0..cases() / 3 {
         let m = mutate(&mut rng, shipped);
         let r = catch_unwind(AssertUnwindSafe(|| {
             let _ = read_bundle(&m, "b.safetensors").map(|_| ());
-            predictor_from_bundle(&m, "b.safetensors", &hand, "inspire").map(|_| ())
+            predictor_from_bundle(&m, "b.safetensors", &hand).map(|_| ())
         }));
         match r {
             Ok(Ok(())) | Ok(Err(_)) => {}

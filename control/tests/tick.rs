@@ -43,9 +43,9 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// G_h that returns τ̃ itself (history 1, one linear layer picking τ̃).
-fn identity_predictor(hand: &retarget::Hand, name: &str) -> TorquePredictor {
+fn identity_predictor(hand: &retarget::Hand) -> TorquePredictor {
     let mut groups = Vec::new();
-    for (g, queries) in motor_groups(hand, name) {
+    for (g, queries) in motor_groups(hand) {
         if queries.is_empty() {
             continue;
         }
@@ -78,11 +78,12 @@ fn identity_predictor(hand: &retarget::Hand, name: &str) -> TorquePredictor {
 fn tick(name: &str, identity: bool) -> ContactTick {
     let hand = bundled::find(name).unwrap().load().unwrap();
     let predictor = if identity {
-        identity_predictor(&hand, name)
+        identity_predictor(&hand)
     } else {
-        synthetic_predictor(&hand, name, 1).unwrap()
+        synthetic_predictor(&hand, 1).unwrap()
     };
-    ContactTick::new(hand, ControlParams::for_hand(name).unwrap(), predictor).unwrap()
+    let params = ControlParams::for_family(hand.family).unwrap();
+    ContactTick::new(hand, params, predictor).unwrap()
 }
 
 #[test]

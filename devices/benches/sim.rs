@@ -12,10 +12,9 @@ use retarget::solver::Retargeter;
 fn lifted(hand_name: &str, object: ObjectKind) -> SimWorld {
     let bundled = retarget::bundled::find(hand_name).expect("bundled hand");
     let hand = bundled.load().expect("hand loads");
-    let mut world = SimWorld::new(hand_name, hand.clone(), WorldConfig::default()).expect("world");
+    let mut world = SimWorld::new(hand.clone(), WorldConfig::default()).expect("world");
     world.add_object(object, 0.0, 0.0);
     let mut op = ScriptedOperator::new(
-        hand_name,
         &hand,
         OperatorConfig {
             object,
@@ -55,12 +54,8 @@ fn bench(c: &mut Criterion) {
         );
     }
     let bundled = retarget::bundled::find("wuji").expect("wuji");
-    let mut free = SimWorld::new(
-        "wuji",
-        bundled.load().expect("hand"),
-        WorldConfig::default(),
-    )
-    .expect("world");
+    let mut free =
+        SimWorld::new(bundled.load().expect("hand"), WorldConfig::default()).expect("world");
     free.add_object(ObjectKind::Mango, 0.0, 0.0);
     c.bench_function("sim_step_wuji_mango_free_air", |b| b.iter(|| free.step()));
 }

@@ -9,7 +9,7 @@ use devices::sim::{ObjectKind, Renderer, Scene, Sim, SimWorld, WorldConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| ".".into()));
     let hand = retarget::bundled::find("wuji").ok_or("no wuji")?.load()?;
-    let mut w = SimWorld::new("wuji", hand, WorldConfig::default())?;
+    let mut w = SimWorld::new(hand, WorldConfig::default())?;
     let obj = w.add_object(ObjectKind::Mango, 0.0, 0.0);
     w.add_object(ObjectKind::StackedCups, 0.1, 0.2);
     w.add_object(ObjectKind::Egg, -0.05, 0.15);

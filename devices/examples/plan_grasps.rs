@@ -11,7 +11,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let hand = bundled.load()?;
         for object in devices::sim::ObjectKind::ALL {
             let t = std::time::Instant::now();
-            let aim = devices::sim::operator::replan_grasp(bundled.name, &hand, object)?;
+            let aim = devices::sim::operator::replan_grasp(&hand, object)?;
             eprintln!(
                 "{} {}: {:?} lift {:.3} m ({:.1} s)",
                 bundled.name,

@@ -57,33 +57,9 @@ impl HandState {
     }
 }
 
-/// Which effort proxy a hand family reports.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum HandFamily {
-    /// Non-backdrivable servos; τ̃ is motor current (A): strongly dynamic and
-    /// hysteretic.
-    Wuji,
-    /// Linear actuators with a force sensor; τ̃ is raw counts: nearly static.
-    Inspire,
-}
-
-impl HandFamily {
-    /// The family of a hand by its name (`inspire*` → Inspire, else Wuji).
-    pub fn from_hand_name(name: &str) -> Self {
-        if name.starts_with("inspire") {
-            Self::Inspire
-        } else {
-            Self::Wuji
-        }
-    }
-
-    pub fn effort_unit(self) -> &'static str {
-        match self {
-            Self::Wuji => "A",
-            Self::Inspire => "counts",
-        }
-    }
-}
+/// Which effort proxy a hand family reports: `retarget`'s, which a loaded
+/// hand carries.
+pub use retarget::HandFamily;
 
 /// Static description of a hand device.
 #[derive(Clone, Debug, PartialEq)]
@@ -99,11 +75,11 @@ pub struct HandInfo {
 
 impl HandInfo {
     /// From a hand model's independent dofs.
-    pub fn from_hand(name: &str, hand: &retarget::Hand) -> Self {
+    pub fn from_hand(hand: &retarget::Hand) -> Self {
         let dofs = &hand.model.dofs;
         Self {
-            name: name.to_string(),
-            family: HandFamily::from_hand_name(name),
+            name: hand.name.clone(),
+            family: hand.family,
             joint_names: dofs.iter().map(|d| d.name.clone()).collect(),
             lower_rad: dofs.iter().map(|d| d.lower).collect(),
             upper_rad: dofs.iter().map(|d| d.upper).collect(),

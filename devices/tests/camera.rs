@@ -127,7 +127,7 @@ fn a_pixel_of_the_object_deprojects_onto_it() {
 #[test]
 fn the_template_crop_frames_the_object() {
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-    let mut w = SimWorld::new("wuji", hand, WorldConfig::default()).unwrap();
+    let mut w = SimWorld::new(hand, WorldConfig::default()).unwrap();
     let obj = w.add_object(ObjectKind::Mango, 0.0, 0.05);
     let mut scene = Scene::default();
     w.scene(&mut scene);
@@ -170,7 +170,7 @@ fn the_template_crop_frames_the_object() {
 #[test]
 fn cameras_run_on_their_own_thread_at_the_simulated_rate() {
     let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    let mut w = SimWorld::new("inspire", hand, WorldConfig::default()).unwrap();
+    let mut w = SimWorld::new(hand, WorldConfig::default()).unwrap();
     let obj = w.add_object(ObjectKind::Guava, 0.0, 0.0);
     let sim = Sim::new(w, None, Some(obj));
     let mut scene_cam = SimCamera::start(&sim, CameraConfig::scene(Some(obj))).unwrap();

@@ -19,7 +19,6 @@ fn palm_down_at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
 fn world(hand_name: &str, noise: bool) -> SimWorld {
     let hand = retarget::bundled::find(hand_name).unwrap().load().unwrap();
     SimWorld::new(
-        hand_name,
         hand,
         WorldConfig {
             noise,
@@ -193,7 +192,6 @@ fn same_seed_same_trajectory_and_the_seed_matters() {
     let run = |seed: u64| {
         let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
         let mut w = SimWorld::new(
-            "wuji",
             hand,
             WorldConfig {
                 seed,
@@ -295,10 +293,9 @@ fn the_scripted_operator_drives_glove_tracker_and_pedal_through_the_traits() {
     use devices::sim::{OperatorConfig, ScriptedOperator};
     use devices::{Glove, Pedal, Tracker};
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-    let mut w = SimWorld::new("wuji", hand.clone(), WorldConfig::default()).unwrap();
+    let mut w = SimWorld::new(hand.clone(), WorldConfig::default()).unwrap();
     let obj = w.add_object(ObjectKind::Guava, 0.0, 0.0);
     let op = ScriptedOperator::new(
-        "wuji",
         &hand,
         OperatorConfig {
             object: ObjectKind::Guava,

@@ -28,7 +28,7 @@ const CAMERAS: [&str; 3] = ["scene", "wrist", "side"];
 fn base_frames() -> Vec<RgbdFrame> {
     let rendered = (|| -> Result<Vec<RgbdFrame>, Box<dyn std::error::Error>> {
         let hand = retarget::bundled::find("wuji").ok_or("no wuji")?.load()?;
-        let mut w = SimWorld::new("wuji", hand, WorldConfig::default())?;
+        let mut w = SimWorld::new(hand, WorldConfig::default())?;
         let obj = w.add_object(ObjectKind::Mango, 0.0, 0.0);
         w.add_object(ObjectKind::StackedCups, 0.1, 0.2);
         let sim = Sim::new(w, None, Some(obj));
@@ -99,7 +99,7 @@ fn frame_bank() -> Vec<Vec<RgbdFrame>> {
 
 fn layout() -> EpisodeLayout {
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-    EpisodeLayout::for_hand("wuji", &hand, &CAMERAS, "bench")
+    EpisodeLayout::for_hand(&hand, &CAMERAS, "bench")
 }
 
 /// Every state record at time `t_ns`.

@@ -349,14 +349,7 @@ pub fn hand_info_to_map(info: &devices::HandInfo) -> BTreeMap<String, String> {
     };
     let mut m = BTreeMap::new();
     m.insert("name".into(), info.name.clone());
-    m.insert(
-        "family".into(),
-        match info.family {
-            devices::HandFamily::Wuji => "wuji",
-            devices::HandFamily::Inspire => "inspire",
-        }
-        .into(),
-    );
+    m.insert("family".into(), info.family.as_str().into());
     m.insert("joint_names".into(), info.joint_names.join(","));
     m.insert("lower_rad".into(), join(&info.lower_rad));
     m.insert("upper_rad".into(), join(&info.upper_rad));
@@ -394,6 +387,7 @@ pub fn hand_info_from_map(m: &BTreeMap<String, String>) -> Result<devices::HandI
     let family = match get("family")?.as_str() {
         "wuji" => devices::HandFamily::Wuji,
         "inspire" => devices::HandFamily::Inspire,
+        "other" => devices::HandFamily::Other,
         f => return Err(bad(format!("family {f:?}"))),
     };
     Ok(devices::HandInfo {

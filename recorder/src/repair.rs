@@ -647,7 +647,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("ep.mcap");
         let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-        let layout = crate::EpisodeLayout::for_hand("wuji", &hand, &[], "cal");
+        let layout = crate::EpisodeLayout::for_hand(&hand, &[], "cal");
         let n = layout.hand.joint_names.len();
         let config = crate::RecorderConfig {
             flush_interval: std::time::Duration::from_millis(100),

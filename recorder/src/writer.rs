@@ -47,19 +47,14 @@ pub struct EpisodeLayout {
 impl EpisodeLayout {
     /// The layout of a loaded hand: its dofs, fingers in keypoint order,
     /// its root link and every other link on `/tf`.
-    pub fn for_hand(
-        name: &str,
-        hand: &retarget::Hand,
-        cameras: &[&str],
-        calibration_id: &str,
-    ) -> Self {
+    pub fn for_hand(hand: &retarget::Hand, cameras: &[&str], calibration_id: &str) -> Self {
         let links = &hand.model.links;
         let root = links
             .iter()
             .position(|l| l.parent_link.is_none())
             .unwrap_or(0);
         Self {
-            hand: devices::HandInfo::from_hand(name, hand),
+            hand: devices::HandInfo::from_hand(hand),
             fingers: hand
                 .fingers
                 .iter()

@@ -22,7 +22,7 @@ const CHILD_ENV: &str = "DEXSTUDIO_CRASH_CHILD_PATH";
 
 fn layout() -> EpisodeLayout {
     let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    EpisodeLayout::for_hand("inspire", &hand, &[], "none")
+    EpisodeLayout::for_hand(&hand, &[], "none")
 }
 
 /// The child: records hand joints at 200 Hz of wall time until killed.

@@ -26,7 +26,7 @@ fn tmpdir(name: &str) -> PathBuf {
 /// 2 s at 100 Hz (glove at 50 Hz, with a 200 ms dropout from 1.0 s).
 fn write_episode(path: &Path, hand: &str, task: &str, object: &str, outcome: Outcome) {
     let h = retarget::bundled::find(hand).unwrap().load().unwrap();
-    let layout = EpisodeLayout::for_hand(hand, &h, &[], "cal");
+    let layout = EpisodeLayout::for_hand(&h, &[], "cal");
     let n = layout.hand.joint_names.len();
     let meta = EpisodeMeta {
         hand: hand.into(),

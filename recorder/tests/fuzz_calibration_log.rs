@@ -131,7 +131,7 @@ fn mutated_calibration_logs_are_errors_or_checked_samples() {
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
     let (_, samples) = recorder::calibration::read_samples(&base_path).unwrap();
     assert_eq!(samples.len(), 300);
-    CalibrationSet::build("wuji", &hand, &samples, 0).unwrap();
+    CalibrationSet::build(&hand, &samples, 0).unwrap();
 
     let mut rng = Rng(seed());
     let path = dir.join("mutant.mcap");
@@ -143,7 +143,7 @@ fn mutated_calibration_logs_are_errors_or_checked_samples() {
             match recorder::calibration::read_samples(&path) {
                 Ok((_, s)) => {
                     read += 1;
-                    if CalibrationSet::build("wuji", &hand, &s, 0).is_ok() {
+                    if CalibrationSet::build(&hand, &s, 0).is_ok() {
                         built += 1;
                         // What trains is finite.
                         assert!(
@@ -191,9 +191,7 @@ fn non_finite_samples_in_a_log_are_refused_by_name() {
         let path = dir.join(format!("nan{k}.mcap"));
         write_log(&path, 60, |trial| if trial == 7 { bad } else { 0.05 });
         let (_, s) = recorder::calibration::read_samples(&path).unwrap();
-        let e = CalibrationSet::build("wuji", &hand, &s, 0)
-            .unwrap_err()
-            .to_string();
+        let e = CalibrationSet::build(&hand, &s, 0).unwrap_err().to_string();
         assert!(
             e.contains("of trial 7 has τ = ") && e.contains("corrupt log"),
             "{e}"
@@ -280,7 +278,7 @@ fn logs_of_arbitrary_rig_samples_are_read_or_refused() {
         w.finish(Outcome::Unlabelled, None).unwrap();
         let r = catch_unwind(AssertUnwindSafe(|| {
             if let Ok((_, s)) = recorder::calibration::read_samples(&path)
-                && CalibrationSet::build("wuji", &hand, &s, 0).is_ok()
+                && CalibrationSet::build(&hand, &s, 0).is_ok()
             {
                 assert!(
                     s.iter().all(|x| x.tau_nm.iter().all(|v| v.is_finite())),

@@ -64,6 +64,6 @@ impl BundledHand {
     pub fn load(&self) -> Result<Hand> {
         let mapping_source = Path::new(self.mapping_path);
         let mapping = FingerMapping::from_toml_str(self.mapping, mapping_source)?;
-        Hand::new(self.model()?, Some(&mapping), mapping_source)
+        Ok(Hand::new(self.model()?, Some(&mapping), mapping_source)?.with_name(self.name))
     }
 }

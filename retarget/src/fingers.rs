@@ -26,6 +26,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Location, Result};
+use crate::family::HandFamily;
 use crate::human::HumanHand;
 use crate::keypoints::FingerName;
 use crate::kinematics::LinkPoses;
@@ -81,6 +82,13 @@ impl Finger {
 /// A hand: its kinematic model plus what the fingers are.
 #[derive(Clone, Debug)]
 pub struct Hand {
+    /// What the hand is called: a bundled hand's name, a URDF's file stem
+    /// ([`with_name`](Self::with_name)); the URDF's robot name until then.
+    pub name: String,
+    /// Its make: the mapping file's `family`, else what the name says.
+    pub family: HandFamily,
+    /// The family the mapping file named, which a new name does not change.
+    mapped_family: Option<HandFamily>,
     pub model: HandModel,
     pub palm_link: usize,
     /// Fingers in keypoint order (thumb first if present).
@@ -94,6 +102,7 @@ pub struct Hand {
 /// Optional mapping file: names the fingers' links where the guess is wrong.
 ///
 /// ```toml
+/// family = "wuji"                # optional: else from the hand's name
 /// palm_link = "palm"              # optional
 /// human_to_robot_scale = 1.05     # optional
 /// wrist_rpy = [0.0, 0.0, 1.5708]  # optional: root_from_wrist rotation
@@ -117,6 +126,8 @@ pub const MAX_MAPPING_BYTES: usize = 1024 * 1024;
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FingerMapping {
+    /// The hand's family where its name does not say it.
+    pub family: Option<HandFamily>,
     pub palm_link: Option<String>,
     pub human_to_robot_scale: Option<f64>,
     pub wrist_rpy: Option<[f64; 3]>,
@@ -350,13 +361,27 @@ impl Hand {
             }
             None => estimate_scale(&model, &poses, &fingers),
         };
+        let mapped_family = mapping.and_then(|m| m.family);
         Ok(Hand {
+            name: model.name.clone(),
+            family: mapped_family.unwrap_or_else(|| HandFamily::from_hand_name(&model.name)),
+            mapped_family,
             model,
             palm_link,
             fingers,
             wrist_from_root,
             human_to_robot_scale: scale,
         })
+    }
+
+    /// The hand called `name`; its family follows the name unless the
+    /// mapping file named one.
+    pub fn with_name(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self.family = self
+            .mapped_family
+            .unwrap_or_else(|| HandFamily::from_hand_name(&self.name));
+        self
     }
 
     pub fn finger(&self, name: FingerName) -> Option<&Finger> {

@@ -27,6 +27,7 @@
 
 pub mod bundled;
 pub mod error;
+pub mod family;
 pub mod filter;
 pub mod fingers;
 pub mod human;
@@ -43,6 +44,7 @@ pub mod solver;
 pub mod transform;
 
 pub use error::{Error, Location, Result};
+pub use family::HandFamily;
 pub use fingers::{Finger, FingerMapping, Hand};
 pub use keypoints::FingerName;
 pub use kinematics::LinkPoses;

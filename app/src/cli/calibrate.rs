@@ -53,7 +53,6 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
     };
     let trials = plan(&hand, &config);
     let world = SimWorld::new(
-        &args.hand,
         hand.clone(),
         WorldConfig {
             seed: args.seed,
@@ -67,7 +66,7 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
         args.seed,
         if args.quick { "-quick" } else { "" }
     ));
-    let layout = EpisodeLayout::for_hand(&args.hand, &hand, &[], "uncalibrated");
+    let layout = EpisodeLayout::for_hand(&hand, &[], "uncalibrated");
     let meta = EpisodeMeta {
         hand: args.hand.clone(),
         task: CALIBRATION_TASK.into(),
@@ -81,7 +80,7 @@ pub fn run(args: &CalibrateArgs) -> Result<PathBuf> {
     // Offline: the synchronous writer (nothing may be dropped).
     let mut writer = EpisodeWriter::create(&path, meta, layout, &RecorderConfig::default())
         .with_context(|| format!("creating {}", path.display()))?;
-    let rig = RigConfig::for_hand(&args.hand);
+    let rig = RigConfig::for_family(hand.family);
     let total_s = control::calibration::rig::rig_seconds(&trials, &rig);
     eprintln!(
         "calibrating {}: {} trials ({} without the string), {:.0} s of rig time → {}",

@@ -64,8 +64,9 @@ pub struct Grasps {
 
 impl Grasps {
     /// Reads every episode under `path` (a file or a directory); each must
-    /// be of `hand_name` and carry the simulator's true torque.
-    pub fn load(hand: &retarget::Hand, hand_name: &str, path: &Path) -> Result<Self> {
+    /// be of `hand` (by name) and carry the simulator's true torque.
+    pub fn load(hand: &retarget::Hand, path: &Path) -> Result<Self> {
+        let hand_name = hand.name.as_str();
         let n = hand.model.dof_count();
         let mut episodes = Vec::new();
         for ep in recorder::catalog::mcap_files(path, "an episode")? {
@@ -127,19 +128,13 @@ impl Grasps {
     /// Runs the bundle `bytes` (named `file`) over every episode, a fresh
     /// predictor per episode (its history starts empty, as in a new
     /// session).
-    pub fn score(
-        &self,
-        bytes: &[u8],
-        file: &str,
-        hand: &retarget::Hand,
-        hand_name: &str,
-    ) -> Result<GraspCheck> {
+    pub fn score(&self, bytes: &[u8], file: &str, hand: &retarget::Hand) -> Result<GraspCheck> {
         let n = hand.model.dof_count();
         let mut tau = vec![0.0; n];
         // Each dof's (group, joint within the group's queries) row.
         let mut rows: Vec<(String, usize)> = Vec::new();
         let mut row_of = vec![None; n];
-        for (name, queries) in control::predictor::motor_groups(hand, hand_name) {
+        for (name, queries) in control::predictor::motor_groups(hand) {
             for q in &queries {
                 for (joint, &d) in q.iter().enumerate() {
                     let key = (name.to_string(), joint);
@@ -161,8 +156,7 @@ impl Grasps {
         let (mut err2_c, mut true2_c, mut count_c) = (0f64, 0f64, 0usize);
         let (mut err2_f, mut count_f) = (0f64, 0usize);
         for ticks in &self.episodes {
-            let (mut predictor, _) =
-                control::predictor::predictor_from_bundle(bytes, file, hand, hand_name)?;
+            let (mut predictor, _) = control::predictor::predictor_from_bundle(bytes, file, hand)?;
             for t in ticks {
                 predictor.push(&t.q_rad, &t.q_dot_rad_s, &t.effort_proxy)?;
                 predictor.predict(&mut tau);
@@ -219,10 +213,10 @@ mod tests {
         args.ideal_torque = true;
         record(&args).unwrap();
         let hand = crate::hands::load(&crate::hands::HandSource::Bundled(hand_name)).unwrap();
-        let (file, bytes) = control::calibration::shipped_bundle(hand_name).unwrap();
-        let c = Grasps::load(&hand, hand_name, dir)
+        let (file, bytes) = control::calibration::shipped_bundle(hand.family).unwrap();
+        let c = Grasps::load(&hand, dir)
             .unwrap()
-            .score(bytes, file, &hand, hand_name)
+            .score(bytes, file, &hand)
             .unwrap();
         eprintln!("{c:?}");
         (hand, c)
@@ -254,10 +248,7 @@ mod tests {
 
         let args = RecordArgs::test_args("wuji", dir.join("gh"), 1);
         record(&args).unwrap();
-        let e = format!(
-            "{:#}",
-            Grasps::load(&hand, "wuji", &dir.join("gh")).unwrap_err()
-        );
+        let e = format!("{:#}", Grasps::load(&hand, &dir.join("gh")).unwrap_err());
         assert!(e.contains("--ideal-torque"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }

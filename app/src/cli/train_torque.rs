@@ -334,7 +334,6 @@ struct Report {
 /// the log's timestamps), the hand's joints and the no-contact deadband
 /// measured on the validation no-load trials (`calibration::deadband`).
 fn bundle_with_deadband(
-    hand_name: &str,
     hand: &retarget::Hand,
     calibration_id: String,
     files: &[(String, Vec<u8>)],
@@ -344,7 +343,7 @@ fn bundle_with_deadband(
     use control::calibration::deadband;
     let m = &hand.model;
     let mut info = control::predictor::BundleInfo {
-        hand: hand_name.to_owned(),
+        hand: hand.name.clone(),
         calibration_id,
         sample_rate_hz: deadband::sample_rate_hz(samples)
             .context("the log is too short to tell the rig's sample rate")?,
@@ -357,8 +356,7 @@ fn bundle_with_deadband(
     };
     let plain = control::predictor::write_bundle(&info, files)?;
     let measured = deadband::no_load_deadband(samples, include, m.dof_count(), || {
-        control::predictor::predictor_from_bundle(&plain, "<new bundle>", hand, hand_name)
-            .map(|(p, _)| p)
+        control::predictor::predictor_from_bundle(&plain, "<new bundle>", hand).map(|(p, _)| p)
     })?;
     match measured {
         Some(d) => info.no_load_deadband_nm = d,
@@ -379,8 +377,8 @@ fn repack(
     let files = control::predictor::bundle_files(&bytes, &name)?;
     let (_, calibration_id) = control::predictor::bundle_hand_and_id(&bytes, &name)?;
     // A bundle re-packed on a fresh log was fitted on none of its trials.
-    let bundle = bundle_with_deadband(&args.hand, hand, calibration_id, &files, samples, |_| true)?;
-    let (_, info) = control::predictor::predictor_from_bundle(&bundle, &name, hand, &args.hand)
+    let bundle = bundle_with_deadband(hand, calibration_id, &files, samples, |_| true)?;
+    let (_, info) = control::predictor::predictor_from_bundle(&bundle, &name, hand)
         .context("re-loading the re-packed bundle")?;
     std::fs::write(&args.out, &bundle)
         .with_context(|| format!("writing {}", args.out.display()))?;
@@ -469,8 +467,8 @@ fn rival_spec(chosen: &ModelSpec) -> Option<ModelSpec> {
 }
 
 /// What each hand family ships (paper Table S3).
-fn chosen_spec(hand: &str, group: &GroupData) -> ModelSpec {
-    if hand.starts_with("inspire") {
+fn chosen_spec(family: retarget::HandFamily, group: &GroupData) -> ModelSpec {
+    if family == retarget::HandFamily::Inspire {
         if group.outputs == 1 {
             small_mlp()
         } else {
@@ -542,7 +540,7 @@ fn model_overrides(args: &TrainTorqueArgs, groups: &[String]) -> Result<Vec<(Str
 pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     let started = Instant::now();
     let hand = crate::hands::load(&crate::hands::HandSource::Bundled(&args.hand))?;
-    let group_names: Vec<String> = control::predictor::motor_groups(&hand, &args.hand)
+    let group_names: Vec<String> = control::predictor::motor_groups(&hand)
         .into_iter()
         .filter(|(_, queries)| !queries.is_empty())
         .map(|(name, _)| name.to_string())
@@ -578,7 +576,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     };
     // Model sizes against `calibration::train::limits`, for the features
     // each group will have, before anything is read or sized.
-    for (name, queries) in control::predictor::motor_groups(&hand, &args.hand) {
+    for (name, queries) in control::predictor::motor_groups(&hand) {
         let (Some(q), Some((_, spec))) = (
             queries.first(),
             overrides.iter().find(|(g, _)| g.as_str() == name),
@@ -601,7 +599,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         .validate
         .as_deref()
         .map(|dir| {
-            crate::cli::grasp_check::Grasps::load(&hand, &args.hand, dir)
+            crate::cli::grasp_check::Grasps::load(&hand, dir)
                 .with_context(|| format!("reading the grasps in {}", dir.display()))
         })
         .transpose()?;
@@ -609,8 +607,8 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     if let Some(old) = &args.repack {
         return repack(args, old, &hand, &samples);
     }
-    let set = CalibrationSet::build(&args.hand, &hand, &samples, args.seed)
-        .context("building the training set")?;
+    let set =
+        CalibrationSet::build(&hand, &samples, args.seed).context("building the training set")?;
     let trials = set.split.len();
     let main = set
         .groups
@@ -632,7 +630,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     }
     for g in &set.groups {
         let chosen = overrides.iter().find(|(name, _)| *name == g.name);
-        let spec = chosen.map_or_else(|| chosen_spec(&args.hand, g), |(_, spec)| spec.clone());
+        let spec = chosen.map_or_else(|| chosen_spec(hand.family, g), |(_, spec)| spec.clone());
         // Table S3's choice ships only if it validates better than its
         // rival (an explicit `--model` has none).
         let rival = chosen.is_none().then(|| rival_spec(&spec)).flatten();
@@ -744,7 +742,6 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         files.push((g.name.clone(), bytes));
     }
     let bundle = bundle_with_deadband(
-        &args.hand,
         &hand,
         calibration_id,
         &files,
@@ -754,16 +751,11 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
     std::fs::write(&args.out, &bundle)
         .with_context(|| format!("writing {}", args.out.display()))?;
     // Check it loads the way the contact channel loads it.
-    control::predictor::predictor_from_bundle(
-        &bundle,
-        &args.out.to_string_lossy(),
-        &hand,
-        &args.hand,
-    )
-    .context("re-loading the written bundle")?;
+    control::predictor::predictor_from_bundle(&bundle, &args.out.to_string_lossy(), &hand)
+        .context("re-loading the written bundle")?;
 
     let grasps = grasps
-        .map(|g| g.score(&bundle, &args.out.to_string_lossy(), &hand, &args.hand))
+        .map(|g| g.score(&bundle, &args.out.to_string_lossy(), &hand))
         .transpose()
         .context("running the bundle over the grasps")?;
     let labels = trial_labels(&samples);
@@ -1047,7 +1039,7 @@ mod tests {
                 task: CALIBRATION_TASK.into(),
                 ..Default::default()
             };
-            let layout = recorder::EpisodeLayout::for_hand("inspire", &hand, &[], "none");
+            let layout = recorder::EpisodeLayout::for_hand(&hand, &[], "none");
             let mut w = recorder::EpisodeWriter::create(
                 &dir.join(name),
                 meta,
@@ -1150,13 +1142,13 @@ mod tests {
         let (_, samples) = recorder::calibration::read_samples(&log).unwrap();
         let few: Vec<_> = samples.into_iter().filter(|s| s.trial < 10).collect();
         let hand = crate::hands::load(&crate::hands::HandSource::Bundled("inspire")).unwrap();
-        let e = CalibrationSet::build("inspire", &hand, &few, 0)
+        let e = CalibrationSet::build(&hand, &few, 0)
             .unwrap_err()
             .to_string();
         assert!(e.contains("at least 20"), "{e}");
         // A log whose samples have the wrong joint count (another hand).
         let wuji = crate::hands::load(&crate::hands::HandSource::Bundled("wuji")).unwrap();
-        let e = CalibrationSet::build("wuji", &wuji, &few, 0)
+        let e = CalibrationSet::build(&wuji, &few, 0)
             .unwrap_err()
             .to_string();
         assert!(e.contains("another hand"), "{e}");
@@ -1232,8 +1224,7 @@ mod tests {
         }
 
         let bytes = std::fs::read(&tuned).unwrap();
-        let (p, _) =
-            control::predictor::predictor_from_bundle(&bytes, "tuned", &hand, "inspire").unwrap();
+        let (p, _) = control::predictor::predictor_from_bundle(&bytes, "tuned", &hand).unwrap();
         let model = |name: &str| &p.groups.iter().find(|g| g.name == name).unwrap().model;
         // 3 inputs → 16 → 1, and the shipped thumb MLP at n = 7.
         assert_eq!(model("non_thumb").history, 1);
@@ -1243,7 +1234,7 @@ mod tests {
         // Where a model's held-out error sits: shares of one whole, largest
         // first, by finger and for the worst trials.
         let (_, samples) = recorder::calibration::read_samples(&log).unwrap();
-        let set = CalibrationSet::build("inspire", &hand, &samples, 0).unwrap();
+        let set = CalibrationSet::build(&hand, &samples, 0).unwrap();
         let g = set.groups.iter().find(|g| g.name == "non_thumb").unwrap();
         let m = train(
             g,

@@ -132,7 +132,7 @@ impl DexApp {
 
     /// The live session on the simulated world.
     pub fn live(task: SimTask, out_dir: PathBuf, cameras: bool) -> anyhow::Result<Self> {
-        let scene = HandScene::new(task.hand_name(), task.load_hand()?);
+        let scene = HandScene::new(task.load_hand()?);
         let mut app = Self::new(scene);
         app.form = SettingsForm::new(task.clone(), cameras);
         app.live = Some(LiveHandle::start(task, out_dir, cameras)?);
@@ -142,7 +142,7 @@ impl DexApp {
 
     /// A fixed live snapshot (tests: panels drawn without a running loop).
     pub fn with_snapshot(snap: Snapshot) -> anyhow::Result<Self> {
-        let scene = HandScene::new(snap.hand_name.clone(), snap.task.load_hand()?);
+        let scene = HandScene::new(snap.task.load_hand()?);
         let mut app = Self::new(scene);
         app.form = SettingsForm::new(snap.task.clone(), true);
         app.snap = snap;

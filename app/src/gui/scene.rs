@@ -18,14 +18,14 @@ pub struct HandScene {
 impl HandScene {
     pub fn bundled(name: &str) -> Result<Self> {
         let hand = load(&HandSource::Bundled(name))?;
-        Ok(Self::new(name.to_owned(), hand))
+        Ok(Self::new(hand))
     }
 
-    pub fn new(hand_name: String, hand: Hand) -> Self {
+    pub fn new(hand: Hand) -> Self {
         let q = hand.model.rest_configuration();
         let poses = LinkPoses::new(&hand.model);
         let mut scene = Self {
-            hand_name,
+            hand_name: hand.name.clone(),
             hand,
             q,
             poses,

@@ -261,10 +261,9 @@ fn finite_keypoints(k: &Keypoints) -> bool {
 }
 
 impl Session {
-    /// A session for `hand` (loaded from `hand_name`, a bundled name or a
+    /// A session for `hand` (named as it was loaded: a bundled name or a
     /// URDF's file stem) on `devices`, timed by `clock`.
     pub fn new(
-        hand_name: &str,
         hand: retarget::Hand,
         devices: SessionDevices,
         clock: Box<dyn Clock>,
@@ -279,6 +278,7 @@ impl Session {
         if !(config.watchdog_ms.is_finite() && config.watchdog_ms > 0.0) {
             bail!("watchdog {} ms must be positive", config.watchdog_ms);
         }
+        let hand_name = hand.name.clone();
         let n = hand.model.dof_count();
         if devices.hand.info().dof_count() != n {
             bail!(
@@ -289,7 +289,7 @@ impl Session {
         if config.torque == TorqueSource::Ideal && devices.true_torque.is_none() {
             bail!("the ideal torque source needs a simulated world");
         }
-        let mut params = ControlParams::for_hand(hand_name)?;
+        let mut params = ControlParams::for_family(hand.family)?;
         if let Some(f) = config.force_target_n {
             params.compliant.force_target_n = f;
             params
@@ -297,7 +297,7 @@ impl Session {
                 .validate("--force-n")
                 .context("force target")?;
         }
-        let shipped = control::calibration::shipped_predictor(&hand, hand_name)
+        let shipped = control::calibration::shipped_predictor(&hand)
             .with_context(|| format!("loading the shipped calibration for {hand_name}"))?;
         let mut position_only = false;
         let position_control = config.position_control;
@@ -319,7 +319,7 @@ impl Session {
                     UNCALIBRATED
                 };
                 (
-                    control::tick::synthetic_predictor(&hand, hand_name, 0)?,
+                    control::tick::synthetic_predictor(&hand, 0)?,
                     vec![0.0; n],
                     id.to_owned(),
                 )
@@ -368,7 +368,7 @@ impl Session {
         let now = clock.now_ns();
         let cameras = io.cameras.len();
         Ok(Self {
-            hand_name: hand_name.to_owned(),
+            hand_name,
             latent: LatentModel::default_model()?,
             retargeter,
             tick,
@@ -1058,8 +1058,7 @@ impl Session {
             .map(|c| c.name().to_owned())
             .collect();
         let cams: Vec<&str> = names.iter().map(String::as_str).collect();
-        let layout =
-            EpisodeLayout::for_hand(&self.hand_name, &self.hand, &cams, &self.calibration_id);
+        let layout = EpisodeLayout::for_hand(&self.hand, &cams, &self.calibration_id);
         meta.calibration_id = self.calibration_id.clone();
         meta.start_ns = self.clock.now_ns();
         Ok((meta, layout))

@@ -167,7 +167,6 @@ impl SimSetup {
         let hand_name = task.hand_name();
         let hand = task.load_hand()?;
         let mut world = SimWorld::new(
-            &hand_name,
             hand.clone(),
             WorldConfig {
                 seed: task.seed,
@@ -182,7 +181,7 @@ impl SimSetup {
             scene.object_xy_m[1],
             scene.object_yaw_rad,
         );
-        let operator = ScriptedOperator::new(&hand_name, &hand, config.clone())
+        let operator = ScriptedOperator::new(&hand, config.clone())
             .with_context(|| format!("planning the scripted operator for {hand_name}"))?;
         world.teleport_arm(&config.start_root_in_world);
         let duration_s = operator.duration_s();
@@ -231,16 +230,22 @@ impl SimSetup {
             CameraConfig::scene(Some(self.object)),
             CameraConfig::wrist(),
         ];
-        for c in configs {
-            match cameras {
-                Cameras::None => {}
-                Cameras::Threaded => cams.push(Box::new(
-                    SimCamera::start(sim, c).context("starting a simulated camera")?,
-                )),
-                Cameras::Synchronous => cams.push(Box::new(
-                    SyncSimCamera::new(sim, c).context("creating a simulated camera")?,
-                )),
+        match cameras {
+            Cameras::None => {}
+            Cameras::Threaded => {
+                for c in configs {
+                    cams.push(Box::new(
+                        SimCamera::start(sim, c).context("starting a simulated camera")?,
+                    ));
+                }
             }
+            // One renderer, one submission for both cameras per frame.
+            Cameras::Synchronous => cams.extend(
+                SyncSimCamera::batch(sim, configs.into())
+                    .context("creating the simulated cameras")?
+                    .into_iter()
+                    .map(|c| Box::new(c) as Box<dyn devices::RgbdCamera>),
+            ),
         }
         let phase_sim = sim.clone();
         let torque_sim = sim.clone();
@@ -286,7 +291,6 @@ impl SimSetup {
             Box::new(super::SimClock::fast(self.sim.clone()))
         };
         super::Session::new(
-            &self.hand_name,
             self.hand.clone(),
             devices,
             clock,

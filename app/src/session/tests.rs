@@ -248,7 +248,6 @@ fn live_settings_outside_the_validated_ranges_are_refused() {
         .devices(&InputSource::Scripted, Cameras::None)
         .unwrap();
     let e = Session::new(
-        &setup.hand_name,
         setup.hand.clone(),
         devices,
         Box::new(SimClock::fast(setup.sim.clone())),
@@ -372,7 +371,6 @@ proptest! {
             .collect();
         devices.glove = Box::new(Frames { frames, i: 0 });
         let mut s = Session::new(
-            &setup.hand_name,
             setup.hand.clone(),
             devices,
             Box::new(SimClock::fast(setup.sim.clone())),
@@ -405,8 +403,7 @@ fn a_hand_without_calibration_needs_uncalibrated_to_run_the_controller() {
             .unwrap();
         // The wuji model under a name no calibration is shipped for.
         let mut s = Session::new(
-            "my_new_hand",
-            setup.hand.clone(),
+            setup.hand.clone().with_name("my_new_hand"),
             devices,
             Box::new(SimClock::fast(setup.sim.clone())),
             SessionConfig {

@@ -62,12 +62,8 @@ impl CalibrationSet {
 
     /// Builds the set; errors (before any training) when the samples do not
     /// match the hand or are too few.
-    pub fn build(
-        hand_name: &str,
-        hand: &Hand,
-        samples: &[RigSample],
-        seed: u64,
-    ) -> Result<Self, CalibrationError> {
+    pub fn build(hand: &Hand, samples: &[RigSample], seed: u64) -> Result<Self, CalibrationError> {
+        let hand_name = hand.name.as_str();
         let n = hand.model.dof_count();
         for s in samples.iter().take(1) {
             for (what, v) in [
@@ -170,7 +166,7 @@ impl CalibrationSet {
             }
         }
         let mut groups = Vec::new();
-        for (name, queries) in motor_groups(hand, hand_name) {
+        for (name, queries) in motor_groups(hand) {
             if queries.is_empty() {
                 continue;
             }
@@ -333,23 +329,21 @@ mod tests {
     #[test]
     fn too_few_trials_per_finger_and_non_finite_samples_are_refused() {
         let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-        let e = CalibrationSet::build("inspire", &hand, &samples(&hand, &[5; 5]), 0)
+        let e = CalibrationSet::build(&hand, &samples(&hand, &[5; 5]), 0)
             .unwrap_err()
             .to_string();
         assert!(e.contains("has 5 trials: at least 10 per finger"), "{e}");
-        let e = CalibrationSet::build("inspire", &hand, &samples(&hand, &[12, 12, 12, 12, 4]), 0)
+        let e = CalibrationSet::build(&hand, &samples(&hand, &[12, 12, 12, 12, 4]), 0)
             .unwrap_err()
             .to_string();
         assert!(e.contains("the pinky finger has 4 trials"), "{e}");
         let good = samples(&hand, &[10; 5]);
-        let set = CalibrationSet::build("inspire", &hand, &good, 0).unwrap();
+        let set = CalibrationSet::build(&hand, &good, 0).unwrap();
         assert_eq!(set.split.len(), 50);
         for bad in [f64::NAN, f64::INFINITY] {
             let mut s = good.clone();
             s[17].tau_nm[1] = bad;
-            let e = CalibrationSet::build("inspire", &hand, &s, 0)
-                .unwrap_err()
-                .to_string();
+            let e = CalibrationSet::build(&hand, &s, 0).unwrap_err().to_string();
             assert!(
                 e.contains("of trial 8 has τ = ") && e.contains("corrupt"),
                 "{e}"

@@ -68,22 +68,20 @@ pub enum CalibrationError {
     Candle(#[from] candle_core::Error),
 }
 
-/// The shipped calibration bundle for a hand family (the simulated rig's
+/// The shipped calibration bundle of a hand family (the simulated rig's
 /// `wuji` and `inspire`; reproduce with `dexstudio calibrate --quick` and
 /// `dexstudio train torque`, see `assets/calibration/README.md`): (file, bytes).
-pub fn shipped_bundle(hand_name: &str) -> Option<(&'static str, &'static [u8])> {
-    if hand_name.starts_with("inspire") {
-        Some((
+pub fn shipped_bundle(family: retarget::HandFamily) -> Option<(&'static str, &'static [u8])> {
+    match family {
+        retarget::HandFamily::Inspire => Some((
             "assets/calibration/inspire.safetensors",
             include_bytes!("../../../assets/calibration/inspire.safetensors"),
-        ))
-    } else if hand_name.starts_with("wuji") {
-        Some((
+        )),
+        retarget::HandFamily::Wuji => Some((
             "assets/calibration/wuji.safetensors",
             include_bytes!("../../../assets/calibration/wuji.safetensors"),
-        ))
-    } else {
-        None
+        )),
+        retarget::HandFamily::Other => None,
     }
 }
 
@@ -91,15 +89,14 @@ pub fn shipped_bundle(hand_name: &str) -> Option<(&'static str, &'static [u8])> 
 /// a hand family nothing is shipped for.
 pub fn shipped_predictor(
     hand: &retarget::Hand,
-    hand_name: &str,
 ) -> crate::Result<
     Option<(
         crate::predictor::TorquePredictor,
         crate::predictor::BundleInfo,
     )>,
 > {
-    shipped_bundle(hand_name)
-        .map(|(file, bytes)| crate::predictor::predictor_from_bundle(bytes, file, hand, hand_name))
+    shipped_bundle(hand.family)
+        .map(|(file, bytes)| crate::predictor::predictor_from_bundle(bytes, file, hand))
         .transpose()
 }
 
@@ -115,9 +112,7 @@ mod tests {
             let hand = retarget::bundled::find(name)
                 .and_then(|b| b.load().ok())
                 .expect("hand");
-            let (mut p, info) = shipped_predictor(&hand, name)
-                .expect("load")
-                .expect("shipped");
+            let (mut p, info) = shipped_predictor(&hand).expect("load").expect("shipped");
             let id = &info.calibration_id;
             assert!(id.starts_with(&name[..4]), "{id}");
             assert_eq!(info.sample_rate_hz, 20.0);
@@ -126,7 +121,7 @@ mod tests {
             let qd = vec![0.0; n];
             let mut tau = vec![0.0; n];
             for proxy in [0.0, 1.0] {
-                let e = if name.starts_with("inspire") {
+                let e = if hand.family == retarget::HandFamily::Inspire {
                     12.0 + 600.0 * proxy
                 } else {
                     0.5 * proxy
@@ -143,6 +138,6 @@ mod tests {
                 "{name}: a loaded proxy should read as closing torque, got {mean}"
             );
         }
-        assert!(shipped_bundle("allegro").is_none());
+        assert!(shipped_bundle(retarget::HandFamily::Other).is_none());
     }
 }

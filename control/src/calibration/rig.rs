@@ -46,14 +46,14 @@ pub struct RigConfig {
 }
 
 impl RigConfig {
-    /// The rig as the shipped calibrations were made for `hand_name`:
+    /// The rig as the shipped calibrations were made for a hand `family`:
     /// Inspire ties at the start pose — tied at the open pose its rig
     /// error fell (thumb 10.4 → 7.7 % RMS) but its grasps read worse
     /// (11.9 → 17.8 %, the thumb flexion 42 → 78 %); Wuji's grasps read
     /// better (56 → 34 % with the other session-7 changes).
-    pub fn for_hand(hand_name: &str) -> Self {
+    pub fn for_family(family: retarget::HandFamily) -> Self {
         Self {
-            tie_at_open_pose: !hand_name.starts_with("inspire"),
+            tie_at_open_pose: family != retarget::HandFamily::Inspire,
             ..Self::default()
         }
     }
@@ -262,7 +262,6 @@ mod tests {
             .and_then(|b| b.load().ok())
             .expect("wuji");
         let world = SimWorld::new(
-            "wuji",
             hand.clone(),
             WorldConfig {
                 noise: false,

@@ -67,14 +67,12 @@ pub struct Bundle {
 }
 
 /// The hand family a calibration transfers within: pooled per-joint models
-/// of one make of servo and finger (`wuji`, `wuji12`, `wuji15` share one).
-pub fn hand_family(hand_name: &str) -> &str {
-    if hand_name.starts_with("inspire") {
-        "inspire"
-    } else if hand_name.starts_with("wuji") {
-        "wuji"
-    } else {
-        hand_name
+/// of one make of servo and finger (`wuji`, `wuji12`, `wuji15` share one);
+/// a hand of no known family only its own.
+fn calibration_family(family: retarget::HandFamily, hand_name: &str) -> &str {
+    match family {
+        retarget::HandFamily::Other => hand_name,
+        f => f.as_str(),
     }
 }
 
@@ -251,15 +249,17 @@ pub fn predictor_from_bundle(
     bytes: &[u8],
     file: &str,
     hand: &retarget::Hand,
-    hand_name: &str,
 ) -> Result<(TorquePredictor, BundleInfo)> {
     let Bundle { info, models } = read_bundle(bytes, file)?;
-    if hand_family(&info.hand) != hand_family(hand_name) {
+    let hand_name = hand.name.as_str();
+    let bundle_family =
+        calibration_family(retarget::HandFamily::from_hand_name(&info.hand), &info.hand);
+    if bundle_family != calibration_family(hand.family, hand_name) {
         return Err(Error::WrongHand {
             file: file.to_owned(),
             bundle: info.hand.clone(),
             hand: hand_name.to_owned(),
-            reason: format!("another hand family ({})", hand_family(&info.hand)),
+            reason: format!("another hand family ({bundle_family})"),
         });
     }
     let names: Vec<&str> = hand
@@ -281,7 +281,7 @@ pub fn predictor_from_bundle(
         });
     }
     let mut groups = Vec::new();
-    for (name, queries) in motor_groups(hand, hand_name) {
+    for (name, queries) in motor_groups(hand) {
         if queries.is_empty() {
             continue;
         }
@@ -329,13 +329,13 @@ mod tests {
             no_load_deadband_nm: Vec::new(),
         };
         let bytes = write_bundle(&info, &files).expect("bundle");
-        let (p, read) = predictor_from_bundle(&bytes, "b", &hand, "wuji").expect("load");
+        let (p, read) = predictor_from_bundle(&bytes, "b", &hand).expect("load");
         assert_eq!(read, info);
         assert_eq!(p.groups.len(), 2);
         let inspire = retarget::bundled::find("inspire")
             .and_then(|b| b.load().ok())
             .expect("inspire");
-        let e = predictor_from_bundle(&bytes, "b", &inspire, "inspire").expect_err("family");
+        let e = predictor_from_bundle(&bytes, "b", &inspire).expect_err("family");
         assert!(e.to_string().contains("calibrated for wuji"), "{e}");
         // The same hand name with other joints: a URDF changed since.
         let renamed = BundleInfo {
@@ -343,17 +343,17 @@ mod tests {
             ..info.clone()
         };
         let bytes = write_bundle(&renamed, &files).expect("bundle");
-        let e = predictor_from_bundle(&bytes, "b", &hand, "wuji").expect_err("joints");
+        let e = predictor_from_bundle(&bytes, "b", &hand).expect_err("joints");
         assert!(e.to_string().contains("calibrated on a,a"), "{e}");
         // Another hand of the family runs the pooled models.
         let wuji12 = retarget::bundled::find("wuji12")
             .and_then(|b| b.load().ok())
             .expect("wuji12");
-        predictor_from_bundle(&bytes, "b", &wuji12, "wuji12").expect("family member");
+        predictor_from_bundle(&bytes, "b", &wuji12).expect("family member");
         let e = read_bundle(&files[0].1, "plain").expect_err("not a bundle");
         assert!(e.to_string().contains("dexstudio-torque-bundle"), "{e}");
         let short = write_bundle(&info, &files[..1]).expect("bundle");
-        let e = predictor_from_bundle(&short, "b", &hand, "wuji").expect_err("missing group");
+        let e = predictor_from_bundle(&short, "b", &hand).expect_err("missing group");
         assert!(e.to_string().contains("j3j4"), "{e}");
     }
 

@@ -1,7 +1,7 @@
 //! Motor groups (paper Table S3): which dofs share one pooled model of G_h
 //! and which dofs each of its queries reads.
 
-use retarget::{FingerName, Hand};
+use retarget::{FingerName, Hand, HandFamily};
 
 /// Motor groups of a hand (paper Table S3): group name and its queries
 /// (each the dofs whose features a query reads and whose torques it returns).
@@ -9,8 +9,8 @@ use retarget::{FingerName, Hand};
 /// singles (PIP, DIP), thumb included; a finger without an abduction dof
 /// (wuji15) puts its j1 into the pooled singles. Inspire: `non_thumb`
 /// singles and a `thumb` pair.
-pub fn motor_groups(hand: &Hand, hand_name: &str) -> Vec<(&'static str, Vec<Vec<usize>>)> {
-    if hand_name.starts_with("inspire") {
+pub fn motor_groups(hand: &Hand) -> Vec<(&'static str, Vec<Vec<usize>>)> {
+    if hand.family == HandFamily::Inspire {
         let mut singles = Vec::new();
         let mut thumb = Vec::new();
         for f in &hand.fingers {

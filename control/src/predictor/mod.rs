@@ -27,8 +27,8 @@ mod kernels;
 mod model;
 
 pub use bundle::{
-    BUNDLE_FORMAT, Bundle, BundleInfo, bundle_files, bundle_hand_and_id, hand_family,
-    predictor_from_bundle, read_bundle, write_bundle,
+    BUNDLE_FORMAT, Bundle, BundleInfo, bundle_files, bundle_hand_and_id, predictor_from_bundle,
+    read_bundle, write_bundle,
 };
 pub use groups::motor_groups;
 pub use model::{

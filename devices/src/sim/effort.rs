@@ -203,7 +203,8 @@ impl EffortProxy {
     /// Advances the proxy by `dt_s` and writes τ̃ into `out`.
     pub fn step(&mut self, tau_nm: &[f64], q_dot_rad_s: &[f64], dt_s: f64, out: &mut [f64]) {
         match self.family {
-            HandFamily::Wuji => self.step_wuji(tau_nm, q_dot_rad_s, dt_s, out),
+            // A hand of no known family is simulated with Wuji's servos.
+            HandFamily::Wuji | HandFamily::Other => self.step_wuji(tau_nm, q_dot_rad_s, dt_s, out),
             HandFamily::Inspire => self.step_inspire(tau_nm, q_dot_rad_s, out),
         }
     }

@@ -336,17 +336,10 @@ fn root_for(
 /// One planning trial: the operator's own script with this aim, up to the
 /// end of the lift, position-controlled; returns how far the object rose
 /// and whether it was crushed.
-fn trial(
-    hand_name: &str,
-    hand: &Hand,
-    object: ObjectKind,
-    aim: &GraspAim,
-    seed: u64,
-) -> Result<(f64, bool)> {
+fn trial(hand: &Hand, object: ObjectKind, aim: &GraspAim, seed: u64) -> Result<(f64, bool)> {
     use super::world::{SimWorld, WorldConfig};
     let spec = object.spec();
     let mut world = SimWorld::new(
-        hand_name,
         hand.clone(),
         WorldConfig {
             noise: false,
@@ -481,16 +474,16 @@ fn aim_cache() -> &'static AimCache {
 /// else the one whose worst trial lifted highest.
 /// Deterministic; cached per hand name and object for the process. Bundled
 /// hands use the shipped aims unless `replan`.
-pub fn plan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
-    if let Some(a) = shipped_aim(hand_name, object) {
+pub fn plan_grasp(hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
+    if let Some(a) = shipped_aim(&hand.name, object) {
         return Ok(a);
     }
-    replan_grasp(hand_name, hand, object)
+    replan_grasp(hand, object)
 }
 
 /// [`plan_grasp`] without the shipped table: searches the candidates.
-pub fn replan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
-    let key = (hand_name.to_string(), object);
+pub fn replan_grasp(hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
+    let key = (hand.name.clone(), object);
     if let Some(a) = aim_cache()
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -509,7 +502,7 @@ pub fn replan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<
         let mut worst = f64::INFINITY;
         let mut intact = true;
         for seed in TRIAL_SEEDS {
-            let (lift, crushed) = trial(hand_name, hand, object, &aim, seed)?;
+            let (lift, crushed) = trial(hand, object, &aim, seed)?;
             worst = worst.min(lift);
             intact &= !crushed;
             if worst < LIFTED_M {
@@ -538,8 +531,8 @@ pub fn replan_grasp(hand_name: &str, hand: &Hand, object: ObjectKind) -> Result<
 
 impl ScriptedOperator {
     /// Plans an episode for `hand` (the robot the operator watches).
-    pub fn new(hand_name: &str, hand: &Hand, config: OperatorConfig) -> Result<Self> {
-        let aim = plan_grasp(hand_name, hand, config.object)?;
+    pub fn new(hand: &Hand, config: OperatorConfig) -> Result<Self> {
+        let aim = plan_grasp(hand, config.object)?;
         Self::with_aim(hand, config, aim)
     }
 

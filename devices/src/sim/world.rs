@@ -34,7 +34,7 @@ use retarget::{FingerName, Hand, Transform3};
 use super::effort::EffortProxy;
 use super::objects::{ObjectKind, ObjectSpec, Part, Primitive};
 use crate::error::{DeviceError, Result};
-use crate::types::{HandFamily, HandInfo, TimeNs, Wrench};
+use crate::types::{HandInfo, TimeNs, Wrench};
 
 /// Gravity, m/s².
 pub const GRAVITY_M_S2: f64 = 9.81;
@@ -511,16 +511,17 @@ fn add_jac_transpose(jac: &Matrix3xX<f64>, f: &Vector3<f64>, tau: &mut [f64]) {
 }
 
 impl SimWorld {
-    /// A world with `hand` (named `hand_name`, which picks the effort-proxy
-    /// family) on the arm and no object.
-    pub fn new(hand_name: &str, hand: Hand, config: WorldConfig) -> Result<Self> {
+    /// A world with `hand` (its family picks the effort proxy) on the arm
+    /// and no object.
+    pub fn new(hand: Hand, config: WorldConfig) -> Result<Self> {
+        let hand_name = hand.name.clone();
         if !(config.dt_s.is_finite() && config.dt_s > 0.0 && config.dt_s <= 0.01) {
             return Err(DeviceError::Config {
                 what: "simulated world".into(),
                 reason: format!("dt_s = {} must be in (0, 0.01] s", config.dt_s),
             });
         }
-        let info = HandInfo::from_hand(hand_name, &hand);
+        let info = HandInfo::from_hand(&hand);
         let n = info.dof_count();
         let mut poses = LinkPoses::new(&hand.model);
         let mut q_rad = hand.model.rest_configuration();
@@ -566,12 +567,7 @@ impl SimWorld {
                 .friction(0.6),
             Some(table),
         );
-        let proxy = EffortProxy::new(
-            HandFamily::from_hand_name(hand_name),
-            n,
-            config.seed,
-            config.noise,
-        );
+        let proxy = EffortProxy::new(hand.family, n, config.seed, config.noise);
         let arm = ArmState {
             pose: config.root_in_world,
             target: config.root_in_world,
@@ -580,7 +576,7 @@ impl SimWorld {
         let n_shapes = shapes.len();
         Ok(Self {
             rng: Rng::new(config.seed ^ 0xf0f0_1234_abcd_0042),
-            hand_name: hand_name.to_string(),
+            hand_name,
             jac: Matrix3xX::zeros(n),
             q_cmd_rad: q_rad.clone(),
             q_dot_rad_s: vec![0.0; n],

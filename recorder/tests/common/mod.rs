@@ -19,7 +19,7 @@ pub fn tmpdir(name: &str) -> PathBuf {
 pub fn layout() -> (EpisodeLayout, retarget::Hand) {
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
     (
-        EpisodeLayout::for_hand("wuji", &hand, &["scene"], "wuji-test-cal"),
+        EpisodeLayout::for_hand(&hand, &["scene"], "wuji-test-cal"),
         hand,
     )
 }
