@@ -7,6 +7,8 @@
 //!   read back, depth noise, template crop), the per-frame cost before
 //!   batching;
 //! - `render_only_*`: the renderer without the noise or the crop;
+//! - `pair_render_views_one_submission` against `pair_two_submissions`:
+//!   both views of one scene snapshot batched, against one `render` each;
 //! - `depth_noise`: the seeded depth noise of one frame;
 //! - `sync_pair`: both cameras as `record --cameras sync` runs them (one
 //!   `SyncSimCamera::batch`, one submission, noise on two cores), per pair
@@ -69,13 +71,13 @@ fn bench(c: &mut Criterion) {
             })
             .collect();
         let mut out = Vec::new();
-        c.bench_function("tmp_pair_render_views", |b| {
+        c.bench_function("pair_render_views_one_submission", |b| {
             b.iter(|| {
                 out.clear();
                 r.render_views(&scene, &views, &mut out).unwrap();
             })
         });
-        c.bench_function("tmp_pair_two_renders", |b| {
+        c.bench_function("pair_two_submissions", |b| {
             b.iter(|| {
                 for v in &views {
                     r.render(&scene, &v.intrinsics, &v.camera_in_world).unwrap();

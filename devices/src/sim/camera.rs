@@ -17,7 +17,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 use retarget::rng::Rng;
 
 use super::handles::Sim;
-use super::render::{Renderer, RgbdImage, Scene};
+use super::render::{Renderer, RgbdImage, Scene, View, round_mm};
 use crate::error::{DeviceError, Result};
 use crate::traits::RgbdCamera;
 use crate::types::{Intrinsics, RgbdFrame, TimeNs};
@@ -128,8 +128,16 @@ impl CameraConfig {
     }
 }
 
-/// Adds seeded holes and z²-scaled noise to a depth image (mm).
+/// Adds seeded holes and z²-scaled noise to a depth image (mm): per pixel
+/// with a return, a hole with `hole_probability`, else
+/// `round(d + σ z² · rng.normal())` clamped to 1..=65535.
+///
+/// Bit for bit that loop, at a fraction of its cost: the Box–Muller normal
+/// is first taken from tables (error < 1e-3), and `ln`/`cos` are called
+/// only for the ≈ 0.2 % of pixels where that error could change the
+/// rounded millimetre (the unit tests compare against `rng.normal()`).
 pub fn add_depth_noise(depth_mm: &mut [u16], noise: &DepthNoise, rng: &mut Rng) {
+    let tables = normal_tables();
     for d in depth_mm.iter_mut() {
         if *d == 0 {
             continue;
@@ -138,9 +146,76 @@ pub fn add_depth_noise(depth_mm: &mut [u16], noise: &DepthNoise, rng: &mut Rng) 
             *d = 0;
             continue;
         }
+        // The two draws `Rng::normal` makes, in its order.
+        let u1 = rng.uniform().max(1e-300);
+        let u2 = rng.uniform();
         let z_m = f64::from(*d) * 1e-3;
-        let noisy = f64::from(*d) + noise.sigma_at_1m_mm * z_m * z_m * rng.normal();
-        *d = noisy.round().clamp(1.0, 65535.0) as u16;
+        let k = noise.sigma_at_1m_mm * z_m * z_m;
+        let approx = f64::from(*d) + k * tables.normal(u1, u2);
+        // Within `margin` of the exact value; decided unless that close to
+        // a rounding boundary (m + ½) or a clamp.
+        let margin = k.abs() * NORMAL_TABLE_ERROR + 1e-9;
+        *d = if approx + margin < 1.5 {
+            1
+        } else if approx - margin >= 65534.5 {
+            65535
+        } else if approx >= 1.5 - margin
+            && ((approx - f64::from(approx as u32)) - 0.5).abs() > margin
+        {
+            round_mm(approx)
+        } else {
+            let exact = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            round_mm(f64::from(*d) + k * exact)
+        };
+    }
+}
+
+/// Intervals of the tables of `ln` on [1, 2] and of `cos 2πu` on [0, 1].
+const NORMAL_TABLE_SIZE: usize = 1024;
+/// Bound on |table normal − Box–Muller normal|: linear interpolation errs
+/// by ≤ h² max|f''| / 8, i.e. ≤ 1.2e-7 for ln m (so ≤ 2.4e-7 for
+/// L = −2 ln u₁, hence ≤ √2.4e-7 = 4.9e-4 for √L) and ≤ 4.7e-6 for cos,
+/// times √L ≤ 37.2 (u₁ ≥ 1e-300): 6.7e-4 in all, rounded up.
+const NORMAL_TABLE_ERROR: f64 = 1e-3;
+
+struct NormalTables {
+    ln: Vec<f64>,
+    cos: Vec<f64>,
+}
+
+fn normal_tables() -> &'static NormalTables {
+    static TABLES: std::sync::OnceLock<NormalTables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        let n = NORMAL_TABLE_SIZE as f64;
+        NormalTables {
+            ln: (0..=NORMAL_TABLE_SIZE)
+                .map(|i| (1.0 + i as f64 / n).ln())
+                .collect(),
+            cos: (0..=NORMAL_TABLE_SIZE)
+                .map(|i| (std::f64::consts::TAU * i as f64 / n).cos())
+                .collect(),
+        }
+    })
+}
+
+impl NormalTables {
+    /// √(−2 ln u₁) cos(2π u₂) within [`NORMAL_TABLE_ERROR`], for u₁ in
+    /// [1e-300, 1) and u₂ in [0, 1).
+    #[inline]
+    fn normal(&self, u1: f64, u2: f64) -> f64 {
+        let n = NORMAL_TABLE_SIZE as f64;
+        // u₁ = m 2^e with m in [1, 2): ln u₁ = e ln 2 + ln m.
+        let bits = u1.to_bits();
+        let e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+        let m = f64::from_bits((bits & ((1 << 52) - 1)) | (1023 << 52));
+        let x = (m - 1.0) * n;
+        let i = (x as usize).min(NORMAL_TABLE_SIZE - 1);
+        let ln_m = self.ln[i] + (x - i as f64) * (self.ln[i + 1] - self.ln[i]);
+        let l = -2.0 * (e as f64 * std::f64::consts::LN_2 + ln_m);
+        let y = u2 * n;
+        let j = (y as usize).min(NORMAL_TABLE_SIZE - 1);
+        let c = self.cos[j] + (y - j as f64) * (self.cos[j + 1] - self.cos[j]);
+        l.max(0.0).sqrt() * c
     }
 }
 
@@ -287,12 +362,7 @@ impl SimCamera {
     /// Starts a camera on `sim`. Fails with a clear error when no graphics
     /// adapter can be created; the rest of the world is unaffected.
     pub fn start(sim: &Sim, config: CameraConfig) -> Result<Self> {
-        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 240.0) {
-            return Err(DeviceError::Config {
-                what: format!("camera {}", config.name),
-                reason: format!("rate {} Hz must be in (0, 240]", config.rate_hz),
-            });
-        }
+        validate_rate(&config)?;
         let mut renderer = Renderer::new(config.width, config.height)?;
         let latest = Arc::new(Mutex::new(Latest::default()));
         let stop = Arc::new(AtomicBool::new(false));
@@ -393,57 +463,315 @@ impl Drop for SimCamera {
 /// due at the world's current time: for headless runs where the world runs
 /// faster than real time and every frame must be there (a threaded
 /// [`SimCamera`] renders at wall speed and skips frames the world outran).
+///
+/// Cameras made together by [`SyncSimCamera::batch`] share one renderer:
+/// the first of them polled when a frame is due renders every camera due
+/// at that instant from one scene snapshot in one GPU submission and keeps
+/// the others' frames until they are polled. The template crop is not made (no stream reads it).
 #[derive(Debug)]
 pub struct SyncSimCamera {
-    sim: Sim,
+    rig: Arc<Mutex<SyncRig>>,
+    index: usize,
+    name: String,
+    intrinsics: Intrinsics,
+}
+
+#[derive(Debug)]
+struct RigCamera {
     config: CameraConfig,
-    renderer: Renderer,
-    scene: Scene,
+    /// Which of the rig's renderers (one per image size).
+    renderer: usize,
     rng: Rng,
     next_ns: TimeNs,
+    period_ns: TimeNs,
+    pending: Option<RgbdFrame>,
+    /// In the batch being rendered.
+    in_batch: bool,
+}
+
+#[derive(Debug)]
+struct SyncRig {
+    sim: Sim,
+    renderers: Vec<Renderer>,
+    cameras: Vec<RigCamera>,
+    scene: Scene,
+    views: Vec<View>,
+    images: Vec<RgbdImage>,
+}
+
+fn validate_rate(config: &CameraConfig) -> Result<()> {
+    if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 240.0) {
+        return Err(DeviceError::Config {
+            what: format!("camera {}", config.name),
+            reason: format!("rate {} Hz must be in (0, 240]", config.rate_hz),
+        });
+    }
+    Ok(())
+}
+
+impl SyncRig {
+    /// The frame of camera `i` if one is waiting or due now.
+    fn poll(&mut self, i: usize) -> Result<Option<RgbdFrame>> {
+        if let Some(frame) = self.cameras[i].pending.take() {
+            return Ok(Some(frame));
+        }
+        if self.sim.time_ns() < self.cameras[i].next_ns {
+            return Ok(None);
+        }
+        self.render_due()?;
+        Ok(self.cameras[i].pending.take())
+    }
+
+    /// Renders every camera due at the world's time (and not holding a
+    /// frame already) from one snapshot, a batch per renderer.
+    fn render_due(&mut self) -> Result<()> {
+        let Self {
+            sim,
+            renderers,
+            cameras,
+            scene,
+            views,
+            images,
+        } = self;
+        let (t_ns, root_in_world) = sim.with_world(|w| {
+            w.scene(scene);
+            (w.time_ns(), w.root_in_world())
+        });
+        let due = |c: &RigCamera| c.pending.is_none() && t_ns >= c.next_ns;
+        for (r, renderer) in renderers.iter_mut().enumerate() {
+            views.clear();
+            images.clear();
+            for c in cameras.iter_mut() {
+                c.in_batch = c.renderer == r && due(c);
+                if !c.in_batch {
+                    continue;
+                }
+                views.push(View {
+                    intrinsics: c.config.intrinsics(),
+                    camera_in_world: match c.config.mount {
+                        CameraMount::Fixed(p) => p,
+                        CameraMount::Wrist(p) => root_in_world * p,
+                    },
+                });
+            }
+            if views.is_empty() {
+                continue;
+            }
+            renderer.render_views(scene, views, images)?;
+            let batch = cameras
+                .iter_mut()
+                .filter(|c| c.in_batch)
+                .zip(images.drain(..).zip(views.iter()));
+            for (c, (image, view)) in batch {
+                let RgbdImage {
+                    rgb, mut depth_mm, ..
+                } = image;
+                if let Some(noise) = &c.config.depth_noise {
+                    add_depth_noise(&mut depth_mm, noise, &mut c.rng);
+                }
+                c.next_ns = t_ns - t_ns % c.period_ns + c.period_ns;
+                c.pending = Some(RgbdFrame {
+                    t_ns,
+                    camera: c.config.name.clone(),
+                    intrinsics: view.intrinsics,
+                    camera_in_world: view.camera_in_world,
+                    rgb,
+                    depth_mm,
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl SyncSimCamera {
+    /// One camera with a renderer of its own.
     pub fn new(sim: &Sim, config: CameraConfig) -> Result<Self> {
-        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 240.0) {
-            return Err(DeviceError::Config {
-                what: format!("camera {}", config.name),
-                reason: format!("rate {} Hz must be in (0, 240]", config.rate_hz),
+        Self::batch(sim, vec![config])?
+            .pop()
+            .ok_or_else(|| DeviceError::Config {
+                what: "sim camera".into(),
+                reason: "no camera made".into(),
+            })
+    }
+
+    /// Cameras on `sim` that render together (one renderer per image size;
+    /// see the type's docs), in the order of `configs`.
+    pub fn batch(sim: &Sim, configs: Vec<CameraConfig>) -> Result<Vec<Self>> {
+        let mut renderers: Vec<Renderer> = Vec::new();
+        let mut cameras = Vec::with_capacity(configs.len());
+        for config in configs {
+            validate_rate(&config)?;
+            let size = (config.width, config.height);
+            let renderer = match renderers.iter().position(|r| r.size() == size) {
+                Some(i) => i,
+                None => {
+                    renderers.push(Renderer::new(config.width, config.height)?);
+                    renderers.len() - 1
+                }
+            };
+            cameras.push(RigCamera {
+                renderer,
+                rng: Rng::new(config.seed),
+                next_ns: 0,
+                period_ns: (1e9 / config.rate_hz).round() as TimeNs,
+                pending: None,
+                in_batch: false,
+                config,
             });
         }
-        Ok(Self {
+        let handles: Vec<(String, Intrinsics)> = cameras
+            .iter()
+            .map(|c| (c.config.name.clone(), c.config.intrinsics()))
+            .collect();
+        let rig = Arc::new(Mutex::new(SyncRig {
             sim: sim.clone(),
-            renderer: Renderer::new(config.width, config.height)?,
+            renderers,
+            cameras,
             scene: Scene::default(),
-            rng: Rng::new(config.seed),
-            next_ns: 0,
-            config,
-        })
+            views: Vec::new(),
+            images: Vec::new(),
+        }));
+        Ok(handles
+            .into_iter()
+            .enumerate()
+            .map(|(index, (name, intrinsics))| Self {
+                rig: rig.clone(),
+                index,
+                name,
+                intrinsics,
+            })
+            .collect())
     }
+}
+
+fn lock_rig(r: &Mutex<SyncRig>) -> std::sync::MutexGuard<'_, SyncRig> {
+    r.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl RgbdCamera for SyncSimCamera {
     fn name(&self) -> &str {
-        &self.config.name
+        &self.name
     }
 
     fn intrinsics(&self) -> Intrinsics {
-        self.config.intrinsics()
+        self.intrinsics
     }
 
     fn poll(&mut self) -> Result<Option<RgbdFrame>> {
-        if self.sim.time_ns() < self.next_ns {
-            return Ok(None);
+        lock_rig(&self.rig).poll(self.index)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    /// The noise as first written: `rng.normal()` and libm's rounding.
+    fn reference_noise(depth_mm: &mut [u16], noise: &DepthNoise, rng: &mut Rng) {
+        for d in depth_mm.iter_mut() {
+            if *d == 0 {
+                continue;
+            }
+            if rng.uniform() < noise.hole_probability {
+                *d = 0;
+                continue;
+            }
+            let z_m = f64::from(*d) * 1e-3;
+            let noisy = f64::from(*d) + noise.sigma_at_1m_mm * z_m * z_m * rng.normal();
+            *d = noisy.round().clamp(1.0, 65535.0) as u16;
         }
-        let (frame, _) = render_now(
-            &self.sim,
-            &mut self.renderer,
-            &self.config,
-            &mut self.scene,
-            &mut self.rng,
-        )?;
-        let period_ns = (1e9 / self.config.rate_hz).round() as TimeNs;
-        self.next_ns = frame.t_ns - frame.t_ns % period_ns + period_ns;
-        Ok(Some(frame))
+    }
+
+    #[test]
+    fn depth_noise_is_bit_for_bit_the_box_muller_loop() {
+        let mut pick = Rng::new(5);
+        for (case, noise) in [
+            DepthNoise::default(),
+            DepthNoise {
+                hole_probability: 0.0,
+                sigma_at_1m_mm: 40.0,
+            },
+            DepthNoise {
+                hole_probability: 0.3,
+                sigma_at_1m_mm: 0.05,
+            },
+            DepthNoise {
+                hole_probability: 0.0,
+                sigma_at_1m_mm: -3.0,
+            },
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            // Table-top ranges, the near and far ends, and no returns.
+            let depth: Vec<u16> = (0..400_000)
+                .map(|i| match i % 7 {
+                    0 => 0,
+                    1 => 1 + (pick.uniform() * 5.0) as u16,
+                    2 => 65535 - (pick.uniform() * 5.0) as u16,
+                    3 => (pick.uniform() * 65535.0) as u16,
+                    _ => 300 + (pick.uniform() * 900.0) as u16,
+                })
+                .collect();
+            for seed in [1, 11, 12] {
+                let (mut a, mut b) = (depth.clone(), depth.clone());
+                let (mut ra, mut rb) = (Rng::new(seed), Rng::new(seed));
+                add_depth_noise(&mut a, &noise, &mut ra);
+                reference_noise(&mut b, &noise, &mut rb);
+                let first = a.iter().zip(&b).position(|(x, y)| x != y);
+                assert_eq!(first, None, "case {case}, seed {seed}");
+                assert_eq!(ra.next_u64(), rb.next_u64(), "same draws");
+            }
+        }
+    }
+
+    #[test]
+    fn the_table_normal_is_within_its_bound() {
+        let tables = normal_tables();
+        let mut rng = Rng::new(9);
+        let mut worst: f64 = 0.0;
+        let extremes = [(1e-300, 0.0), (1e-300, 0.5), (1.0 - 1e-16, 0.25), (0.5, 0.999)];
+        let draws = (0..1_000_000).map(|_| (rng.uniform().max(1e-300), rng.uniform()));
+        for (u1, u2) in extremes.into_iter().chain(draws) {
+            let exact = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            worst = worst.max((tables.normal(u1, u2) - exact).abs());
+        }
+        assert!(worst < NORMAL_TABLE_ERROR, "{worst}");
+    }
+
+    #[test]
+    fn round_mm_is_round_then_clamp() {
+        let mut rng = Rng::new(3);
+        let mut xs = vec![
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -0.0,
+            0.49999999999999994,
+            0.5,
+            1.4999999999999998,
+            1.5,
+            2.5,
+            65534.49999999999,
+            65534.5,
+            65535.0,
+            1e9,
+            -7.5,
+        ];
+        for _ in 0..100_000 {
+            let m = (rng.uniform() * 70000.0).floor();
+            xs.push(m + 0.5);
+            xs.push(m + rng.uniform());
+            xs.push(-m * rng.uniform());
+        }
+        for x in xs {
+            assert_eq!(
+                super::round_mm(x),
+                x.round().clamp(1.0, 65535.0) as u16,
+                "{x}"
+            );
+        }
     }
 }

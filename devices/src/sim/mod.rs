@@ -23,7 +23,7 @@ pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
 pub use operator::{
     GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,
 };
-pub use render::{Renderer, RgbdImage, Scene, ScenePart};
+pub use render::{Renderer, RgbdImage, Scene, ScenePart, View};
 pub use scene::{SceneError, SceneSpec};
 pub use world::{
     ArmParams, ContactParams, CrushEvent, HandContact, PersonPull, SimObject, SimWorld, Tether,

@@ -92,24 +92,83 @@ fn fs(i: VsOut) -> FsOut {
 }
 ";
 
-/// A headless wgpu renderer for one image size.
+/// A primitive's triangles in its own frame, built once per distinct
+/// primitive: the unique vertices (position, normal) and a triangle list
+/// over them, in the order [`triangulate`] emits them.
+#[derive(Debug)]
+struct Mesh {
+    primitive: Primitive,
+    vertices: Vec<Vert>,
+    indices: Vec<u32>,
+}
+
+impl Mesh {
+    fn new(primitive: Primitive) -> Self {
+        let mut vertices = Vec::new();
+        let mut indices = Vec::new();
+        let mut index_of = std::collections::HashMap::new();
+        triangulate(&primitive, &mut |v: Vert| {
+            // Bit patterns, so only exact duplicates (shared corners of the
+            // strips) merge and every vertex keeps its exact value.
+            let key = [v.0.x, v.0.y, v.0.z, v.1.x, v.1.y, v.1.z].map(f64::to_bits);
+            let i = *index_of.entry(key).or_insert_with(|| {
+                vertices.push(v);
+                (vertices.len() - 1) as u32
+            });
+            indices.push(i);
+        });
+        Self {
+            primitive,
+            vertices,
+            indices,
+        }
+    }
+}
+
+/// One view's targets, its camera uniform and where it lands in the
+/// readback buffer.
+#[derive(Debug)]
+struct ViewTargets {
+    color: wgpu::Texture,
+    depth_color: wgpu::Texture,
+    color_view: wgpu::TextureView,
+    depth_color_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    uniform: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+}
+
+/// One camera of a [`Renderer::render_views`] batch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    pub intrinsics: Intrinsics,
+    /// The optical frame in the world.
+    pub camera_in_world: Isometry3<f64>,
+}
+
+/// A headless wgpu renderer for one image size. It keeps its GPU buffers,
+/// targets and the primitives' meshes between frames; a frame uploads the
+/// scene's vertices once for every view, records one pass per view and one
+/// copy per target into a single submission, and maps the readback once.
 pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     pipeline: wgpu::RenderPipeline,
-    uniform: wgpu::Buffer,
-    bind_group: wgpu::BindGroup,
-    color: wgpu::Texture,
-    depth_color: wgpu::Texture,
-    depth: wgpu::Texture,
-    readback: wgpu::Buffer,
+    bind_group_layout: wgpu::BindGroupLayout,
+    views: Vec<ViewTargets>,
+    readback: Option<wgpu::Buffer>,
+    readback_views: usize,
     vertices: Option<wgpu::Buffer>,
     vertex_capacity: u64,
+    indices: Option<wgpu::Buffer>,
+    index_capacity: u64,
     width: u32,
     height: u32,
     row_bytes: u32,
     adapter_name: String,
-    scratch: Vec<f32>,
+    meshes: Vec<Mesh>,
+    vertex_scratch: Vec<f32>,
+    index_scratch: Vec<u32>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -127,6 +186,44 @@ fn unavailable(reason: impl Into<String>) -> DeviceError {
         device: "sim camera renderer".into(),
         reason: reason.into(),
     }
+}
+
+/// Grows `buffer` to hold `needed` bytes (power-of-two capacity).
+fn ensure_buffer(
+    device: &wgpu::Device,
+    buffer: &mut Option<wgpu::Buffer>,
+    capacity: &mut u64,
+    needed: u64,
+    usage: wgpu::BufferUsages,
+    label: &str,
+) {
+    let needed = needed.max(64).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
+    if buffer.is_none() || *capacity < needed {
+        let cap = needed.next_power_of_two();
+        *buffer = Some(device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: cap,
+            usage: usage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }));
+        *capacity = cap;
+    }
+}
+
+/// `x` rounded half away from zero and clamped to 1..=65535 (NaN → 0):
+/// `x.round().clamp(1.0, 65535.0) as u16` bit for bit, without the libm
+/// call (`round` is not an instruction on baseline x86-64) and without a
+/// branch on the fraction (a coin flip per pixel the predictor misses).
+#[inline]
+pub(crate) fn round_mm(x: f64) -> u16 {
+    if x.is_nan() {
+        return 0;
+    }
+    // Clamping first rounds the same: everything below 1.5 ends at 1.
+    let c = x.clamp(1.0, 65535.0);
+    // 1 ≤ c ≤ 65535: truncation is exact and so is c − t.
+    let t = c as u32;
+    (t + u32::from(c - f64::from(t) >= 0.5)) as u16
 }
 
 impl Renderer {
@@ -180,13 +277,13 @@ impl Renderer {
             },
             count: None,
         };
-        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("camera"),
             entries: &[layout_entry],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("sim camera"),
-            bind_group_layouts: &[Some(&bgl)],
+            bind_group_layouts: &[Some(&bind_group_layout)],
             immediate_size: 0,
         });
         let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3];
@@ -236,69 +333,29 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
-        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("camera uniform"),
-            size: 144,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("camera"),
-            layout: &bgl,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: uniform.as_entire_binding(),
-            }],
-        });
-        let target = |format, usage, label| {
-            device.create_texture(&wgpu::TextureDescriptor {
-                label: Some(label),
-                size: wgpu::Extent3d {
-                    width,
-                    height,
-                    depth_or_array_layers: 1,
-                },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage,
-                view_formats: &[],
-            })
-        };
-        let copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let color = target(wgpu::TextureFormat::Rgba8Unorm, copy, "colour");
-        let depth_color = target(wgpu::TextureFormat::R32Float, copy, "depth as colour");
-        let depth = target(
-            wgpu::TextureFormat::Depth32Float,
-            wgpu::TextureUsages::RENDER_ATTACHMENT,
-            "z-buffer",
-        );
         let row_bytes = (width * 4).div_ceil(256) * 256;
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: 2 * u64::from(row_bytes) * u64::from(height),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        Ok(Self {
+        let mut renderer = Self {
             device,
             queue,
             pipeline,
-            uniform,
-            bind_group,
-            color,
-            depth_color,
-            depth,
-            readback,
+            bind_group_layout,
+            views: Vec::new(),
+            readback: None,
+            readback_views: 0,
             vertices: None,
             vertex_capacity: 0,
+            indices: None,
+            index_capacity: 0,
             width,
             height,
             row_bytes,
             adapter_name,
-            scratch: Vec::new(),
-        })
+            meshes: Vec::new(),
+            vertex_scratch: Vec::new(),
+            index_scratch: Vec::new(),
+        };
+        renderer.ensure_views(1);
+        Ok(renderer)
     }
 
     /// The adapter in use (e.g. "llvmpipe (LLVM 15.0.6, 256 bits)").
@@ -310,6 +367,76 @@ impl Renderer {
         (self.width, self.height)
     }
 
+    /// Targets and readback room for `n` views (kept for later frames).
+    fn ensure_views(&mut self, n: usize) {
+        let (width, height) = (self.width, self.height);
+        while self.views.len() < n {
+            let device = &self.device;
+            let target = |format, usage, label| {
+                device.create_texture(&wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d {
+                        width,
+                        height,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage,
+                    view_formats: &[],
+                })
+            };
+            let copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+            let color = target(wgpu::TextureFormat::Rgba8Unorm, copy, "colour");
+            let depth_color = target(wgpu::TextureFormat::R32Float, copy, "depth as colour");
+            let depth = target(
+                wgpu::TextureFormat::Depth32Float,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+                "z-buffer",
+            );
+            let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("camera uniform"),
+                size: 144,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("camera"),
+                layout: &self.bind_group_layout,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: uniform.as_entire_binding(),
+                }],
+            });
+            let view = |t: &wgpu::Texture| t.create_view(&wgpu::TextureViewDescriptor::default());
+            self.views.push(ViewTargets {
+                color_view: view(&color),
+                depth_color_view: view(&depth_color),
+                depth_view: view(&depth),
+                color,
+                depth_color,
+                uniform,
+                bind_group,
+            });
+        }
+        if self.readback.is_none() || self.readback_views < n {
+            self.readback = Some(self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size: 2 * n as u64 * self.plane_bytes(),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+            self.readback_views = n;
+        }
+    }
+
+    /// Bytes of one read-back target (rows padded to 256).
+    fn plane_bytes(&self) -> u64 {
+        u64::from(self.row_bytes) * u64::from(self.height)
+    }
+
     /// Renders `scene` from a camera whose optical frame is
     /// `camera_in_world`.
     pub fn render(
@@ -318,132 +445,137 @@ impl Renderer {
         intrinsics: &Intrinsics,
         camera_in_world: &Isometry3<f64>,
     ) -> Result<RgbdImage> {
-        if intrinsics.width != self.width || intrinsics.height != self.height {
-            return Err(DeviceError::Config {
-                what: "sim camera".into(),
-                reason: format!(
-                    "intrinsics are {} × {}, the renderer {} × {}",
-                    intrinsics.width, intrinsics.height, self.width, self.height
-                ),
-            });
-        }
-        self.scratch.clear();
-        for part in &scene.parts {
-            triangulate(part, &mut self.scratch);
-        }
-        let bytes: &[u8] = bytemuck::cast_slice(&self.scratch);
-        let needed = (bytes.len() as u64).max(36);
-        if self.vertices.is_none() || self.vertex_capacity < needed {
-            let cap = needed.next_power_of_two();
-            self.vertices = Some(self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("scene vertices"),
-                size: cap,
-                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            }));
-            self.vertex_capacity = cap;
-        }
-        let Some(vertices) = &self.vertices else {
-            return Err(unavailable("vertex buffer"));
+        let view = View {
+            intrinsics: *intrinsics,
+            camera_in_world: *camera_in_world,
         };
-        if !bytes.is_empty() {
-            self.queue.write_buffer(vertices, 0, bytes);
+        let mut out = Vec::with_capacity(1);
+        self.render_views(scene, std::slice::from_ref(&view), &mut out)?;
+        out.pop().ok_or_else(|| unavailable("no image rendered"))
+    }
+
+    /// Renders `scene` from every view (all of this renderer's size) in one
+    /// submission; the images are appended to `out` in the order of
+    /// `views`.
+    pub fn render_views(
+        &mut self,
+        scene: &Scene,
+        views: &[View],
+        out: &mut Vec<RgbdImage>,
+    ) -> Result<()> {
+        for v in views {
+            let k = &v.intrinsics;
+            if k.width != self.width || k.height != self.height {
+                return Err(DeviceError::Config {
+                    what: "sim camera".into(),
+                    reason: format!(
+                        "intrinsics are {} × {}, the renderer {} × {}",
+                        k.width, k.height, self.width, self.height
+                    ),
+                });
+            }
         }
-        let view: Matrix4<f64> = camera_in_world.inverse().to_homogeneous();
-        let proj = projection(intrinsics);
-        let view_proj = proj * view.cast::<f32>();
-        let light = camera_in_world.rotation * Vector3::new(0.3, 0.6, 1.0).normalize();
-        let mut uniform = [0f32; 36];
-        uniform[..16].copy_from_slice(view_proj.as_slice());
-        uniform[16..32].copy_from_slice(view.cast::<f32>().as_slice());
-        uniform[32..35].copy_from_slice(&[light.x as f32, light.y as f32, light.z as f32]);
-        self.queue
-            .write_buffer(&self.uniform, 0, bytemuck::cast_slice(&uniform));
-        let color_view = self
-            .color
-            .create_view(&wgpu::TextureViewDescriptor::default());
-        let depth_color_view = self
-            .depth_color
-            .create_view(&wgpu::TextureViewDescriptor::default());
-        let depth_view = self
-            .depth
-            .create_view(&wgpu::TextureViewDescriptor::default());
+        if views.is_empty() {
+            return Ok(());
+        }
+        self.ensure_views(views.len());
+        self.upload_scene(scene);
+        let (Some(vertices), Some(indices), Some(readback)) =
+            (&self.vertices, &self.indices, &self.readback)
+        else {
+            return Err(unavailable("scene buffers"));
+        };
+        let n_indices = self.index_scratch.len() as u32;
         let mut encoder = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("frame"),
             });
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("scene"),
-                color_attachments: &[
-                    Some(wgpu::RenderPassColorAttachment {
-                        view: &color_view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color {
-                                r: 0.55,
-                                g: 0.60,
-                                b: 0.66,
-                                a: 1.0,
-                            }),
-                            store: wgpu::StoreOp::Store,
-                        },
+        let plane = self.plane_bytes();
+        for (i, (v, t)) in views.iter().zip(&self.views).enumerate() {
+            let camera_in_world = &v.camera_in_world;
+            let view: Matrix4<f64> = camera_in_world.inverse().to_homogeneous();
+            let proj = projection(&v.intrinsics);
+            let view_proj = proj * view.cast::<f32>();
+            let light = camera_in_world.rotation * Vector3::new(0.3, 0.6, 1.0).normalize();
+            let mut uniform = [0f32; 36];
+            uniform[..16].copy_from_slice(view_proj.as_slice());
+            uniform[16..32].copy_from_slice(view.cast::<f32>().as_slice());
+            uniform[32..35].copy_from_slice(&[light.x as f32, light.y as f32, light.z as f32]);
+            self.queue
+                .write_buffer(&t.uniform, 0, bytemuck::cast_slice(&uniform));
+            {
+                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("scene"),
+                    color_attachments: &[
+                        Some(wgpu::RenderPassColorAttachment {
+                            view: &t.color_view,
+                            depth_slice: None,
+                            resolve_target: None,
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color {
+                                    r: 0.55,
+                                    g: 0.60,
+                                    b: 0.66,
+                                    a: 1.0,
+                                }),
+                                store: wgpu::StoreOp::Store,
+                            },
+                        }),
+                        Some(wgpu::RenderPassColorAttachment {
+                            view: &t.depth_color_view,
+                            depth_slice: None,
+                            resolve_target: None,
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                                store: wgpu::StoreOp::Store,
+                            },
+                        }),
+                    ],
+                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                        view: &t.depth_view,
+                        depth_ops: Some(wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(1.0),
+                            store: wgpu::StoreOp::Discard,
+                        }),
+                        stencil_ops: None,
                     }),
-                    Some(wgpu::RenderPassColorAttachment {
-                        view: &depth_color_view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                            store: wgpu::StoreOp::Store,
-                        },
-                    }),
-                ],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &self.bind_group, &[]);
-            pass.set_vertex_buffer(0, vertices.slice(..));
-            pass.draw(0..(self.scratch.len() / 9) as u32, 0..1);
-        }
-        let plane = u64::from(self.row_bytes) * u64::from(self.height);
-        for (i, tex) in [&self.color, &self.depth_color].into_iter().enumerate() {
-            encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: tex,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &self.readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: i as u64 * plane,
-                        bytes_per_row: Some(self.row_bytes),
-                        rows_per_image: Some(self.height),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                pass.set_pipeline(&self.pipeline);
+                pass.set_bind_group(0, &t.bind_group, &[]);
+                pass.set_vertex_buffer(0, vertices.slice(..));
+                pass.set_index_buffer(indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..n_indices, 0, 0..1);
+            }
+            for (j, tex) in [&t.color, &t.depth_color].into_iter().enumerate() {
+                encoder.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: tex,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d::ZERO,
+                        aspect: wgpu::TextureAspect::All,
                     },
-                },
-                wgpu::Extent3d {
-                    width: self.width,
-                    height: self.height,
-                    depth_or_array_layers: 1,
-                },
-            );
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: (2 * i + j) as u64 * plane,
+                            bytes_per_row: Some(self.row_bytes),
+                            rows_per_image: Some(self.height),
+                        },
+                    },
+                    wgpu::Extent3d {
+                        width: self.width,
+                        height: self.height,
+                        depth_or_array_layers: 1,
+                    },
+                );
+            }
         }
         self.queue.submit([encoder.finish()]);
-        let slice = self.readback.slice(..);
+        let slice = readback.slice(..2 * views.len() as u64 * plane);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -454,40 +586,110 @@ impl Renderer {
         rx.recv()
             .map_err(|_| unavailable("readback never completed"))?
             .map_err(|e| unavailable(format!("readback: {e}")))?;
-        let (w, h) = (self.width as usize, self.height as usize);
-        let mut rgb = vec![0u8; w * h * 3];
-        let mut depth_mm = vec![0u16; w * h];
         {
             let data = slice
                 .get_mapped_range()
                 .map_err(|e| unavailable(format!("readback: {e}")))?;
+            let (w, h) = (self.width as usize, self.height as usize);
             let row = self.row_bytes as usize;
-            for y in 0..h {
-                let src = &data[y * row..y * row + 4 * w];
-                for x in 0..w {
-                    rgb[3 * (y * w + x)..3 * (y * w + x) + 3]
-                        .copy_from_slice(&src[4 * x..4 * x + 3]);
-                }
-                let off = plane as usize + y * row;
-                for x in 0..w {
-                    let b = &data[off + 4 * x..off + 4 * x + 4];
-                    let z = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                    depth_mm[y * w + x] = if z > 0.0 {
-                        (f64::from(z) * 1000.0).round().clamp(1.0, 65535.0) as u16
-                    } else {
-                        0
-                    };
-                }
+            let plane = plane as usize;
+            for i in 0..views.len() {
+                let color = &data[2 * i * plane..(2 * i + 1) * plane];
+                let depth = &data[(2 * i + 1) * plane..(2 * i + 2) * plane];
+                out.push(RgbdImage {
+                    width: self.width,
+                    height: self.height,
+                    rgb: unpack_rgb(color, w, h, row),
+                    depth_mm: unpack_depth_mm(depth, w, h, row),
+                });
             }
         }
-        self.readback.unmap();
-        Ok(RgbdImage {
-            width: self.width,
-            height: self.height,
-            rgb,
-            depth_mm,
-        })
+        readback.unmap();
+        Ok(())
     }
+
+    /// Transforms every part's cached mesh into the world and uploads the
+    /// vertices and indices.
+    fn upload_scene(&mut self, scene: &Scene) {
+        self.vertex_scratch.clear();
+        self.index_scratch.clear();
+        for part in &scene.parts {
+            let mesh = match self
+                .meshes
+                .iter()
+                .position(|m| m.primitive == part.primitive)
+            {
+                Some(i) => &self.meshes[i],
+                None => {
+                    self.meshes.push(Mesh::new(part.primitive));
+                    &self.meshes[self.meshes.len() - 1]
+                }
+            };
+            let base = (self.vertex_scratch.len() / 9) as u32;
+            let c = part.color_rgb.map(|v| f32::from(v) / 255.0);
+            for (p, n) in &mesh.vertices {
+                push_vertex(&mut self.vertex_scratch, &part.part_in_world, p, n, c);
+            }
+            self.index_scratch
+                .extend(mesh.indices.iter().map(|i| base + i));
+        }
+        let vertex_bytes: &[u8] = bytemuck::cast_slice(&self.vertex_scratch);
+        let index_bytes: &[u8] = bytemuck::cast_slice(&self.index_scratch);
+        ensure_buffer(
+            &self.device,
+            &mut self.vertices,
+            &mut self.vertex_capacity,
+            vertex_bytes.len() as u64,
+            wgpu::BufferUsages::VERTEX,
+            "scene vertices",
+        );
+        ensure_buffer(
+            &self.device,
+            &mut self.indices,
+            &mut self.index_capacity,
+            index_bytes.len() as u64,
+            wgpu::BufferUsages::INDEX,
+            "scene indices",
+        );
+        // wgpu writes whole 4-byte words; both are f32 / u32 arrays.
+        if let Some(b) = &self.vertices
+            && !vertex_bytes.is_empty()
+        {
+            self.queue.write_buffer(b, 0, vertex_bytes);
+        }
+        if let Some(b) = &self.indices
+            && !index_bytes.is_empty()
+        {
+            self.queue.write_buffer(b, 0, index_bytes);
+        }
+    }
+}
+
+/// RGBA8 rows (padded to `row` bytes) → packed RGB8.
+fn unpack_rgb(data: &[u8], w: usize, h: usize, row: usize) -> Vec<u8> {
+    let mut rgb = vec![0u8; w * h * 3];
+    for (dst, src) in rgb.chunks_exact_mut(3 * w).zip(data.chunks(row)) {
+        for (d, s) in dst.chunks_exact_mut(3).zip(src[..4 * w].chunks_exact(4)) {
+            d[0] = s[0];
+            d[1] = s[1];
+            d[2] = s[2];
+        }
+    }
+    rgb
+}
+
+/// R32Float rows of optical-frame z in metres → millimetres (0 = none).
+fn unpack_depth_mm(data: &[u8], w: usize, h: usize, row: usize) -> Vec<u16> {
+    let mut depth_mm = vec![0u16; w * h];
+    for (dst, src) in depth_mm.chunks_exact_mut(w).zip(data.chunks(row)) {
+        for (d, b) in dst.iter_mut().zip(src[..4 * w].chunks_exact(4)) {
+            let z = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            if z > 0.0 {
+                *d = round_mm(f64::from(z) * 1000.0);
+            }
+        }
+    }
+    depth_mm
 }
 
 /// Clip coordinates from the optical frame for a pinhole camera (wgpu: NDC
@@ -520,11 +722,11 @@ fn projection(k: &Intrinsics) -> Matrix4<f32> {
 fn push_vertex(
     out: &mut Vec<f32>,
     iso: &Isometry3<f64>,
-    p: Vector3<f64>,
-    n: Vector3<f64>,
+    p: &Vector3<f64>,
+    n: &Vector3<f64>,
     c: [f32; 3],
 ) {
-    let pw = iso.transform_point(&Point3::from(p));
+    let pw = iso.transform_point(&Point3::from(*p));
     let nw = iso.rotation * n;
     out.extend_from_slice(&[
         pw.x as f32,
@@ -539,20 +741,17 @@ fn push_vertex(
     ]);
 }
 
-/// Appends the triangles of one part (position, normal, colour per vertex).
-fn triangulate(part: &ScenePart, out: &mut Vec<f32>) {
-    let c = part.color_rgb.map(|v| f32::from(v) / 255.0);
-    let iso = &part.part_in_world;
-    let mut tri = |a: (Vector3<f64>, Vector3<f64>),
-                   b: (Vector3<f64>, Vector3<f64>),
-                   d: (Vector3<f64>, Vector3<f64>)| {
-        push_vertex(out, iso, a.0, a.1, c);
-        push_vertex(out, iso, b.0, b.1, c);
-        push_vertex(out, iso, d.0, d.1, c);
+/// Emits the triangles of one primitive in its own frame, three vertices
+/// (position, normal) per triangle.
+fn triangulate(primitive: &Primitive, emit: &mut impl FnMut(Vert)) {
+    let mut tri = |a: Vert, b: Vert, d: Vert| {
+        emit(a);
+        emit(b);
+        emit(d);
     };
     const SEG: usize = 16;
     const RINGS: usize = 8;
-    match part.primitive {
+    match *primitive {
         Primitive::Cuboid { half_m } => {
             let h = Vector3::from(half_m);
             for axis in 0..3 {
