@@ -732,7 +732,12 @@ mod tests {
         let tables = normal_tables();
         let mut rng = Rng::new(9);
         let mut worst: f64 = 0.0;
-        let extremes = [(1e-300, 0.0), (1e-300, 0.5), (1.0 - 1e-16, 0.25), (0.5, 0.999)];
+        let extremes = [
+            (1e-300, 0.0),
+            (1e-300, 0.5),
+            (1.0 - 1e-16, 0.25),
+            (0.5, 0.999),
+        ];
         let draws = (0..1_000_000).map(|_| (rng.uniform().max(1e-300), rng.uniform()));
         for (u1, u2) in extremes.into_iter().chain(draws) {
             let exact = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
