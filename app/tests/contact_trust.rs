@@ -11,6 +11,12 @@ use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
 use dexstudio::session::{Session, SessionConfig};
 use nalgebra::Vector3;
 
+/// A session on `setup` driven by `input`, without cameras, flat out.
+fn session_on(setup: &SimSetup, input: &InputSource, config: SessionConfig) -> Session {
+    let devices = setup.devices(input, Cameras::None).unwrap();
+    setup.session(devices, false, config).unwrap()
+}
+
 fn free_air_session(
     hand: &str,
     rate_hz: f64,
@@ -24,19 +30,14 @@ fn free_air_session(
     let manual = setup.manual_input();
     // Well above the table and the object: nothing to touch.
     manual.update(|s| s.nudge(Vector3::new(0.0, 0.0, 0.3)));
-    let devices = setup
-        .devices(&InputSource::Manual(manual.clone()), Cameras::None)
-        .unwrap();
-    let s = setup
-        .session(
-            devices,
-            false,
-            SessionConfig {
-                rate_hz,
-                ..SessionConfig::default()
-            },
-        )
-        .unwrap();
+    let s = session_on(
+        &setup,
+        &InputSource::Manual(manual.clone()),
+        SessionConfig {
+            rate_hz,
+            ..SessionConfig::default()
+        },
+    );
     (s, manual)
 }
 
@@ -151,24 +152,19 @@ fn pick(
         ..SimTask::default()
     })
     .unwrap();
-    let devices = setup
-        .devices(&InputSource::Scripted, Cameras::None)
-        .unwrap();
-    let mut s = setup
-        .session(
-            devices,
-            false,
-            SessionConfig {
-                position_control,
-                torque: if std::env::var("IDEAL").is_ok() {
-                    dexstudio::session::TorqueSource::Ideal
-                } else {
-                    dexstudio::session::TorqueSource::Calibrated
-                },
-                ..SessionConfig::default()
+    let mut s = session_on(
+        &setup,
+        &InputSource::Scripted,
+        SessionConfig {
+            position_control,
+            torque: if std::env::var("IDEAL").is_ok() {
+                dexstudio::session::TorqueSource::Ideal
+            } else {
+                dexstudio::session::TorqueSource::Calibrated
             },
-        )
-        .unwrap();
+            ..SessionConfig::default()
+        },
+    );
     let end = s.now_ns() + (setup.duration_s * 1e9) as u64;
     let mut peak: f64 = 0.0;
     let obj = setup.object;
@@ -271,19 +267,14 @@ fn hold(hand: &str, object: ObjectKind, rate_hz: f64, hold_s: f64, seed: u64) ->
         op.freeze_at(t);
         t
     });
-    let devices = setup
-        .devices(&InputSource::Scripted, Cameras::None)
-        .unwrap();
-    let mut s = setup
-        .session(
-            devices,
-            false,
-            SessionConfig {
-                rate_hz,
-                ..SessionConfig::default()
-            },
-        )
-        .unwrap();
+    let mut s = session_on(
+        &setup,
+        &InputSource::Scripted,
+        SessionConfig {
+            rate_hz,
+            ..SessionConfig::default()
+        },
+    );
     let t0 = s.now_ns();
     let end = t0 + ((freeze + hold_s) * 1e9) as u64;
     let mut rows = Vec::new();
