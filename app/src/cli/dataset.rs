@@ -323,6 +323,22 @@ mod tests {
     use super::*;
     use crate::cli::sim::{ControllerKind, SimArgs, test_args};
 
+    /// `dexstudio dataset DIR` (quota 50, text), as printed.
+    fn dataset_text(dir: &std::path::Path) -> String {
+        let mut out = Vec::new();
+        run_dataset(
+            &DatasetArgs {
+                dir: dir.to_path_buf(),
+                quota: 50,
+                recheck: false,
+                json: false,
+            },
+            &mut out,
+        )
+        .unwrap();
+        String::from_utf8(out).unwrap()
+    }
+
     /// D21: an empty dataset is "0.0 min", not "-0.0 min" (`sum()` of no
     /// f64s is -0.0).
     #[test]
@@ -331,18 +347,7 @@ mod tests {
             std::env::temp_dir().join(format!("dexstudio-cli-ds-empty-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let mut out = Vec::new();
-        run_dataset(
-            &DatasetArgs {
-                dir: dir.clone(),
-                quota: 50,
-                recheck: false,
-                json: false,
-            },
-            &mut out,
-        )
-        .unwrap();
-        let text = String::from_utf8(out).unwrap();
+        let text = dataset_text(&dir);
         assert!(text.contains("0 episodes, 0.0 min recorded"), "{text}");
         assert!(!text.contains("-0.0"), "{text}");
     }
@@ -393,15 +398,7 @@ mod tests {
         );
         assert!(format!("{e:#}").contains(&format!("chunk {k}")), "{e:#}");
 
-        let mut out = Vec::new();
-        let args = DatasetArgs {
-            dir: dir.clone(),
-            quota: 50,
-            recheck: false,
-            json: false,
-        };
-        run_dataset(&args, &mut out).unwrap();
-        let text = String::from_utf8(out).unwrap();
+        let text = dataset_text(&dir);
         assert!(
             text.contains("0 episodes") && text.contains("problem:"),
             "{text}"
@@ -428,9 +425,7 @@ mod tests {
             text.contains(&lost) && text.contains("ep.mcap.corrupt"),
             "{text}"
         );
-        let mut out = Vec::new();
-        run_dataset(&args, &mut out).unwrap();
-        let text = String::from_utf8(out).unwrap();
+        let text = dataset_text(&dir);
         assert!(
             text.contains("1 episodes") && !text.contains("problem:"),
             "{text}"
@@ -490,18 +485,7 @@ mod tests {
         let bytes = std::fs::read(&file).unwrap();
         let cut = dir.join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-        let mut out = Vec::new();
-        run_dataset(
-            &DatasetArgs {
-                dir: dir.clone(),
-                quota: 50,
-                recheck: false,
-                json: false,
-            },
-            &mut out,
-        )
-        .unwrap();
-        let text = String::from_utf8(out).unwrap();
+        let text = dataset_text(&dir);
         assert!(
             text.contains("1 episodes") && text.contains("inspire · pick_place"),
             "{text}"
