@@ -117,12 +117,7 @@ pub fn write_bundle(info: &BundleInfo, groups: &[(String, Vec<u8>)]) -> Result<V
 pub fn read_bundle(bytes: &[u8], file: &str) -> Result<Bundle> {
     let st = SafeTensors::deserialize(bytes)
         .map_err(|e| model_err(file, format!("not a safetensors file: {e}")))?;
-    let (_, meta) =
-        SafeTensors::read_metadata(bytes).map_err(|e| model_err(file, e.to_string()))?;
-    let meta = meta.metadata().clone().unwrap_or_default();
-    if meta.get("format").map(String::as_str) != Some(BUNDLE_FORMAT) {
-        return Err(model_err(file, format!("not a {BUNDLE_FORMAT} file")));
-    }
+    let meta = bundle_metadata(bytes, file)?;
     let get = |k: &str| meta.get(k).cloned().unwrap_or_default();
     let sample_rate_hz: f64 = match meta.get("sample_rate_hz").map(|v| v.parse::<f64>()) {
         Some(Ok(r)) if r.is_finite() && r > 0.0 => r,
@@ -180,16 +175,10 @@ pub fn read_bundle(bytes: &[u8], file: &str) -> Result<Bundle> {
             ),
         ));
     }
-    let mut models = Vec::new();
-    for g in get("groups").split(',').filter(|g| !g.is_empty()) {
-        let t = st
-            .tensor(g)
-            .map_err(|_| model_err(file, format!("group {g} is missing")))?;
-        models.push((
-            g.to_string(),
-            TorqueModel::from_safetensors(t.data(), &format!("{file}:{g}"))?,
-        ));
-    }
+    let models = group_models(&st, &meta, file)?
+        .into_iter()
+        .map(|(g, model, _)| (g, model))
+        .collect();
     Ok(Bundle {
         info: BundleInfo {
             hand: get("hand"),
@@ -204,12 +193,7 @@ pub fn read_bundle(bytes: &[u8], file: &str) -> Result<Bundle> {
 
 /// A bundle's hand and calibration id, from any version of the format.
 pub fn bundle_hand_and_id(bytes: &[u8], file: &str) -> Result<(String, String)> {
-    let (_, meta) =
-        SafeTensors::read_metadata(bytes).map_err(|e| model_err(file, e.to_string()))?;
-    let meta = meta.metadata().clone().unwrap_or_default();
-    if meta.get("format").map(String::as_str) != Some(BUNDLE_FORMAT) {
-        return Err(model_err(file, format!("not a {BUNDLE_FORMAT} file")));
-    }
+    let meta = bundle_metadata(bytes, file)?;
     let get = |k: &str| meta.get(k).cloned().unwrap_or_default();
     Ok((get("hand"), get("calibration_id")))
 }
@@ -219,22 +203,41 @@ pub fn bundle_hand_and_id(bytes: &[u8], file: &str) -> Result<(String, String)> 
 pub fn bundle_files(bytes: &[u8], file: &str) -> Result<Vec<(String, Vec<u8>)>> {
     let st = SafeTensors::deserialize(bytes)
         .map_err(|e| model_err(file, format!("not a safetensors file: {e}")))?;
+    let meta = bundle_metadata(bytes, file)?;
+    Ok(group_models(&st, &meta, file)?
+        .into_iter()
+        .map(|(g, _, stored)| (g, stored.to_vec()))
+        .collect())
+}
+
+/// A bundle's metadata, once its format tag says it is a bundle.
+fn bundle_metadata(bytes: &[u8], file: &str) -> Result<HashMap<String, String>> {
     let (_, meta) =
         SafeTensors::read_metadata(bytes).map_err(|e| model_err(file, e.to_string()))?;
     let meta = meta.metadata().clone().unwrap_or_default();
     if meta.get("format").map(String::as_str) != Some(BUNDLE_FORMAT) {
         return Err(model_err(file, format!("not a {BUNDLE_FORMAT} file")));
     }
-    let groups = meta.get("groups").cloned().unwrap_or_default();
-    groups
+    Ok(meta)
+}
+
+/// Every group the metadata lists: its name, its model (checked) and the
+/// model file as stored.
+fn group_models<'a>(
+    st: &SafeTensors<'a>,
+    meta: &HashMap<String, String>,
+    file: &str,
+) -> Result<Vec<(String, TorqueModel, &'a [u8])>> {
+    meta.get("groups")
+        .map_or("", String::as_str)
         .split(',')
         .filter(|g| !g.is_empty())
         .map(|g| {
             let t = st
                 .tensor(g)
                 .map_err(|_| model_err(file, format!("group {g} is missing")))?;
-            TorqueModel::from_safetensors(t.data(), &format!("{file}:{g}"))?;
-            Ok((g.to_string(), t.data().to_vec()))
+            let model = TorqueModel::from_safetensors(t.data(), &format!("{file}:{g}"))?;
+            Ok((g.to_string(), model, t.data()))
         })
         .collect()
 }
