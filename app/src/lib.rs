@@ -7,4 +7,3 @@ pub mod gui;
 pub mod hands;
 pub mod plot;
 pub mod session;
-pub mod sim_recording;

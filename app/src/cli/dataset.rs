@@ -478,7 +478,7 @@ mod tests {
             .iter()
             .find(|c| c["topic"] == "/hand/joints")
             .unwrap();
-        assert!((joints["rate_hz"].as_f64().unwrap() - 50.0).abs() < 0.5);
+        assert!((joints["rate_hz"].as_f64().unwrap() - 20.0).abs() < 0.5);
         assert_eq!(joints["gaps"], 0);
 
         // Cut it as a crash would, see it flagged, repair it.

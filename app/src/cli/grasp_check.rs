@@ -12,7 +12,7 @@ use recorder::replay::Recording;
 use recorder::schema::{topic, v1};
 use serde::Serialize;
 
-use crate::sim_recording::SIM_TRUE_TORQUE;
+use crate::session::SIM_TRUE_TORQUE;
 
 /// |τ| above which a joint counts as loaded (in contact), N·m.
 pub const CONTACT_NM: f64 = 0.02;

@@ -14,6 +14,7 @@
 //! - a headless run waits for the recorder, so it drops nothing; a drop
 //!   all the same (a writer stuck for seconds) fails the run.
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -27,7 +28,7 @@ use serde::Serialize;
 
 use crate::cli::sim::Task;
 use crate::cli::{Failure, seed_range};
-use crate::session::judge::Judge;
+use crate::session::scripted::{episode_s, run_scripted};
 use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
 use crate::session::workflow::{RecCommand, Saved, Workflow};
 use crate::session::{EpisodeSink, Session, SessionConfig, TorqueSource};
@@ -348,7 +349,7 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
         args.quota,
     )?;
     workflow.operator = "scripted".into();
-    let per_episode_s = first.duration_s + 0.5;
+    let per_episode_s = episode_s(&first);
     let bar = ProgressBar::new((per_episode_s * args.episodes as f64).ceil() as u64).with_style(
         ProgressStyle::with_template(
             "{bar:40} {pos}/{len} simulated s · episode {msg} · eta {eta}",
@@ -417,21 +418,15 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
                     .context("the recording did not start")?
             }
         };
-        let t0 = session.now_ns();
-        let end = t0 + (per_episode_s * 1e9) as u64;
-        let mut judge = Judge::for_setup(&setup);
         let done_before = i as f64 * per_episode_s;
         let mut signal = None;
-        while session.now_ns() < end {
-            session.step()?;
-            judge.observe_sim(&setup);
-            let now = session.now_ns();
-            bar.set_position((done_before + (now - t0) as f64 * 1e-9) as u64);
+        let run = run_scripted(&setup, &mut session, |session, _| {
+            bar.set_position((done_before + session.stats().ticks as f64 / args.rate_hz) as u64);
             if let Some(progress) = hooks.progress.as_mut() {
-                progress(i, &session);
+                progress(i, session);
             }
             if session.recording_fault().is_some() {
-                break;
+                return ControlFlow::Break(());
             }
             if let Some(s) = signal_now(&hooks.signal) {
                 bar.suspend(|| {
@@ -443,11 +438,12 @@ pub fn collect(args: &RecordArgs, mut hooks: Hooks) -> Result<RecordReport> {
                     );
                 });
                 signal = Some(s);
-                break;
+                return ControlFlow::Break(());
             }
-        }
-        let at_s = session.now_ns().saturating_sub(t0) as f64 * 1e-9;
-        let verdict = judge.verdict();
+            ControlFlow::Continue(())
+        })?;
+        let at_s = run.simulated_s;
+        let verdict = run.verdict;
         let (carried_m, crushed) = (verdict.carried_m, verdict.crushed);
         let stats = session.stats();
         latency.extend_from_slice(stats.glove_to_command_us.values());

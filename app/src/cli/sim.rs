@@ -2,13 +2,13 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use control::episode::{Controller, run_episode_observed};
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 
-use crate::session::judge::{Criteria, Judge};
-use crate::session::sim::SimTask;
-use crate::sim_recording::SimRecording;
-use devices::sim::{OperatorConfig, Phase, SceneSpec, TaskKind, WorldConfig};
+use crate::session::scripted::run_scripted;
+use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+use crate::session::{MAX_RATE_HZ, SessionConfig, TorqueSource};
+use devices::sim::{SceneSpec, TaskKind};
 use serde::Serialize;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -28,15 +28,16 @@ impl Task {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {
-    /// q_cmd = q_ref: no force feedback.
+    /// q_cmd = q_ref: no force feedback (the baseline).
     Position,
-    /// The compliant controller on the simulator's true joint torque.
+    /// The compliant controller on τ from the shipped calibration G_h (or
+    /// the simulator's truth with `--ideal-torque`).
     Compliant,
 }
 
 #[derive(Debug, Args)]
 pub struct SimArgs {
-    /// A bundled hand.
+    /// A bundled hand, or a URDF file.
     #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
     pub hand: String,
     /// mango, starfruit, guava, ice_cream_scoop, tongs, marker, soft_cookie,
@@ -47,9 +48,18 @@ pub struct SimArgs {
     pub task: Task,
     #[arg(long, value_enum, default_value_t = ControllerKind::Compliant)]
     pub controller: ControllerKind,
-    /// Fingertip force target f_d of the compliant controller, N.
-    #[arg(long, default_value_t = 2.0)]
-    pub force_n: f64,
+    /// Fingertip force target f_d of the compliant controller, N (default:
+    /// the hand family's, `assets/control/`).
+    #[arg(long)]
+    pub force_n: Option<f64>,
+    /// τ from the simulator's true joint torque (an ideal calibration, for
+    /// comparison) instead of the shipped calibration G_h.
+    #[arg(long)]
+    pub ideal_torque: bool,
+    /// For a hand with no calibration: run the compliant controller on a
+    /// synthetic G_h anyway (without it such a hand runs position control).
+    #[arg(long)]
+    pub uncalibrated: bool,
     /// How hard the operator closes: 1 = the gesture, up to 2 = a fist.
     #[arg(long, default_value_t = 1.0)]
     pub squeeze: f64,
@@ -64,8 +74,8 @@ pub struct SimArgs {
     /// The object at the nominal spot, the hand at the nominal start.
     #[arg(long, conflicts_with = "scene_seed")]
     pub nominal_scene: bool,
-    /// Control rate, Hz (the world steps at 1 kHz).
-    #[arg(long, default_value_t = 50.0)]
+    /// Control rate of the session, Hz (1–500; the world steps at 1 kHz).
+    #[arg(long, default_value_t = 20.0)]
     pub rate_hz: f64,
     #[arg(long)]
     pub json: bool,
@@ -79,15 +89,21 @@ struct Report {
     hand: String,
     object: String,
     task: String,
+    controller: String,
+    /// Where τ came from (the calibration's id, `sim-true-torque`, or
+    /// `none-position-control`).
+    torque_source: String,
     seed: u64,
     simulated_s: f64,
     realtime_factor: f64,
-    step_median_us: f64,
-    step_p99_us: f64,
-    step_max_us: f64,
+    /// Session ticks per wall second.
+    ticks_per_s: f64,
+    tick_median_us: f32,
+    tick_p99_us: f32,
     lifted_m: f64,
     carried_m: f64,
     crushed: bool,
+    crushed_by: Option<String>,
     /// The judge's verdict (world truth) and why.
     success: bool,
     verdict: String,
@@ -98,12 +114,30 @@ struct Report {
     phases: Vec<(String, f64)>,
 }
 
+/// The session settings of a `sim` run.
+pub fn session_config(args: &SimArgs) -> SessionConfig {
+    SessionConfig {
+        rate_hz: args.rate_hz,
+        torque: if args.ideal_torque {
+            TorqueSource::Ideal
+        } else {
+            TorqueSource::Calibrated
+        },
+        force_target_n: args.force_n,
+        uncalibrated: args.uncalibrated,
+        position_control: args.controller == ControllerKind::Position,
+        ..SessionConfig::default()
+    }
+}
+
 pub fn run(args: &SimArgs) -> Result<()> {
     let object = crate::session::sim::object_named(&args.object)?;
-    if !(args.rate_hz.is_finite() && args.rate_hz >= 1.0 && args.rate_hz <= 1000.0) {
-        bail!("--rate-hz must be in [1, 1000]");
+    if !(args.rate_hz.is_finite() && args.rate_hz >= 1.0 && args.rate_hz <= MAX_RATE_HZ) {
+        bail!("--rate-hz must be in [1, {MAX_RATE_HZ}]");
     }
-    if !(args.force_n.is_finite() && (0.0..=20.0).contains(&args.force_n)) {
+    if let Some(f) = args.force_n
+        && !(f.is_finite() && (0.0..=20.0).contains(&f))
+    {
         bail!("--force-n must be in [0, 20] N");
     }
     if !(args.squeeze.is_finite() && (0.0..=2.0).contains(&args.squeeze)) {
@@ -114,110 +148,70 @@ pub fn run(args: &SimArgs) -> Result<()> {
     } else {
         SceneSpec::draw(object, args.scene_seed.unwrap_or(args.seed))
     };
-    scene.validate().context("refusing the episode's scene")?;
-    let mut operator = OperatorConfig {
-        task: match args.task {
-            Task::PickPlace => TaskKind::PickPlace,
-            Task::Handover => TaskKind::Handover,
-        },
-        object,
-        squeeze: args.squeeze,
-        seed: args.seed,
-        ..OperatorConfig::default()
-    };
-    scene.apply_to(&mut operator);
-    let sim_task = SimTask {
+    let task = SimTask {
         hand: args.hand.clone(),
-        task: operator.task,
+        task: args.task.kind(),
         object,
         seed: args.seed,
         squeeze: args.squeeze,
+        uncalibrated: args.uncalibrated,
         scene: Some(scene.clone()),
         ..SimTask::default()
     };
-    let controller = match args.controller {
-        ControllerKind::Position => Controller::Position,
-        ControllerKind::Compliant => Controller::Compliant {
-            force_target_n: args.force_n,
-        },
-    };
-    let world = WorldConfig {
-        seed: args.seed,
-        root_in_world: scene.start_root_in_world,
-        ..WorldConfig::default()
-    };
-    let mut recording = match &args.record {
-        Some(path) => Some(SimRecording::start(
-            path,
-            &args.hand,
-            recorder::EpisodeMeta {
-                hand: args.hand.clone(),
-                task: operator.task.name().to_string(),
-                object: object.name().to_string(),
-                operator: "scripted".into(),
-                wall_start_unix_ns: recorder::meta::unix_now_ns(),
-                software_version: env!("CARGO_PKG_VERSION").into(),
-                seed: Some(args.seed),
-                scene: Some(sim_task.scene_meta()),
-                ..Default::default()
-            },
-            args.force_n,
-        )?),
-        None => None,
-    };
-    let mut judge = Judge::new(&operator, Criteria::default());
-    let e = run_episode_observed(
-        &args.hand,
-        operator.clone(),
-        controller,
-        args.rate_hz,
-        world,
-        &mut |v| {
-            let crushed = v.world.crush_events().iter().any(|c| c.object == v.object);
-            if let Some(p) = v.world.object_pose(v.object) {
-                judge.observe(
-                    v.t_ns as f64 * 1e-9,
-                    v.operator.phase,
-                    p.translation.vector,
-                    crushed,
-                );
-            }
-            if let Some(r) = recording.as_mut() {
-                r.on_tick(v);
-            }
-        },
-    )
-    .with_context(|| format!("simulating {} with {}", object.name(), args.hand))?;
-    let rest = object.spec().rest_height_m;
-    let verdict = judge.verdict();
-    let mut phases: Vec<(String, f64)> = Vec::new();
-    for f in &e.frames {
-        if phases.last().is_none_or(|(p, _)| p != f.phase.name()) {
-            phases.push((f.phase.name().to_string(), f.t_s));
-        }
+    let setup = SimSetup::build(&task)?;
+    let devices = setup.devices(&InputSource::Scripted, Cameras::None)?;
+    let mut session = setup.session(devices, false, session_config(args))?;
+    if let Some(path) = &args.record {
+        let meta = recorder::EpisodeMeta {
+            hand: setup.hand_name.clone(),
+            task: task.task.name().to_string(),
+            object: object.name().to_string(),
+            operator: "scripted".into(),
+            wall_start_unix_ns: recorder::meta::unix_now_ns(),
+            software_version: env!("CARGO_PKG_VERSION").into(),
+            seed: Some(args.seed),
+            scene: Some(task.scene_meta()),
+            ..Default::default()
+        };
+        session.start_recording(path, meta)?;
     }
+    let run = run_scripted(&setup, &mut session, |_, _| ControlFlow::Continue(()))
+        .with_context(|| format!("simulating {} with {}", object.name(), setup.hand_name))?;
+    let verdict = &run.verdict;
+    let tick = session.stats().tick_us.summary().unwrap_or_default();
     let report = Report {
-        hand: args.hand.clone(),
+        hand: setup.hand_name.clone(),
         object: object.name().to_string(),
-        task: operator.task.name().to_string(),
+        task: task.task.name().to_string(),
+        controller: match args.controller {
+            ControllerKind::Position => "position",
+            ControllerKind::Compliant => "compliant",
+        }
+        .into(),
+        torque_source: session.calibration_id().to_owned(),
         seed: args.seed,
-        simulated_s: e.frames.last().map_or(0.0, |f| f.t_s),
-        realtime_factor: e.realtime_factor,
-        step_median_us: e.step_median_us,
-        step_p99_us: e.step_p99_us,
-        step_max_us: e.step_max_us,
-        lifted_m: (e.max_height_in(Phase::Lift) - rest).max(0.0),
-        carried_m: (e.last_height_in(Phase::Transport) - rest).max(0.0),
-        crushed: e.crushed,
+        simulated_s: run.simulated_s,
+        realtime_factor: run.realtime_factor(),
+        ticks_per_s: session.stats().ticks as f64 / run.wall_s.max(1e-9),
+        tick_median_us: tick.median,
+        tick_p99_us: tick.p99,
+        lifted_m: verdict.max_lift_m,
+        carried_m: verdict.carried_m,
+        crushed: verdict.crushed,
+        crushed_by: run.crushed_by.clone(),
         success: verdict.success,
         verdict: verdict.reason.clone(),
         scene_seed: scene.seed,
         object_xy_m: scene.object_xy_m,
         object_yaw_rad: scene.object_yaw_rad,
-        max_grip_n: e.frames.iter().map(|f| f.grip_force_n).fold(0.0, f64::max),
-        phases,
+        max_grip_n: run.max_grip_n,
+        phases: run
+            .phases
+            .iter()
+            .map(|(p, t)| ((*p).to_owned(), *t))
+            .collect(),
     };
-    let recorded = match recording {
+    let recorded = match session.take_recording() {
         Some(r) => {
             // Scripted episodes are labelled by the judge (world truth).
             let outcome = if verdict.success {
@@ -226,7 +220,6 @@ pub fn run(args: &SimArgs) -> Result<()> {
                 recorder::Outcome::Failure
             };
             let done = r
-                .recorder
                 .finish_judged(outcome, None, Some(verdict.to_meta()))
                 .context("finishing the recording")?;
             Some((done, outcome))
@@ -237,24 +230,29 @@ pub fn run(args: &SimArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} · {} · {} (seed {}): {:.1} s simulated at {:.0}× real time",
+            "{} · {} · {} · {} on {} (seed {}): {:.1} s simulated at {:.0}× real time",
             report.hand,
             report.object,
             report.task,
+            report.controller,
+            report.torque_source,
             report.seed,
             report.simulated_s,
             report.realtime_factor
         );
         println!(
-            "  physics step (1 ms simulated): median {:.1} µs, p99 {:.1} µs, worst {:.1} µs",
-            report.step_median_us, report.step_p99_us, report.step_max_us
+            "  session tick: median {:.0} µs, p99 {:.0} µs ({:.0} ticks/s)",
+            report.tick_median_us, report.tick_p99_us, report.ticks_per_s
         );
         println!(
             "  lifted {:.0} mm, carried {:.0} mm above the table, max grip {:.1} N, crushed: {}",
             report.lifted_m * 1e3,
             report.carried_m * 1e3,
             report.max_grip_n,
-            if report.crushed { "yes" } else { "no" }
+            report
+                .crushed_by
+                .as_deref()
+                .map_or_else(|| "no".to_owned(), |l| format!("yes, by {l}"))
         );
         let line: Vec<String> = report
             .phases
@@ -286,7 +284,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
     Ok(())
 }
 
-/// Arguments for tests: inspire, pick-and-place, compliant at 2 N, 50 Hz.
+/// Arguments for tests: inspire, pick-and-place, compliant on the shipped
+/// calibration at the family's f_d, 20 Hz.
 #[cfg(test)]
 pub fn test_args(object: &str) -> SimArgs {
     SimArgs {
@@ -294,12 +293,14 @@ pub fn test_args(object: &str) -> SimArgs {
         object: object.into(),
         task: Task::PickPlace,
         controller: ControllerKind::Compliant,
-        force_n: 2.0,
+        force_n: None,
+        ideal_torque: false,
+        uncalibrated: false,
         squeeze: 1.0,
         seed: 0,
         scene_seed: None,
         nominal_scene: false,
-        rate_hz: 50.0,
+        rate_hz: 20.0,
         json: true,
         record: None,
     }

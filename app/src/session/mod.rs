@@ -22,6 +22,7 @@
 pub mod clock;
 pub mod judge;
 pub mod manual;
+pub mod scripted;
 pub mod sim;
 pub mod stats;
 pub mod workflow;
@@ -54,6 +55,10 @@ pub const MAX_RATE_HZ: f64 = 500.0;
 /// Identifier recorded when no calibration exists for a hand family and a
 /// synthetic G_h stands in (only with [`SessionConfig::uncalibrated`]).
 pub const UNCALIBRATED: &str = "uncalibrated-synthetic";
+
+/// Identifier recorded when τ is the simulator's true joint torque (an
+/// ideal calibration, [`TorqueSource::Ideal`]).
+pub const SIM_TRUE_TORQUE: &str = "sim-true-torque";
 
 /// Identifier recorded when no calibration exists for a hand family and
 /// the compliant controller is off (position control, τ reads 0).
@@ -328,7 +333,7 @@ impl Session {
         // With the simulator's true torque, the recordings say so (their τ
         // is then a label G_h can be checked against).
         let calibration_id = if config.torque == TorqueSource::Ideal {
-            crate::sim_recording::SIM_TRUE_TORQUE.to_owned()
+            SIM_TRUE_TORQUE.to_owned()
         } else {
             calibration_id
         };

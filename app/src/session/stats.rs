@@ -111,7 +111,7 @@ impl Ring {
 }
 
 /// A summary of a ring, µs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Summary {
     pub median: f32,
     pub p99: f32,
