@@ -101,6 +101,8 @@ pub struct Judge {
     crushed_at_s: Option<f64>,
     carried_m: f64,
     last: Option<Vector3<f64>>,
+    /// The phase of the last observation.
+    phase: Option<Phase>,
 }
 
 impl Judge {
@@ -122,6 +124,7 @@ impl Judge {
             crushed_at_s: None,
             carried_m: 0.0,
             last: None,
+            phase: None,
         }
     }
 
@@ -132,6 +135,7 @@ impl Judge {
             self.crushed_at_s = Some(t_s);
         }
         self.last = Some(object_m);
+        self.phase = Some(phase);
         let lift = object_m.z - self.rest_height_m;
         if !carrying(phase) {
             if let Some(since) = self.lifted_since_s.take() {
@@ -152,26 +156,21 @@ impl Judge {
         }
     }
 
+    /// Whether the episode has already failed for good (crushed, dropped, or
+    /// the lift is over without the object rising): a planner stops such a
+    /// trial there.
+    pub fn hopeless(&self) -> bool {
+        let past_lift = self
+            .phase
+            .is_some_and(|p| carrying(p) && p != Phase::Lift || p == Phase::Place);
+        self.crushed_at_s.is_some()
+            || self.dropped_at.is_some()
+            || (past_lift && self.max_lift_m < self.criteria.lift_min_m)
+    }
+
     /// A judge of a simulated episode (its operator's task and object).
     pub fn for_setup(setup: &super::sim::SimSetup) -> Self {
         Self::new(&setup.task.operator_config(), Criteria::default())
-    }
-
-    /// Observes a simulated world now: the operator's phase, the task
-    /// object's true pose and its crush events.
-    pub fn observe_sim(&mut self, setup: &super::sim::SimSetup) {
-        let obj = setup.object;
-        setup.sim.with_shared(|s| {
-            let t = s.world.time_s();
-            let (Some(phase), Some(p)) = (
-                s.operator.as_ref().map(|o| o.phase(t)),
-                s.world.object_pose(obj),
-            ) else {
-                return;
-            };
-            let crushed = s.world.crush_events().iter().any(|c| c.object == obj);
-            self.observe(t, phase, p.translation.vector, crushed);
-        });
     }
 
     pub fn verdict(&self) -> Verdict {

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use devices::sim::{
-    CameraConfig, ObjectKind, OperatorConfig, SceneSpec, ScriptedOperator, Sim, SimCamera,
+    CameraConfig, GraspAim, ObjectKind, OperatorConfig, SceneSpec, ScriptedOperator, Sim, SimCamera,
     SimWorld, SyncSimCamera, TaskKind, WorldConfig,
 };
 
@@ -39,6 +39,12 @@ pub struct SimTask {
     /// Where the object rests and the hand starts; `None`: the nominal
     /// scene of `object` ([`SceneSpec::nominal`]).
     pub scene: Option<SceneSpec>,
+    /// Share of the grip the operator keeps while transporting (1 = as
+    /// grasped; below 1 a weak grip the object can slip from).
+    pub transport_grip: f64,
+    /// The operator's grasp aim; `None`: the shipped one for the hand
+    /// ([`devices::sim::operator::plan_grasp`]).
+    pub aim: Option<GraspAim>,
 }
 
 impl Default for SimTask {
@@ -52,6 +58,8 @@ impl Default for SimTask {
             squeeze: 1.0,
             uncalibrated: false,
             scene: None,
+            transport_grip: 1.0,
+            aim: None,
         }
     }
 }
@@ -112,6 +120,7 @@ impl SimTask {
             object: self.object,
             squeeze: self.squeeze,
             seed: self.seed,
+            transport_grip: self.transport_grip,
             ..OperatorConfig::default()
         };
         self.scene().apply_to(&mut config);
@@ -130,6 +139,8 @@ pub struct SimSetup {
     pub object: usize,
     /// How long the operator's script runs, s.
     pub duration_s: f64,
+    /// The grasp aim the operator uses.
+    pub aim: GraspAim,
 }
 
 /// Where the session's glove, tracker and pedal come from.
@@ -181,7 +192,12 @@ impl SimSetup {
             scene.object_xy_m[1],
             scene.object_yaw_rad,
         );
-        let operator = ScriptedOperator::new(&hand, config.clone())
+        let aim = match task.aim {
+            Some(a) => a,
+            None => devices::sim::operator::plan_grasp(&hand, config.object)
+                .with_context(|| format!("the grasp aim of {hand_name}"))?,
+        };
+        let operator = ScriptedOperator::with_aim(&hand, config.clone(), aim)
             .with_context(|| format!("planning the scripted operator for {hand_name}"))?;
         world.teleport_arm(&config.start_root_in_world);
         let duration_s = operator.duration_s();
@@ -193,6 +209,7 @@ impl SimSetup {
             sim,
             object,
             duration_s,
+            aim,
         })
     }
 
@@ -297,6 +314,8 @@ impl SimSetup {
             super::SessionConfig {
                 retarget: devices::sim::operator::deterministic_retarget_config(),
                 uncalibrated: config.uncalibrated || self.task.uncalibrated,
+                // The operator's f_d for this object unless the run sets one.
+                force_target_n: config.force_target_n.or(self.aim.force_target_n),
                 ..config
             },
         )

@@ -204,9 +204,12 @@ pub struct GraspAim {
     /// How far the operator closes (1 = the gesture's pose; fragile
     /// objects get a lighter touch). Multiplies [`OperatorConfig::squeeze`].
     pub squeeze: f64,
-    /// How high the planning trial lifted the object (m); 0 when no
-    /// candidate lifted it and this is the fallback.
-    pub trial_lift_m: f64,
+    /// The fingertip force target f_d the operator sets for this object, N
+    /// (`None`: the hand family's default).
+    pub force_target_n: Option<f64>,
+    /// The share of the planner's trial episodes this aim succeeded in
+    /// (0 for an unplanned default).
+    pub planned_success: f64,
 }
 
 /// The retargeter settings of simulated episodes: the iteration cap alone
@@ -286,8 +289,9 @@ pub fn pinch_point_in_root(hand: &Hand, gesture: Gesture) -> Result<Vector3<f64>
     Ok(0.5 * (thumb + fingers))
 }
 
-/// The candidate aims the planner tries, most promising first.
-fn candidate_aims(object: ObjectKind) -> Vec<GraspAim> {
+/// The candidate aims a grasp planner tries, most promising first (the
+/// planner runs them through the session: `dexstudio plan-grasps`).
+pub fn candidate_aims(object: ObjectKind) -> Vec<GraspAim> {
     let squeezes: &[f64] = if object.spec().crush_force_n.is_some() {
         &[0.6, 0.8, 0.45]
     } else {
@@ -309,7 +313,8 @@ fn candidate_aims(object: ObjectKind) -> Vec<GraspAim> {
                                 roll_rad: roll_deg.to_radians(),
                                 offset_in_root_m: Vector3::new(dx, dy, dz),
                                 squeeze,
-                                trial_lift_m: 0.0,
+                                force_target_n: None,
+                                planned_success: 0.0,
                             });
                         }
                     }
@@ -333,51 +338,9 @@ fn root_for(
     )
 }
 
-/// One planning trial: the operator's own script with this aim, up to the
-/// end of the lift, position-controlled; returns how far the object rose
-/// and whether it was crushed.
-fn trial(hand: &Hand, object: ObjectKind, aim: &GraspAim, seed: u64) -> Result<(f64, bool)> {
-    use super::world::{SimWorld, WorldConfig};
-    let spec = object.spec();
-    let mut world = SimWorld::new(
-        hand.clone(),
-        WorldConfig {
-            noise: false,
-            ..WorldConfig::default()
-        },
-    )?;
-    let obj = world.add_object(object, 0.0, 0.0);
-    let mut op = ScriptedOperator::with_aim(
-        hand,
-        OperatorConfig {
-            object,
-            seed,
-            clutch: false,
-            ..OperatorConfig::default()
-        },
-        *aim,
-    )?;
-    let end = op
-        .phase_start_s(Phase::Transport)
-        .unwrap_or_else(|| op.duration_s());
-    let mut r = Retargeter::new(hand.clone(), deterministic_retarget_config())?;
-    let ticks_per_s = 50.0;
-    while world.time_s() < end {
-        let s = op.sample(world.time_s());
-        let _ = r.solve(&s.keypoints);
-        world.command_hand(r.q())?;
-        world.command_arm(&s.wrist_in_tracker);
-        world.advance(1.0 / ticks_per_s);
-    }
-    let lift = world
-        .object_pose(obj)
-        .map_or(0.0, |p| p.translation.z - spec.rest_height_m);
-    Ok((lift, !world.crush_events().is_empty()))
-}
-
-/// The aims shipped in `assets/sim/grasp_aims.toml` (planned with
-/// `cargo run --release -p devices --example plan_grasps`), so that an
-/// operator for a bundled hand starts at once.
+/// The aims shipped in `assets/sim/grasp_aims.toml` (planned through the
+/// session with `dexstudio plan-grasps`), so that an operator for a bundled
+/// hand starts at once.
 const SHIPPED_AIMS: &str = include_str!("../../../assets/sim/grasp_aims.toml");
 
 #[derive(serde::Deserialize, serde::Serialize)]
@@ -393,7 +356,12 @@ struct AimRecord {
     roll_deg: f64,
     offset_m: [f64; 3],
     squeeze: f64,
-    trial_lift_m: f64,
+    /// f_d, N (absent: the hand family's default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    force_n: Option<f64>,
+    /// Share of the planner's trial episodes that succeeded.
+    #[serde(default)]
+    planned_success: f64,
 }
 
 fn gesture_name(g: Gesture) -> &'static str {
@@ -423,7 +391,8 @@ fn gesture_from_name(name: &str) -> Option<Gesture> {
     })
 }
 
-fn shipped_aim(hand_name: &str, object: ObjectKind) -> Option<GraspAim> {
+/// The shipped aim of a bundled hand for an object, if one was planned.
+pub fn shipped_aim(hand_name: &str, object: ObjectKind) -> Option<GraspAim> {
     let file: AimFile = toml::from_str(SHIPPED_AIMS).ok()?;
     let r = file
         .aim
@@ -434,99 +403,85 @@ fn shipped_aim(hand_name: &str, object: ObjectKind) -> Option<GraspAim> {
         roll_rad: r.roll_deg.to_radians(),
         offset_in_root_m: Vector3::from(r.offset_m),
         squeeze: r.squeeze,
-        trial_lift_m: r.trial_lift_m,
+        force_target_n: r.force_n,
+        planned_success: r.planned_success,
     })
 }
 
-/// The TOML record of planned aims (what `plan_grasps` writes).
+fn aim_record(hand: &str, object: ObjectKind, a: &GraspAim) -> AimRecord {
+    AimRecord {
+        hand: hand.to_owned(),
+        object: object.name().to_string(),
+        gesture: gesture_name(a.gesture).to_string(),
+        roll_deg: (a.roll_rad.to_degrees() * 1e6).round() / 1e6,
+        offset_m: [
+            a.offset_in_root_m.x,
+            a.offset_in_root_m.y,
+            a.offset_in_root_m.z,
+        ],
+        squeeze: a.squeeze,
+        force_n: a.force_target_n,
+        planned_success: (a.planned_success * 1e3).round() / 1e3,
+    }
+}
+
+const AIMS_HEADER: &str = "# Grasp aims of the scripted operator, per bundled hand and object.\n\
+     # Planned through the session (shipped G_h, compliant controller) on randomised\n\
+     # training scenes by `dexstudio plan-grasps --hand H --out assets/sim/grasp_aims.toml`.\n";
+
+/// The TOML record of planned aims (what `dexstudio plan-grasps` prints).
 pub fn aims_to_toml(aims: &[(String, ObjectKind, GraspAim)]) -> String {
     let file = AimFile {
         aim: aims
             .iter()
-            .map(|(h, o, a)| AimRecord {
-                hand: h.clone(),
-                object: o.name().to_string(),
-                gesture: gesture_name(a.gesture).to_string(),
-                roll_deg: (a.roll_rad.to_degrees() * 1e6).round() / 1e6,
-                offset_m: [
-                    a.offset_in_root_m.x,
-                    a.offset_in_root_m.y,
-                    a.offset_in_root_m.z,
-                ],
-                squeeze: a.squeeze,
-                trial_lift_m: (a.trial_lift_m * 1e4).round() / 1e4,
-            })
+            .map(|(h, o, a)| aim_record(h, *o, a))
             .collect(),
     };
-    toml::to_string(&file).unwrap_or_default()
+    format!("{AIMS_HEADER}{}", toml::to_string(&file).unwrap_or_default())
 }
 
-type AimCache = std::sync::Mutex<std::collections::HashMap<(String, ObjectKind), GraspAim>>;
-
-fn aim_cache() -> &'static AimCache {
-    static CACHE: std::sync::OnceLock<AimCache> = std::sync::OnceLock::new();
-    CACHE.get_or_init(Default::default)
+/// `old` (an aims TOML, or empty) with `aims` replacing the entries of the
+/// same hand and object and the rest kept in order.
+pub fn merge_aims_toml(old: &str, aims: &[(String, ObjectKind, GraspAim)]) -> Result<String> {
+    let mut file: AimFile = if old.trim().is_empty() {
+        AimFile { aim: Vec::new() }
+    } else {
+        toml::from_str(old).map_err(|e| DeviceError::Config {
+            what: "grasp aims".into(),
+            reason: e.to_string(),
+        })?
+    };
+    for (h, o, a) in aims {
+        let record = aim_record(h, *o, a);
+        match file
+            .aim
+            .iter_mut()
+            .find(|r| r.hand == record.hand && r.object == record.object)
+        {
+            Some(r) => *r = record,
+            None => file.aim.push(record),
+        }
+    }
+    Ok(format!(
+        "{AIMS_HEADER}{}",
+        toml::to_string(&file).unwrap_or_default()
+    ))
 }
 
 /// The aim an operator who has practised with this hand uses for this
-/// object: the first candidate (in a fixed order) with which three seeded
-/// operators all lift the object by at least 4.5 cm without crushing it,
-/// else the one whose worst trial lifted highest.
-/// Deterministic; cached per hand name and object for the process. Bundled
-/// hands use the shipped aims unless `replan`.
+/// object: the shipped one, else the first candidate (unplanned: plan it
+/// through the session with `dexstudio plan-grasps --hand ...`).
 pub fn plan_grasp(hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
     if let Some(a) = shipped_aim(&hand.name, object) {
         return Ok(a);
     }
-    replan_grasp(hand, object)
-}
-
-/// [`plan_grasp`] without the shipped table: searches the candidates.
-pub fn replan_grasp(hand: &Hand, object: ObjectKind) -> Result<GraspAim> {
-    let key = (hand.name.clone(), object);
-    if let Some(a) = aim_cache()
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-        .get(&key)
-    {
-        return Ok(*a);
-    }
-    // Operators of different hand sizes and habits (seeded): an aim counts
-    // only when it works for each of them. Without such an aim the operator
-    // takes the one whose worst trial lifted highest, crushed or not: the
-    // right place to hold the object, to be squeezed with care.
-    const TRIAL_SEEDS: [u64; 3] = [101, 102, 103];
-    const LIFTED_M: f64 = 0.045;
-    let mut best: Option<GraspAim> = None;
-    for mut aim in candidate_aims(object) {
-        let mut worst = f64::INFINITY;
-        let mut intact = true;
-        for seed in TRIAL_SEEDS {
-            let (lift, crushed) = trial(hand, object, &aim, seed)?;
-            worst = worst.min(lift);
-            intact &= !crushed;
-            if worst < LIFTED_M {
-                break;
-            }
-        }
-        aim.trial_lift_m = worst;
-        if best.is_none_or(|b| aim.trial_lift_m > b.trial_lift_m) {
-            best = Some(aim);
-        }
-        if worst >= LIFTED_M && intact {
-            best = Some(aim);
-            break;
-        }
-    }
-    let aim = best.ok_or_else(|| DeviceError::Config {
-        what: "grasp planner".into(),
-        reason: "no candidate aims".into(),
-    })?;
-    aim_cache()
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-        .insert(key, aim);
-    Ok(aim)
+    candidate_aims(object)
+        .into_iter()
+        .next()
+        .ok_or_else(|| DeviceError::Config {
+            what: "scripted operator".into(),
+            reason: format!("no candidate grasp aims for the {}", object.name()),
+        })
 }
 
 impl ScriptedOperator {

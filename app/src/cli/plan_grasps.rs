@@ -1,0 +1,295 @@
+//! `dexstudio plan-grasps`: plans the scripted operator's grasp aim for a
+//! hand and each object through the session — the shipped G_h, the
+//! compliant controller, the latent, the limit guard — on randomised
+//! training scenes with seeded operators, and writes the aims TOML
+//! (`assets/sim/grasp_aims.toml` for the bundled hands).
+//!
+//! The search: candidates in the operator's order
+//! (`devices::sim::operator::candidate_aims`), each first with the hand
+//! family's f_d and then with an object-class alternative; a candidate is
+//! tried on the training scenes in turn and dropped at its first failure
+//! (a trial stops as soon as the judge calls it hopeless). The first that
+//! succeeds on every training scene is the aim; when none does, the one
+//! with the most successes. Training scenes are drawn from their own seed
+//! range, apart from the scenes `demo-check` measures on.
+
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use devices::sim::{GraspAim, ObjectKind, SceneSpec};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::session::SessionConfig;
+use crate::session::scripted::run_scripted;
+use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
+
+/// First scene seed of the planner's training scenes (`demo-check` measures
+/// on seeds from 0).
+pub const TRAIN_SCENE_SEED: u64 = 1_000_000;
+/// First operator seed of the training trials.
+pub const TRAIN_OPERATOR_SEED: u64 = 500;
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// A bundled hand, or a URDF file.
+    #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
+    pub hand: String,
+    /// Comma-separated objects (default: all ten).
+    #[arg(long, value_delimiter = ',')]
+    pub objects: Vec<String>,
+    /// Training scenes (and seeded operators) each aim must succeed on.
+    #[arg(long, default_value_t = 4)]
+    pub scenes: usize,
+    /// Give up on an object after this many candidates (the best so far is
+    /// kept).
+    #[arg(long, default_value_t = 400)]
+    pub max_candidates: usize,
+    /// Control rate of the session, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    pub rate_hz: f64,
+    /// Worker threads (one trial each at a time).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Merge the planned aims into this TOML file (other hands' and objects'
+    /// aims in it are kept); without it the TOML goes to stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The plan of one object.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlannedObject {
+    pub object: String,
+    pub gesture: String,
+    pub roll_deg: f64,
+    pub offset_m: [f64; 3],
+    pub squeeze: f64,
+    pub force_n: Option<f64>,
+    pub successes: usize,
+    pub scenes: usize,
+    /// Candidates tried before this one was chosen.
+    pub candidates_tried: usize,
+    /// Trial episodes run (incl. those stopped early).
+    pub trials: usize,
+    pub wall_s: f64,
+    #[serde(skip)]
+    pub aim: GraspAim,
+}
+
+/// The f_d alternatives tried after the family's default: lighter for a
+/// fragile object, firmer for the rest, N.
+fn force_options(object: ObjectKind) -> [Option<f64>; 2] {
+    if object.spec().crush_force_n.is_some() {
+        [None, Some(1.2)]
+    } else {
+        [None, Some(3.5)]
+    }
+}
+
+/// One trial: the aim on training scene `k`; whether it succeeded.
+fn trial(hand: &str, object: ObjectKind, aim: GraspAim, k: usize, rate_hz: f64) -> Result<bool> {
+    let task = SimTask {
+        hand: hand.to_owned(),
+        object,
+        seed: TRAIN_OPERATOR_SEED + k as u64,
+        scene: Some(SceneSpec::draw(object, TRAIN_SCENE_SEED + k as u64)),
+        aim: Some(aim),
+        ..SimTask::default()
+    };
+    let setup = SimSetup::build(&task)?;
+    let devices = setup.devices(&InputSource::Scripted, Cameras::None)?;
+    let mut session = setup.session(
+        devices,
+        false,
+        SessionConfig {
+            rate_hz,
+            ..SessionConfig::default()
+        },
+    )?;
+    let run = run_scripted(&setup, &mut session, |_, judge| {
+        if judge.hopeless() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })?;
+    Ok(run.verdict.success)
+}
+
+/// Successes of `aim` on the training scenes, stopping at the first
+/// failure; and the trials run.
+fn score(
+    hand: &str,
+    object: ObjectKind,
+    aim: GraspAim,
+    scenes: usize,
+    rate_hz: f64,
+) -> Result<(usize, usize)> {
+    let mut won = 0;
+    for k in 0..scenes {
+        if !trial(hand, object, aim, k, rate_hz)? {
+            return Ok((won, k + 1));
+        }
+        won += 1;
+    }
+    Ok((won, scenes))
+}
+
+/// Plans the aim of `hand` for `object`.
+pub fn plan_object(
+    args: &PlanArgs,
+    object: ObjectKind,
+    bar: &ProgressBar,
+) -> Result<PlannedObject> {
+    let started = std::time::Instant::now();
+    let mut candidates = Vec::new();
+    for aim in devices::sim::operator::candidate_aims(object) {
+        for force in force_options(object) {
+            candidates.push(GraspAim {
+                force_target_n: force,
+                ..aim
+            });
+        }
+    }
+    candidates.truncate(args.max_candidates.max(1));
+    let threads = args.threads.max(1);
+    let mut best: Option<(usize, usize, GraspAim)> = None;
+    let mut trials = 0;
+    let mut tried = 0;
+    for batch in candidates.chunks(threads) {
+        let scores: Vec<Result<(usize, usize)>> = std::thread::scope(|s| {
+            let handles: Vec<_> = batch
+                .iter()
+                .map(|aim| {
+                    s.spawn(|| score(&args.hand, object, *aim, args.scenes, args.rate_hz))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a planning trial panicked")))
+                })
+                .collect()
+        });
+        for (i, (aim, scored)) in batch.iter().zip(scores).enumerate() {
+            let (won, ran) = scored?;
+            trials += ran;
+            if best.is_none_or(|(w, _, _)| won > w) {
+                best = Some((won, tried + i, *aim));
+            }
+        }
+        tried += batch.len();
+        bar.inc(batch.len() as u64);
+        if best.is_some_and(|(w, _, _)| w == args.scenes) {
+            break;
+        }
+    }
+    let (won, index, mut aim) = best.context("no candidate aims")?;
+    aim.planned_success = won as f64 / args.scenes as f64;
+    let v = aim.offset_in_root_m;
+    Ok(PlannedObject {
+        object: object.name().to_owned(),
+        gesture: format!("{:?}", aim.gesture),
+        roll_deg: aim.roll_rad.to_degrees(),
+        offset_m: [v.x, v.y, v.z],
+        squeeze: aim.squeeze,
+        force_n: aim.force_target_n,
+        successes: won,
+        scenes: args.scenes,
+        candidates_tried: index + 1,
+        trials,
+        wall_s: started.elapsed().as_secs_f64(),
+        aim,
+    })
+}
+
+/// `dexstudio plan-grasps`.
+pub fn run(args: &PlanArgs) -> Result<()> {
+    if args.scenes == 0 {
+        bail!("--scenes must be at least 1");
+    }
+    let objects: Vec<ObjectKind> = if args.objects.is_empty() {
+        ObjectKind::ALL.to_vec()
+    } else {
+        args.objects
+            .iter()
+            .map(|o| object_named(o))
+            .collect::<Result<_>>()?
+    };
+    let hand_name = SimTask {
+        hand: args.hand.clone(),
+        ..SimTask::default()
+    };
+    // Fails early, naming the hands, when the hand does not load.
+    hand_name.load_hand()?;
+    let hand_name = hand_name.hand_name();
+    let per_object = args
+        .max_candidates
+        .min(devices::sim::operator::candidate_aims(ObjectKind::Mango).len() * 2);
+    let bar = ProgressBar::new((per_object * objects.len()) as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} candidates (at most) · {msg} · {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    if args.json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut planned = Vec::new();
+    for (i, &object) in objects.iter().enumerate() {
+        bar.set_message(format!("{} ({}/{})", object.name(), i + 1, objects.len()));
+        bar.set_position((i * per_object) as u64);
+        let p = plan_object(args, object, &bar)
+            .with_context(|| format!("planning {} for the {}", hand_name, object.name()))?;
+        bar.suspend(|| {
+            eprintln!(
+                "{} · {}: {}/{} training scenes with {} roll {:.0}° offset ({:.0}, {:.0}, {:.0}) mm \
+                 squeeze {:.2} f_d {} after {} candidates ({} trials, {:.0} s)",
+                hand_name,
+                p.object,
+                p.successes,
+                p.scenes,
+                p.gesture,
+                p.roll_deg,
+                p.offset_m[0] * 1e3,
+                p.offset_m[1] * 1e3,
+                p.offset_m[2] * 1e3,
+                p.squeeze,
+                p.force_n
+                    .map_or_else(|| "default".to_owned(), |f| format!("{f} N")),
+                p.candidates_tried,
+                p.trials,
+                p.wall_s
+            );
+        });
+        planned.push(p);
+    }
+    bar.finish_and_clear();
+    let aims: Vec<(String, ObjectKind, GraspAim)> = objects
+        .iter()
+        .zip(&planned)
+        .map(|(o, p)| (hand_name.clone(), *o, p.aim))
+        .collect();
+    match &args.out {
+        Some(path) => {
+            let old = match std::fs::read_to_string(path) {
+                Ok(s) => s,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+                Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+            };
+            let merged = devices::sim::operator::merge_aims_toml(&old, &aims)
+                .with_context(|| format!("{} is not an aims file", path.display()))?;
+            std::fs::write(path, merged).with_context(|| format!("writing {}", path.display()))?;
+        }
+        None if !args.json => print!("{}", devices::sim::operator::aims_to_toml(&aims)),
+        None => {}
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&planned)?);
+    }
+    Ok(())
+}
