@@ -1,40 +1,161 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-//! The simulated world through the whole stack — scripted operator →
-//! retargeting → controller → simulated hand — on the paper's objects.
+//! The simulated world through the whole stack — the scripted operator's
+//! glove → latent → R_h → G_h → compliant controller → limit guard →
+//! simulated hand, its tracker → clutch → arm — on the paper's objects, every
+//! episode through the session (`dexstudio::session::scripted`) at the rate
+//! `sim` and `record` run, on the nominal scene.
 
-use control::episode::{Controller, Episode, operator_for, run_episode};
-use devices::sim::{ObjectKind, OperatorConfig, Phase, TaskKind, WorldConfig};
+use std::ops::ControlFlow;
 
-const CONTROL_HZ: f64 = 50.0;
+use devices::sim::{ObjectKind, Phase, SceneSpec, TaskKind};
+use dexstudio::session::scripted::{ScriptedRun, run_scripted};
+use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+use dexstudio::session::{SessionConfig, TorqueSource};
+use nalgebra::Vector3;
 
-fn episode(object: ObjectKind, seed: u64, squeeze: f64, controller: Controller) -> Episode {
-    run_episode(
-        "wuji",
-        operator_for(object, seed, squeeze),
-        controller,
-        CONTROL_HZ,
-        WorldConfig::default(),
-    )
-    .unwrap()
+/// The world after one session step.
+#[derive(Clone, Debug, PartialEq)]
+struct Frame {
+    t_s: f64,
+    phase: Phase,
+    object_in_world: Vector3<f64>,
+    /// The wrist F/T force (untared: hand weight included), world axes.
+    wrist_force_in_world_n: Vector3<f64>,
+    q_rad: Vec<f64>,
+    /// The command the session sent.
+    q_cmd_rad: Vec<f64>,
+}
+
+struct Episode {
+    run: ScriptedRun,
+    frames: Vec<Frame>,
+}
+
+impl Episode {
+    /// Highest object z during a phase (NaN when the phase never ran).
+    fn max_height_in(&self, phase: Phase) -> f64 {
+        self.frames
+            .iter()
+            .filter(|f| f.phase == phase)
+            .map(|f| f.object_in_world.z)
+            .fold(f64::NAN, f64::max)
+    }
+
+    /// Object z at the last frame of a phase.
+    fn last_height_in(&self, phase: Phase) -> f64 {
+        self.frames
+            .iter()
+            .rev()
+            .find(|f| f.phase == phase)
+            .map_or(f64::NAN, |f| f.object_in_world.z)
+    }
+}
+
+/// Wuji on the nominal scene of `object`, seed 0, the operator's gesture.
+fn task(object: ObjectKind) -> SimTask {
+    SimTask {
+        hand: "wuji".into(),
+        object,
+        scene: Some(SceneSpec::nominal(object)),
+        ..SimTask::default()
+    }
+}
+
+/// The compliant controller on the shipped calibration G_h (the product's
+/// path, what `sim` and `record` run).
+fn compliant() -> SessionConfig {
+    SessionConfig::default()
+}
+
+/// q_cmd = q_ref: an operator without force feedback.
+fn position() -> SessionConfig {
+    SessionConfig {
+        position_control: true,
+        ..SessionConfig::default()
+    }
+}
+
+/// Runs `task`'s scripted episode through a session, flat out on the
+/// simulated clock, recording the world after every step.
+fn episode(task: &SimTask, config: SessionConfig) -> Episode {
+    let setup = SimSetup::build(task).unwrap();
+    let devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    let mut session = setup.session(devices, false, config).unwrap();
+    let obj = setup.object;
+    let mut frames = Vec::new();
+    let run = run_scripted(&setup, &mut session, |session, _| {
+        setup.sim.with_shared(|s| {
+            let w = &s.world;
+            let t_s = w.time_s();
+            frames.push(Frame {
+                t_s,
+                phase: s.operator.as_ref().unwrap().phase(t_s),
+                object_in_world: w.object_pose(obj).unwrap().translation.vector,
+                wrist_force_in_world_n: w.root_in_world().rotation * w.wrist_wrench_raw().force_n,
+                q_rad: w.q_rad().to_vec(),
+                q_cmd_rad: session.q_cmd().to_vec(),
+            });
+        });
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    Episode { run, frames }
 }
 
 #[test]
 fn an_operators_grip_crushes_the_egg_the_compliant_controller_lifts_it_intact() {
     let rest = ObjectKind::Egg.spec().rest_height_m;
-    // Without force feedback this operator's pinch crushes the shell.
-    let tight = episode(ObjectKind::Egg, 0, 1.0, Controller::Position);
-    assert!(tight.crushed, "position control did not crush the egg");
-    assert_eq!(tight.crushed_by.as_deref(), Some("index_link4"));
-    // The same operator, the same motion, with the compliant controller.
-    let gentle = episode(
-        ObjectKind::Egg,
-        0,
-        1.0,
-        Controller::Compliant {
-            force_target_n: 2.0,
-        },
+    // Without force feedback this operator's pinch crushes the shell, and a
+    // harder squeeze all the more.
+    for squeeze in [1.0, 1.3] {
+        let tight = episode(
+            &SimTask {
+                squeeze,
+                ..task(ObjectKind::Egg)
+            },
+            position(),
+        );
+        assert!(
+            tight.run.verdict.crushed,
+            "position control did not crush the egg at squeeze {squeeze}: {}",
+            tight.run.verdict.reason
+        );
+        assert_eq!(tight.run.crushed_by.as_deref(), Some("index_link4"));
+    }
+    // The same operator, the same motion, with the compliant controller on
+    // the shipped G_h.
+    let gentle = episode(&task(ObjectKind::Egg), compliant());
+    assert!(
+        !gentle.run.verdict.crushed,
+        "the compliant controller crushed the egg (by {:?})",
+        gentle.run.crushed_by
     );
-    assert!(!gentle.crushed, "the compliant controller crushed the egg");
+    let lifted = gentle.max_height_in(Phase::Lift) - rest;
+    assert!(lifted > 0.04, "egg lifted only {lifted} m");
+}
+
+/// The issue's target: the compliant controller saves the egg from the
+/// harder squeeze too.
+#[test]
+#[ignore = "issue 23: at squeeze 1.3 the compliant controller crushes the egg through the \
+            session (index_link4 at 4.0 s in the grasp, on G_h and on the ideal torque alike, \
+            f_d 1 or 2 N); waits for the grasp aims re-planned through the session"]
+fn the_compliant_controller_saves_the_egg_from_a_harder_squeeze() {
+    let rest = ObjectKind::Egg.spec().rest_height_m;
+    let gentle = episode(
+        &SimTask {
+            squeeze: 1.3,
+            ..task(ObjectKind::Egg)
+        },
+        compliant(),
+    );
+    assert!(
+        !gentle.run.verdict.crushed,
+        "the compliant controller crushed the egg (by {:?})",
+        gentle.run.crushed_by
+    );
     let lifted = gentle.max_height_in(Phase::Lift) - rest;
     assert!(lifted > 0.04, "egg lifted only {lifted} m");
 }
@@ -43,18 +164,13 @@ fn an_operators_grip_crushes_the_egg_the_compliant_controller_lifts_it_intact() 
 fn a_weak_grip_drops_the_mango_during_transport() {
     let rest = ObjectKind::Mango.spec().rest_height_m;
     let run = |transport_grip: f64| {
-        let op = OperatorConfig {
-            transport_grip,
-            ..operator_for(ObjectKind::Mango, 0, 1.0)
-        };
-        run_episode(
-            "wuji",
-            op,
-            Controller::Position,
-            CONTROL_HZ,
-            WorldConfig::default(),
+        episode(
+            &SimTask {
+                transport_grip,
+                ..task(ObjectKind::Mango)
+            },
+            position(),
         )
-        .unwrap()
     };
     let firm = run(1.0);
     let carried = firm.last_height_in(Phase::Transport) - rest;
@@ -71,30 +187,27 @@ fn a_weak_grip_drops_the_mango_during_transport() {
         end < 0.01,
         "the mango should have slipped out: {end} m above the table"
     );
+    assert!(!weak.run.verdict.success, "{}", weak.run.verdict.reason);
 }
 
 #[test]
 fn the_handover_pull_shows_on_the_wrist_ft() {
-    let op = OperatorConfig {
-        task: TaskKind::Handover,
-        ..operator_for(ObjectKind::Mango, 0, 1.0)
-    };
-    let e = run_episode(
-        "wuji",
-        op,
-        Controller::Position,
-        CONTROL_HZ,
-        WorldConfig::default(),
-    )
-    .unwrap();
+    let e = episode(
+        &SimTask {
+            task: TaskKind::Handover,
+            ..task(ObjectKind::Mango)
+        },
+        position(),
+    );
     let handover: Vec<_> = e
         .frames
         .iter()
         .filter(|f| f.phase == Phase::Handover)
         .collect();
-    assert!(handover.len() > 10);
-    // Holding still before the person takes it vs. while they pull (+y).
-    let before = handover[5].wrist_force_in_world_n;
+    assert!(handover.len() > 10, "{} handover steps", handover.len());
+    // Holding still before the person takes it (0.1 s in) vs. while they
+    // pull (+y).
+    let before = handover[2].wrist_force_in_world_n;
     let pulled = handover
         .iter()
         .map(|f| f.wrist_force_in_world_n.y - before.y)
@@ -107,7 +220,7 @@ fn the_handover_pull_shows_on_the_wrist_ft() {
 
 #[test]
 fn holding_the_mango_adds_its_weight_to_the_wrist_ft() {
-    let e = episode(ObjectKind::Mango, 0, 1.0, Controller::Position);
+    let e = episode(&task(ObjectKind::Mango), position());
     let m = ObjectKind::Mango.spec().mass_kg;
     let approach = e
         .frames
@@ -135,30 +248,38 @@ fn holding_the_mango_adds_its_weight_to_the_wrist_ft() {
 
 #[test]
 fn the_same_seed_gives_the_same_episode() {
-    let a = episode(
-        ObjectKind::Guava,
-        7,
-        1.0,
-        Controller::Compliant {
-            force_target_n: 2.0,
-        },
-    );
-    let b = episode(
-        ObjectKind::Guava,
-        7,
-        1.0,
-        Controller::Compliant {
-            force_target_n: 2.0,
-        },
-    );
+    let seeded = |seed: u64| {
+        episode(
+            &SimTask {
+                seed,
+                ..task(ObjectKind::Guava)
+            },
+            compliant(),
+        )
+    };
+    let a = seeded(7);
+    let b = seeded(7);
+    assert!(a.frames.len() > 100);
     assert_eq!(a.frames, b.frames);
-    let c = episode(
-        ObjectKind::Guava,
-        8,
-        1.0,
-        Controller::Compliant {
-            force_target_n: 2.0,
+    assert_eq!(a.run.verdict, b.run.verdict);
+    let c = seeded(8);
+    assert_ne!(a.frames, c.frames);
+}
+
+/// The ideal torque (the simulator's truth) is still selectable for
+/// comparison; on it the compliant controller keeps the egg whole too.
+#[test]
+fn the_ideal_torque_also_keeps_the_egg_whole() {
+    let gentle = episode(
+        &task(ObjectKind::Egg),
+        SessionConfig {
+            torque: TorqueSource::Ideal,
+            ..SessionConfig::default()
         },
     );
-    assert_ne!(a.frames, c.frames);
+    assert!(
+        !gentle.run.verdict.crushed,
+        "crushed by {:?}",
+        gentle.run.crushed_by
+    );
 }
