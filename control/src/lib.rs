@@ -9,9 +9,6 @@
 //! composing them ([`tick`]). Parameters are typed and validated at load
 //! ([`params`]); defaults per hand family are in `assets/control/`.
 //!
-//! [`episode`] runs a headless teleoperation episode on the simulated world
-//! (devices::sim) through retargeting and this crate's controller.
-//!
 //! Pure and allocation-free per tick: every buffer is sized when a tick is
 //! built. No I/O besides parsing bytes a caller hands in, no threads.
 //!
@@ -20,7 +17,6 @@
 pub mod calibration;
 pub mod compliant;
 pub mod contact;
-pub mod episode;
 pub mod error;
 pub mod handover;
 pub mod params;
