@@ -30,6 +30,9 @@ enum Command {
     Retarget(cli::retarget::RetargetArgs),
     /// Run one scripted episode on the simulated world, headless.
     Sim(cli::sim::SimArgs),
+    /// Successes of the scripted demonstrations per hand and object on
+    /// randomised scenes, against the targets.
+    DemoCheck(cli::demo_check::DemoCheckArgs),
     /// Collect N demonstrations headless with the scripted operator through
     /// the full session loop, into a dataset directory.
     Record(cli::record::RecordArgs),
@@ -76,6 +79,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Motion(args)) => cli::motion::run(&args),
         Some(Command::Retarget(args)) => cli::retarget::run(&args),
         Some(Command::Sim(args)) => cli::sim::run(&args),
+        Some(Command::DemoCheck(args)) => cli::demo_check::run(&args),
         Some(Command::Record(args)) => cli::record::run(&args).map(|_| ()),
         Some(Command::Calibrate(args)) => cli::calibrate::run(&args).map(|_| ()),
         Some(Command::Inspect(args)) => {

@@ -3,6 +3,7 @@
 
 pub mod calibrate;
 pub mod dataset;
+pub mod demo_check;
 pub mod grasp_check;
 pub mod hands;
 pub mod keypoints_csv;

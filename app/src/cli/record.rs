@@ -92,6 +92,10 @@ pub struct RecordArgs {
     /// Successful episodes wanted per hand and task (shown as progress).
     #[arg(long, default_value_t = 50)]
     pub quota: usize,
+    /// After the episodes, one line: how many succeeded and why the others
+    /// failed, grouped (text output only).
+    #[arg(long)]
+    pub summary: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -116,6 +120,7 @@ impl RecordArgs {
             force_n: None,
             raw_keypoints: false,
             quota: 50,
+            summary: false,
             json: true,
         }
     }
@@ -581,6 +586,9 @@ pub fn print(args: &RecordArgs, report: &RecordReport) -> Result<()> {
             );
         }
     }
+    if args.summary {
+        println!("{}", summary(&report.episodes));
+    }
     println!(
         "{} · glove → command median {:.0} µs, p99 {:.0} µs · tick p99 {:.0} µs · {} dropped · {:.0} s",
         report.quota,
@@ -591,4 +599,66 @@ pub fn print(args: &RecordArgs, report: &RecordReport) -> Result<()> {
         report.wall_s
     );
     Ok(())
+}
+
+/// "k/n succeeded", then the failures' reasons grouped as `demo-check`
+/// groups them ("never lifted ×2, crushed ×1").
+pub fn summary(episodes: &[RecordedEpisode]) -> String {
+    let successes = episodes.iter().filter(|e| e.outcome == "success").count();
+    let failures = episodes
+        .iter()
+        .filter(|e| e.outcome == "failure")
+        .map(|e| e.verdict.as_str());
+    let reasons: Vec<String> = crate::cli::demo_check::histogram(failures)
+        .iter()
+        .map(|r| format!("{} ×{}", r.reason, r.count))
+        .collect();
+    let mut line = format!("{successes}/{} succeeded", episodes.len());
+    if !reasons.is_empty() {
+        line.push_str(": ");
+        line.push_str(&reasons.join(", "));
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_counts_successes_and_groups_the_failures() {
+        let episode = |outcome: &str, verdict: &str| RecordedEpisode {
+            path: PathBuf::from("e.mcap"),
+            outcome: outcome.into(),
+            complete: true,
+            seed: 0,
+            recorded_s: 10.0,
+            messages: 1,
+            dropped: 0,
+            carried_m: 0.0,
+            crushed: false,
+            verdict: verdict.into(),
+            scene_seed: None,
+        };
+        let episodes = [
+            episode(
+                "success",
+                "lifted 80 mm for 2.0 s, carried, placed 50 mm from the spot",
+            ),
+            episode(
+                "failure",
+                "never lifted: at most 2 mm above its rest (needs 20 mm)",
+            ),
+            episode("failure", "crushed at 3.0 s"),
+            episode(
+                "failure",
+                "never lifted: at most 5 mm above its rest (needs 20 mm)",
+            ),
+        ];
+        assert_eq!(
+            summary(&episodes),
+            "1/4 succeeded: never lifted ×2, crushed ×1"
+        );
+        assert_eq!(summary(&episodes[..1]), "1/1 succeeded");
+    }
 }
