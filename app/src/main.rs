@@ -36,6 +36,9 @@ enum Command {
     /// Collect N demonstrations headless with the scripted operator through
     /// the full session loop, into a dataset directory.
     Record(cli::record::RecordArgs),
+    /// Plan the scripted operator's grasp aims for a hand through the
+    /// session on randomised training scenes; writes the aims TOML.
+    PlanGrasps(cli::plan_grasps::PlanArgs),
     /// Channels, schemas, counts, rates, gaps and metadata of an episode file.
     Inspect(cli::dataset::InspectArgs),
     /// A directory of episodes by hand / task / object / outcome, against the quota.
@@ -81,6 +84,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Sim(args)) => cli::sim::run(&args),
         Some(Command::DemoCheck(args)) => cli::demo_check::run(&args),
         Some(Command::Record(args)) => cli::record::run(&args).map(|_| ()),
+        Some(Command::PlanGrasps(args)) => cli::plan_grasps::run(&args),
         Some(Command::Calibrate(args)) => cli::calibrate::run(&args).map(|_| ()),
         Some(Command::Inspect(args)) => {
             cli::dataset::run_inspect(&args, &mut std::io::stdout().lock())

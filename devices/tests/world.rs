@@ -432,3 +432,49 @@ fn the_tether_spring_and_a_sideways_pull_shape_the_load() {
             .is_err()
     );
 }
+
+/// A watching operator closes further on a grip too weak to carry the
+/// object (and only while holding it); a strong grip, a blind operator or
+/// the release are left to the script.
+#[test]
+fn a_watching_operator_closes_further_on_a_weak_grip_only() {
+    use devices::sim::{OperatorConfig, Phase, ScriptedOperator};
+    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+    let config = |watches_grip| OperatorConfig {
+        object: ObjectKind::Mango,
+        watches_grip,
+        glove_noise_mm: 0.0,
+        ..Default::default()
+    };
+    let lift_s = |op: &ScriptedOperator| op.phase_start_s(Phase::Lift).unwrap();
+    // Watches a grip of `grip_n` from the start of the lift for 0.5 s; the
+    // grip it then commands, and at the end of the script.
+    let run = |watches: bool, grip_n: f64| {
+        let mut op = ScriptedOperator::new(&hand, config(watches)).unwrap();
+        let t0 = lift_s(&op);
+        for i in 0..=50 {
+            op.observe(t0 + f64::from(i) * 0.01, grip_n);
+        }
+        let after = op.sample(t0 + 0.5).grip;
+        let end = op.duration_s() - 0.01;
+        op.observe(end, 0.0);
+        (after, op.sample(end).grip)
+    };
+    let (blind, _) = run(false, 0.0);
+    let (strong, _) = run(true, 50.0);
+    let (weak, released) = run(true, 0.0);
+    assert!((strong - blind).abs() < 1e-12, "{strong} vs {blind}");
+    assert!(
+        weak > blind + 0.3 && weak <= 2.0,
+        "weak grip: {weak} vs the script's {blind}"
+    );
+    assert!(released.abs() < 1e-9, "the release opens: {released}");
+    // Before the hand has closed nothing changes, however weak the grip.
+    let mut op = ScriptedOperator::new(&hand, config(true)).unwrap();
+    let reach = op.phase_start_s(Phase::Approach).unwrap();
+    let before = op.sample(reach + 0.1).grip;
+    for i in 0..=50 {
+        op.observe(f64::from(i) * 0.01, 0.0);
+    }
+    assert!((op.sample(reach + 0.1).grip - before).abs() < 1e-12);
+}

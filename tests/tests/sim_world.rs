@@ -167,6 +167,8 @@ fn a_weak_grip_drops_the_mango_during_transport() {
         episode(
             &SimTask {
                 transport_grip,
+                // An operator who relaxes and does not look.
+                watches_grip: false,
                 ..task(ObjectKind::Mango)
             },
             position(),

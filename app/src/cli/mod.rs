@@ -9,6 +9,7 @@ pub mod hands;
 pub mod keypoints_csv;
 pub mod latent;
 pub mod motion;
+pub mod plan_grasps;
 pub mod record;
 pub mod retarget;
 pub mod sim;

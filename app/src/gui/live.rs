@@ -50,7 +50,7 @@ pub enum LiveCommand {
     Record(RecCommand),
     /// Rebuild the world and session (hand, task, object, seed, input).
     Restart {
-        task: SimTask,
+        task: Box<SimTask>,
         input: InputKind,
         /// The recording a replayed input plays.
         replay: Option<PathBuf>,
@@ -347,7 +347,7 @@ impl Live {
                 input,
                 replay,
                 cameras,
-            } => self.restart(task, input, replay, cameras),
+            } => self.restart(*task, input, replay, cameras),
             LiveCommand::Reset => {
                 let (task, input, replay, cameras) = (
                     self.setup.task.clone(),

@@ -219,10 +219,10 @@ fn the_live_thread_records_switches_hands_and_stops() {
     let episode = s.recording.saved[0].path.clone();
     // Switching hand (and input) without restarting the app.
     live.handle(LiveCommand::Restart {
-        task: SimTask {
+        task: Box::new(SimTask {
             hand: "wuji12".into(),
             ..task()
-        },
+        }),
         input: InputKind::Manual,
         replay: None,
         cameras: false,
@@ -234,10 +234,10 @@ fn the_live_thread_records_switches_hands_and_stops() {
     assert!(s.manual.is_some());
     // An unknown hand is refused with a message, the session goes on.
     live.handle(LiveCommand::Restart {
-        task: SimTask {
+        task: Box::new(SimTask {
             hand: "nohand".into(),
             ..task()
-        },
+        }),
         input: InputKind::Scripted,
         replay: None,
         cameras: false,
@@ -251,7 +251,7 @@ fn the_live_thread_records_switches_hands_and_stops() {
     );
     // A replayed recording as the input.
     live.handle(LiveCommand::Restart {
-        task: task(),
+        task: Box::new(task()),
         input: InputKind::Replay,
         replay: Some(episode),
         cameras: false,

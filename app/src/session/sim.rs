@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use devices::sim::{
-    CameraConfig, GraspAim, ObjectKind, OperatorConfig, SceneSpec, ScriptedOperator, Sim, SimCamera,
-    SimWorld, SyncSimCamera, TaskKind, WorldConfig,
+    CameraConfig, GraspAim, ObjectKind, OperatorConfig, SceneSpec, ScriptedOperator, Sim,
+    SimCamera, SimWorld, SyncSimCamera, TaskKind, WorldConfig,
 };
 
 use super::SessionDevices;
@@ -42,6 +42,9 @@ pub struct SimTask {
     /// Share of the grip the operator keeps while transporting (1 = as
     /// grasped; below 1 a weak grip the object can slip from).
     pub transport_grip: f64,
+    /// The operator closes further on a grip too weak to carry the object
+    /// (`OperatorConfig::watches_grip`); off: the script's grip, open loop.
+    pub watches_grip: bool,
     /// The operator's grasp aim; `None`: the shipped one for the hand
     /// ([`devices::sim::operator::plan_grasp`]).
     pub aim: Option<GraspAim>,
@@ -59,6 +62,7 @@ impl Default for SimTask {
             uncalibrated: false,
             scene: None,
             transport_grip: 1.0,
+            watches_grip: true,
             aim: None,
         }
     }
@@ -121,6 +125,7 @@ impl SimTask {
             squeeze: self.squeeze,
             seed: self.seed,
             transport_grip: self.transport_grip,
+            watches_grip: self.watches_grip,
             ..OperatorConfig::default()
         };
         self.scene().apply_to(&mut config);

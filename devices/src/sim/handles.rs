@@ -45,7 +45,10 @@ impl SimShared {
             return Some(sample.clone());
         }
         let t = self.world.time_s();
-        let sample = self.operator.as_mut()?.sample(t);
+        let grip_n = self.task_object.map_or(0.0, |o| self.world.grip_force_n(o));
+        let op = self.operator.as_mut()?;
+        op.observe(t, grip_n);
+        let sample = op.sample(t);
         self.last_sample = Some((step, sample.clone()));
         Some(sample)
     }

@@ -96,6 +96,11 @@ pub struct OperatorConfig {
     pub transport_grip: f64,
     /// Press the clutch once mid-transport to reposition.
     pub clutch: bool,
+    /// The operator watches the robot's grip while it holds the object and
+    /// closes further (toward a fist) while the grip is too weak to carry
+    /// it, as a person at the glove does ([`ScriptedOperator::observe`]).
+    /// Off: the script's grip, open loop.
+    pub watches_grip: bool,
     pub seed: u64,
     pub glove_noise_mm: f64,
     /// The hand root where the episode starts.
@@ -114,6 +119,7 @@ impl Default for OperatorConfig {
             squeeze: 1.0,
             transport_grip: 1.0,
             clutch: true,
+            watches_grip: true,
             seed: 0,
             glove_noise_mm: 0.5,
             start_root_in_world: Isometry3::from_parts(
@@ -168,7 +174,20 @@ pub struct ScriptedOperator {
     /// From this time on the operator holds still where the script was then
     /// (the glove noise goes on); `None`: the script runs to its end.
     freeze_at_s: Option<f64>,
+    /// The script's full grip (the grasp's squeeze).
+    squeeze: f64,
+    /// How much further than the script the operator has closed, in grip
+    /// units, after watching a weak grip ([`Self::observe`]).
+    tighten: f64,
+    /// When the operator last looked, s.
+    observed_s: Option<f64>,
 }
+
+/// How fast a watching operator closes further on a weak grip, grip units/s.
+const TIGHTEN_PER_S: f64 = 0.8;
+/// A grip counts as weak below this multiple of the total normal force
+/// friction needs to carry the object's weight.
+const GRIP_MARGIN: f64 = 2.5;
 
 fn min_jerk(u: f64) -> f64 {
     let u = u.clamp(0.0, 1.0);
@@ -295,7 +314,7 @@ pub fn candidate_aims(object: ObjectKind) -> Vec<GraspAim> {
     let squeezes: &[f64] = if object.spec().crush_force_n.is_some() {
         &[0.6, 0.8, 0.45]
     } else {
-        &[1.0]
+        &[1.0, 1.3]
     };
     let mut out = Vec::new();
     for &squeeze in squeezes {
@@ -432,12 +451,12 @@ const AIMS_HEADER: &str = "# Grasp aims of the scripted operator, per bundled ha
 /// The TOML record of planned aims (what `dexstudio plan-grasps` prints).
 pub fn aims_to_toml(aims: &[(String, ObjectKind, GraspAim)]) -> String {
     let file = AimFile {
-        aim: aims
-            .iter()
-            .map(|(h, o, a)| aim_record(h, *o, a))
-            .collect(),
+        aim: aims.iter().map(|(h, o, a)| aim_record(h, *o, a)).collect(),
     };
-    format!("{AIMS_HEADER}{}", toml::to_string(&file).unwrap_or_default())
+    format!(
+        "{AIMS_HEADER}{}",
+        toml::to_string(&file).unwrap_or_default()
+    )
 }
 
 /// `old` (an aims TOML, or empty) with `aims` replacing the entries of the
@@ -535,6 +554,7 @@ impl ScriptedOperator {
             p
         };
         let squeeze = (aim.squeeze * config.squeeze * vary(&mut rng, 0.05)).clamp(0.0, 2.0);
+        let full_squeeze = squeeze;
         let mut segs = Vec::new();
         let mut t = 0.0;
         let mut offset = Vector3::zeros();
@@ -791,6 +811,9 @@ impl ScriptedOperator {
             tremor_hz,
             tremor_phase,
             freeze_at_s: None,
+            squeeze: full_squeeze,
+            tighten: 0.0,
+            observed_s: None,
         })
     }
 
@@ -860,6 +883,34 @@ impl ScriptedOperator {
         self.segment(t_s).map_or(Phase::Done, |s| s.phase)
     }
 
+    /// What the operator sees at `t_s`: the total normal force of the hand
+    /// on the object, N. While holding (the grasp closed, lifting, carrying)
+    /// a grip below what carrying the object's weight needs (with a margin)
+    /// makes a watching operator close further, up to a fist; the extra
+    /// closure scales with the script's grip, so releasing still opens.
+    pub fn observe(&mut self, t_s: f64, grip_force_n: f64) {
+        let dt = self.observed_s.map_or(0.0, |t0| (t_s - t0).max(0.0));
+        self.observed_s = Some(t_s);
+        if !self.config.watches_grip || self.freeze_at_s.is_some_and(|f| t_s >= f) {
+            return;
+        }
+        let Some(seg) = self.segment(t_s) else {
+            return;
+        };
+        let holding = match seg.phase {
+            // Once the hand has closed (the hold after the closing ramp).
+            Phase::Grasp => seg.grip_from == seg.grip_to && seg.grip_to > 0.0,
+            Phase::Lift | Phase::Transport | Phase::Reposition => true,
+            _ => false,
+        };
+        let spec = self.config.object.spec();
+        let needed_n = GRIP_MARGIN * spec.mass_kg * 9.81 / spec.pad_friction.max(0.1);
+        if holding && grip_force_n < needed_n {
+            let room = (2.0 - self.squeeze).max(0.0);
+            self.tighten = (self.tighten + TIGHTEN_PER_S * dt).min(room);
+        }
+    }
+
     /// Glove keypoints for a grip value (0 open, 1 grasp, 2 fist).
     pub fn keypoints_for_grip(&self, grip: f64) -> Keypoints {
         let pose = if grip <= 1.0 {
@@ -908,7 +959,12 @@ impl ScriptedOperator {
         };
         let s = min_jerk(u);
         let mut intent = interp_iso(&seg.from, &seg.to, s);
-        let grip = seg.grip_from + s * (seg.grip_to - seg.grip_from);
+        let scripted = seg.grip_from + s * (seg.grip_to - seg.grip_from);
+        let grip = if self.squeeze > 0.0 {
+            scripted + self.tighten * (scripted / self.squeeze).clamp(0.0, 1.0)
+        } else {
+            scripted
+        };
         let offset = seg.offset_from.lerp(&seg.offset_to, s);
         // Physiological tremor on the wrist (≈ 0.5 mm, 8–12 Hz).
         let w = std::f64::consts::TAU * self.tremor_hz * t_s;

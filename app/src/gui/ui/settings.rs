@@ -120,7 +120,7 @@ pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiComm
     ui.horizontal(|ui| {
         if ui.button("apply (restarts the world)").clicked() {
             commands.push(UiCommand::Live(LiveCommand::Restart {
-                task: form.task.clone(),
+                task: Box::new(form.task.clone()),
                 input: form.input,
                 replay: (form.input == InputKind::Replay && !form.replay_path.is_empty())
                     .then(|| form.replay_path.clone().into()),
