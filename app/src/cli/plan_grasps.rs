@@ -165,9 +165,7 @@ pub fn plan_object(
         let scores: Vec<Result<(usize, usize)>> = std::thread::scope(|s| {
             let handles: Vec<_> = batch
                 .iter()
-                .map(|aim| {
-                    s.spawn(|| score(&args.hand, object, *aim, args.scenes, args.rate_hz))
-                })
+                .map(|aim| s.spawn(|| score(&args.hand, object, *aim, args.scenes, args.rate_hz)))
                 .collect();
             handles
                 .into_iter()
@@ -222,6 +220,20 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             .map(|o| object_named(o))
             .collect::<Result<_>>()?
     };
+    // The file to merge into is checked before the (long) planning.
+    let old = match &args.out {
+        Some(path) => {
+            let old = match std::fs::read_to_string(path) {
+                Ok(s) => s,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+                Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+            };
+            devices::sim::operator::merge_aims_toml(&old, &[])
+                .with_context(|| format!("{} is not an aims file", path.display()))?;
+            Some(old)
+        }
+        None => None,
+    };
     let hand_name = SimTask {
         hand: args.hand.clone(),
         ..SimTask::default()
@@ -233,8 +245,10 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .max_candidates
         .min(devices::sim::operator::candidate_aims(ObjectKind::Mango).len() * 2);
     let bar = ProgressBar::new((per_object * objects.len()) as u64).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} candidates (at most) · {msg} · {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} candidates (at most) · {msg} · {elapsed}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     if args.json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -274,22 +288,84 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .zip(&planned)
         .map(|(o, p)| (hand_name.clone(), *o, p.aim))
         .collect();
-    match &args.out {
-        Some(path) => {
-            let old = match std::fs::read_to_string(path) {
-                Ok(s) => s,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
-                Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-            };
-            let merged = devices::sim::operator::merge_aims_toml(&old, &aims)
+    match (&args.out, &old) {
+        (Some(path), Some(old)) => {
+            let merged = devices::sim::operator::merge_aims_toml(old, &aims)
                 .with_context(|| format!("{} is not an aims file", path.display()))?;
             std::fs::write(path, merged).with_context(|| format!("writing {}", path.display()))?;
         }
-        None if !args.json => print!("{}", devices::sim::operator::aims_to_toml(&aims)),
-        None => {}
+        _ if !args.json => print!("{}", devices::sim::operator::aims_to_toml(&aims)),
+        _ => {}
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&planned)?);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    fn args(out: Option<PathBuf>) -> PlanArgs {
+        PlanArgs {
+            hand: "inspire".into(),
+            objects: vec!["guava".into()],
+            scenes: 1,
+            max_candidates: 4,
+            rate_hz: 20.0,
+            threads: 2,
+            out,
+            json: true,
+        }
+    }
+
+    /// A small real plan through the session: the chosen aim is one of the
+    /// candidates, its score is what the session gives it again, and the
+    /// merged file keeps the other entries.
+    #[test]
+    fn plans_through_the_session_and_merges_into_the_aims_file() {
+        let bar = ProgressBar::hidden();
+        let a = args(None);
+        let p = plan_object(&a, ObjectKind::Guava, &bar).unwrap();
+        assert!(p.candidates_tried >= 1 && p.candidates_tried <= 4);
+        assert!(p.trials >= 1 && p.successes <= 1);
+        let again = score("inspire", ObjectKind::Guava, p.aim, 1, 20.0).unwrap();
+        assert_eq!(again.0, p.successes, "a trial repeats");
+
+        let dir = std::env::temp_dir().join(format!("dexstudio-plan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("aims.toml");
+        let shipped = include_str!("../../../assets/sim/grasp_aims.toml");
+        std::fs::write(&file, shipped).unwrap();
+        run(&args(Some(file.clone()))).unwrap();
+        let merged = std::fs::read_to_string(&file).unwrap();
+        let n = |s: &str| s.matches("[[aim]]").count();
+        assert_eq!(n(&merged), n(shipped), "one entry replaced, none added");
+        assert!(merged.contains("hand = \"wuji\""), "other hands kept");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_input_is_named() {
+        let mut a = args(None);
+        a.scenes = 0;
+        assert!(run(&a).unwrap_err().to_string().contains("--scenes"));
+        let mut a = args(None);
+        a.objects = vec!["pineapple".into()];
+        let e = run(&a).unwrap_err().to_string();
+        assert!(e.contains("pineapple") && e.contains("egg"), "{e}");
+        let mut a = args(None);
+        a.hand = "nohand".into();
+        assert!(format!("{:#}", run(&a).unwrap_err()).contains("nohand"));
+        let dir = std::env::temp_dir().join(format!("dexstudio-plan-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("bad.toml");
+        std::fs::write(&file, "this is = not [an aims file").unwrap();
+        let e = format!("{:#}", run(&args(Some(file))).unwrap_err());
+        assert!(e.contains("bad.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
