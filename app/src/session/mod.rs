@@ -24,6 +24,7 @@ pub mod judge;
 pub mod manual;
 pub mod scripted;
 pub mod sim;
+pub mod source;
 pub mod stats;
 pub mod workflow;
 
@@ -35,8 +36,7 @@ use anyhow::{Context, Result, bail};
 use control::params::{CompliantParams, ControlParams};
 use control::tick::{ContactTick, TickOutput};
 use devices::{
-    Arm, ClutchRelay, Glove, Hand, HandState, JointLimitGuard, Pedal, RgbdCamera, RgbdFrame,
-    Tracker, WristFt,
+    Arm, Glove, Hand, HandState, JointLimitGuard, Pedal, RgbdCamera, RgbdFrame, Tracker, WristFt,
 };
 use nalgebra::{Isometry3, Vector3};
 use recorder::record::{ControlMode, Record};
@@ -47,6 +47,8 @@ use retarget::latent::LatentModel;
 use retarget::solver::{RetargetConfig, Retargeter};
 
 pub use clock::{Clock, SimClock};
+pub use source::{ArmIntent, HandIntent, Intent, Source};
+use source::{InputStatus, PollContext, RecordContext, SourceFault};
 pub use stats::{SessionStats, Stage};
 
 /// The highest control rate the loop accepts.
@@ -188,9 +190,7 @@ pub struct SafetyState {
 
 /// The devices other than the hand (which lives in the guard).
 struct Io {
-    glove: Box<dyn Glove>,
-    tracker: Box<dyn Tracker>,
-    pedal: Option<Box<dyn Pedal>>,
+    source: Box<dyn Source>,
     arm: Box<dyn Arm>,
     wrist_ft: Option<Box<dyn WristFt>>,
     cameras: Vec<Box<dyn RgbdCamera>>,
@@ -220,7 +220,6 @@ pub struct Session {
     latent: LatentModel,
     retargeter: Retargeter,
     tick: ContactTick,
-    relay: ClutchRelay,
     calibration_id: String,
     /// No calibration and no `uncalibrated`: τ is 0, the controller idle.
     position_only: bool,
@@ -237,11 +236,16 @@ pub struct Session {
     tips_in_root: Vec<Vector3<f64>>,
     arm: Option<devices::ArmState>,
     arm_holding: bool,
+    /// The arm target must continue from where the arm is (an e-stop was
+    /// released); told to the source on its next poll.
     reanchor: bool,
-    clutch_pedal: bool,
     clutch_key: bool,
     safety: SafetyState,
-    glove_valid: bool,
+    intent: Intent,
+    /// This tick's hand intent was accepted.
+    hand_valid: bool,
+    /// This tick has a ψ to record (encoded or given).
+    psi_this_tick: bool,
     next_tick_ns: u64,
     stats: SessionStats,
     recording: Option<ActiveRecording>,
@@ -259,10 +263,6 @@ impl std::fmt::Debug for Session {
             .field("ticks", &self.stats.ticks)
             .finish()
     }
-}
-
-fn finite_keypoints(k: &Keypoints) -> bool {
-    k.iter().all(|p| p.iter().all(|v| v.is_finite()))
 }
 
 impl Session {
@@ -358,9 +358,7 @@ impl Session {
             object_pose,
         } = devices;
         let io = Io {
-            glove,
-            tracker,
-            pedal,
+            source: Box::new(source::Teleop::new(glove, tracker, pedal)),
             arm,
             wrist_ft,
             cameras,
@@ -377,7 +375,6 @@ impl Session {
             latent: LatentModel::default_model()?,
             retargeter,
             tick,
-            relay: ClutchRelay::new(),
             calibration_id,
             position_only,
             psi: vec![0.0; retarget::latent::DEFAULT_DIM],
@@ -393,10 +390,11 @@ impl Session {
             arm: None,
             arm_holding: false,
             reanchor: false,
-            clutch_pedal: false,
             clutch_key: false,
             safety: SafetyState::default(),
-            glove_valid: false,
+            intent: Intent::default(),
+            hand_valid: false,
+            psi_this_tick: false,
             next_tick_ns: now,
             stats: SessionStats {
                 cameras: vec![Default::default(); cameras],
@@ -490,15 +488,12 @@ impl Session {
     }
 
     pub fn device_names(&self) -> Vec<(&'static str, String)> {
-        let mut v = vec![
-            ("glove", self.io.glove.name().to_owned()),
-            ("tracker", self.io.tracker.name().to_owned()),
-            ("hand", self.guard.info().name.clone()),
-            ("arm", self.io.arm.name().to_owned()),
-        ];
-        if let Some(p) = &self.io.pedal {
-            v.push(("pedal", p.name().to_owned()));
-        }
+        let mut v = Vec::new();
+        self.io.source.device_names(&mut v);
+        // The hand and the arm after the source's inputs, before a pedal.
+        let at = v.iter().position(|(k, _)| *k == "pedal").unwrap_or(v.len());
+        v.insert(at, ("arm", self.io.arm.name().to_owned()));
+        v.insert(at, ("hand", self.guard.info().name.clone()));
         for c in &self.io.cameras {
             v.push(("camera", c.name().to_owned()));
         }
@@ -522,6 +517,21 @@ impl Session {
     /// next recording starts. Nothing is logged after it.
     pub fn recording_fault(&self) -> Option<&str> {
         self.recording_fault.as_deref()
+    }
+
+    /// Replaces the source of hand and arm intent (between ticks) and
+    /// returns the one it replaces; the hand and the arm continue from
+    /// where they are.
+    pub fn set_source(&mut self, source: Box<dyn Source>) -> Box<dyn Source> {
+        self.reanchor = true;
+        self.q_ref.copy_from_slice(&self.state.q_rad);
+        std::mem::replace(&mut self.io.source, source)
+    }
+
+    /// With `source` instead of the devices' teleoperation.
+    pub fn with_source(mut self, source: Box<dyn Source>) -> Self {
+        self.set_source(source);
+        self
     }
 
     /// Applies an operator command (between ticks).
@@ -657,6 +667,70 @@ impl Session {
         Ok(())
     }
 
+    /// This tick's hand intent into q_ref (held while the e-stop is on);
+    /// false when there was none or it was refused.
+    fn set_q_ref(&mut self, stage: &mut impl FnMut(&mut SessionStats, Stage)) -> bool {
+        self.psi_this_tick = false;
+        let mut valid = false;
+        let input = match &self.intent.hand {
+            None => None,
+            Some(HandIntent::Joints(q)) => {
+                let q = q.as_slice();
+                if q.len() != self.q_ref.len() {
+                    self.stats.glove.faults += 1;
+                    self.stats.glove.last_error = Some("wrong joint count");
+                } else if !q.iter().all(|v| v.is_finite()) {
+                    self.stats.glove.faults += 1;
+                    self.stats.glove.last_error = Some("non-finite joint targets");
+                } else {
+                    valid = true;
+                    if !self.safety.estop {
+                        self.q_ref.copy_from_slice(q);
+                    }
+                }
+                None
+            }
+            Some(HandIntent::Keypoints(k)) => {
+                self.keypoints = *k;
+                let mut decoded = false;
+                if self.config.latent {
+                    self.psi_this_tick = true;
+                    decoded = self.latent.encode(k, &mut self.psi).is_ok()
+                        && self.latent.decode(&self.psi, &mut self.decoded).is_ok();
+                }
+                Some(if decoded { &self.decoded } else { k })
+            }
+            Some(HandIntent::Latent(psi)) => {
+                self.psi.copy_from_slice(psi);
+                self.psi_this_tick = true;
+                if psi.iter().all(|v| v.is_finite())
+                    && self.latent.decode(psi, &mut self.decoded).is_ok()
+                {
+                    self.keypoints = self.decoded;
+                    Some(&self.decoded)
+                } else {
+                    self.stats.glove.faults += 1;
+                    self.stats.glove.last_error = Some("undecodable ψ");
+                    None
+                }
+            }
+        };
+        stage(&mut self.stats, Stage::Latent);
+        if let Some(input) = input {
+            match self.retargeter.solve(input) {
+                retarget::solver::Outcome::Solved(_) => {
+                    valid = true;
+                    if !self.safety.estop {
+                        self.q_ref.copy_from_slice(self.retargeter.q());
+                    }
+                }
+                retarget::solver::Outcome::Rejected(_) => self.stats.retarget_rejected += 1,
+            }
+        }
+        stage(&mut self.stats, Stage::Retarget);
+        valid
+    }
+
     /// One control tick. Allocation-free; device errors are counted and
     /// shown (the last safe command is held), they do not stop the loop.
     pub fn tick_once(&mut self) -> Result<()> {
@@ -671,114 +745,33 @@ impl Session {
         };
 
         // ---- inputs
-        let glove = match self.io.glove.poll() {
-            Ok(Some(s)) if finite_keypoints(&s.keypoints_in_wrist) => Some(s),
-            Ok(Some(_)) => {
-                self.stats.glove.faults += 1;
-                self.stats.glove.last_error = Some("non-finite keypoints");
-                None
-            }
-            Ok(None) => None,
-            Err(_) => {
-                self.stats.glove.faults += 1;
-                self.stats.glove.last_error = Some("read error");
-                None
-            }
+        let cx = PollContext {
+            now_ns: now,
+            watchdog_ns,
+            estop: self.safety.estop,
+            clutch_key: self.clutch_key,
+            reanchor: self.reanchor,
+            arm: self.arm.as_ref(),
         };
-        if glove.is_some() {
-            self.stats.glove.sample(now);
-        }
-        self.safety.glove_timeout = self.stats.glove.check(now, watchdog_ns);
-        let tracker = match self.io.tracker.poll() {
-            Ok(Some(s))
-                if s.wrist_in_tracker
-                    .translation
-                    .vector
-                    .iter()
-                    .all(|v| v.is_finite())
-                    && s.wrist_in_tracker
-                        .rotation
-                        .coords
-                        .iter()
-                        .all(|v| v.is_finite()) =>
-            {
-                Some(s)
-            }
-            Ok(Some(_)) => {
-                self.stats.tracker.faults += 1;
-                self.stats.tracker.last_error = Some("non-finite pose");
-                None
-            }
-            Ok(None) => None,
-            Err(_) => {
-                self.stats.tracker.faults += 1;
-                self.stats.tracker.last_error = Some("read error");
-                None
-            }
+        let mut status = InputStatus {
+            glove: &mut self.stats.glove,
+            tracker: &mut self.stats.tracker,
+            pedal: &mut self.stats.pedal,
         };
-        if tracker.is_some() {
-            self.stats.tracker.sample(now);
+        if let Err(SourceFault(why)) = self.io.source.poll(&cx, &mut status, &mut self.intent) {
+            self.stats.glove.faults += 1;
+            self.stats.glove.last_error = Some(why);
+            self.intent = Intent::default();
         }
-        let tracker_was_out = self.safety.tracker_timeout;
-        self.safety.tracker_timeout = self.stats.tracker.check(now, watchdog_ns);
-        let mut pedal_sample = None;
-        if let Some(p) = self.io.pedal.as_mut() {
-            match p.poll() {
-                Ok(Some(mut s)) => {
-                    // A pedal is an event source: it is stamped when read
-                    // (a USB pedal's clock is not the session's).
-                    s.t_ns = now;
-                    self.clutch_pedal = s.clutch;
-                    self.stats.pedal.sample(now);
-                    pedal_sample = Some(s);
-                }
-                Ok(None) => {}
-                Err(_) => {
-                    self.stats.pedal.faults += 1;
-                    self.stats.pedal.last_error = Some("read error");
-                }
-            }
-            self.stats.pedal.check(now, 1_000_000_000);
-        }
-        self.safety.clutch = self.clutch_pedal || self.clutch_key;
+        self.reanchor = false;
+        self.safety.glove_timeout = self.intent.hand_timeout;
+        self.safety.tracker_timeout = self.intent.arm_timeout;
+        self.safety.clutch = self.intent.clutch;
         stage(&mut self.stats, Stage::Inputs);
 
-        // ---- glove → E → D → R_h
-        let mut glove_in = None;
-        self.glove_valid = false;
-        if let Some(s) = &glove {
-            glove_in = Some(Instant::now());
-            self.keypoints = s.keypoints_in_wrist;
-            let mut use_decoded = false;
-            if self.config.latent
-                && self
-                    .latent
-                    .encode(&s.keypoints_in_wrist, &mut self.psi)
-                    .is_ok()
-                && self.latent.decode(&self.psi, &mut self.decoded).is_ok()
-            {
-                use_decoded = true;
-            }
-            stage(&mut self.stats, Stage::Latent);
-            let input = if use_decoded {
-                &self.decoded
-            } else {
-                &s.keypoints_in_wrist
-            };
-            match self.retargeter.solve(input) {
-                retarget::solver::Outcome::Solved(_) => {
-                    self.glove_valid = true;
-                    if !self.safety.estop {
-                        self.q_ref.copy_from_slice(self.retargeter.q());
-                    }
-                }
-                retarget::solver::Outcome::Rejected(_) => self.stats.retarget_rejected += 1,
-            }
-            stage(&mut self.stats, Stage::Retarget);
-        } else {
-            stage(&mut self.stats, Stage::Latent);
-            stage(&mut self.stats, Stage::Retarget);
-        }
+        // ---- hand intent → (E → ψ →) D → R_h, or joint targets
+        let hand_in = self.intent.hand.is_some().then(Instant::now);
+        self.hand_valid = self.set_q_ref(&mut stage);
         // A timed-out glove leaves q_ref where it was: the last safe command.
 
         // ---- hand state → G_h → controller → hand
@@ -832,27 +825,22 @@ impl Session {
         }
         self.stats.clamped_commands = self.guard.clamped_commands();
         stage(&mut self.stats, Stage::HandSend);
-        if let Some(t) = glove_in {
+        if let Some(t) = hand_in {
             self.stats
                 .glove_to_command_us
                 .push(t.elapsed().as_secs_f32() * 1e6);
         }
 
-        // ---- tracker → clutch → arm
-        if self.safety.estop || self.safety.tracker_timeout {
+        // ---- arm intent → arm
+        if self.safety.estop {
             self.hold_arm();
-            self.reanchor = true;
-        } else if let Some(tr) = &tracker {
-            if (self.reanchor || tracker_was_out)
-                && let Some(a) = &self.arm
-            {
-                // Back from a hold: continue from where the arm is.
-                self.relay.anchor(&tr.wrist_in_tracker, &a.ee_in_world);
-                self.reanchor = false;
-            }
-            let target = self.relay.update(&tr.wrist_in_tracker, self.safety.clutch);
-            if self.io.arm.command(&target).is_ok() {
-                self.arm_holding = false;
+        } else {
+            match self.intent.arm {
+                Some(ArmIntent::Hold) => self.hold_arm(),
+                Some(ArmIntent::EePose(target)) if self.io.arm.command(&target).is_ok() => {
+                    self.arm_holding = false;
+                }
+                _ => {}
             }
         }
         match self.io.arm.read() {
@@ -890,7 +878,7 @@ impl Session {
             );
         }
         if self.recording.is_some() && self.recording_fault.is_none() {
-            self.log_tick(now, glove.as_ref(), tracker.as_ref(), pedal_sample.as_ref());
+            self.log_tick(now);
         }
         stage(&mut self.stats, Stage::Record);
         self.stats.ticks += 1;
@@ -902,13 +890,7 @@ impl Session {
         Ok(())
     }
 
-    fn log_tick(
-        &mut self,
-        now: u64,
-        glove: Option<&devices::GloveSample>,
-        tracker: Option<&devices::TrackerSample>,
-        pedal: Option<&devices::PedalSample>,
-    ) {
+    fn log_tick(&mut self, now: u64) {
         let Some(rec) = self.recording.as_mut() else {
             return;
         };
@@ -919,22 +901,14 @@ impl Session {
                 dropped += 1;
             }
         };
-        if let Some(g) = glove {
-            log(Record::glove(g, self.glove_valid));
-            if self.config.latent {
-                let mut psi = [0f32; recorder::record::LATENT_DIM];
-                for (d, s) in psi.iter_mut().zip(&self.psi) {
-                    *d = *s as f32;
-                }
-                log(Record::Latent { t_ns: g.t_ns, psi });
-            }
-        }
-        if let Some(t) = tracker {
-            log(Record::tracker(t));
-        }
-        if let Some(p) = pedal {
-            log(Record::pedal(p));
-        }
+        self.io.source.record(
+            &RecordContext {
+                now_ns: now,
+                hand_valid: self.hand_valid,
+                psi: self.psi_this_tick.then_some(&self.psi[..]),
+            },
+            &mut log,
+        );
         log(Record::hand_joints(
             &self.state,
             &self.q_ref,

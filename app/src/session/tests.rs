@@ -424,3 +424,212 @@ fn a_hand_without_calibration_needs_uncalibrated_to_run_the_controller() {
     // The shipped hand is calibrated.
     assert!(rig("wuji").session.is_calibrated());
 }
+
+/// A glove that sends the same keypoints every tick.
+struct Repeat(retarget::keypoints::Keypoints, u64);
+
+impl Glove for Repeat {
+    fn name(&self) -> &str {
+        "repeat"
+    }
+    fn poll(&mut self) -> devices::Result<Option<GloveSample>> {
+        self.1 += 1;
+        Ok(Some(GloveSample {
+            t_ns: self.1,
+            keypoints_in_wrist: self.0,
+        }))
+    }
+}
+
+/// A tracker that never sends (the arm is held).
+struct Silent;
+
+impl Tracker for Silent {
+    fn name(&self) -> &str {
+        "silent"
+    }
+    fn poll(&mut self) -> devices::Result<Option<TrackerSample>> {
+        Ok(None)
+    }
+}
+
+fn guava_setup(hand: &str) -> SimSetup {
+    SimSetup::build(&SimTask {
+        hand: hand.into(),
+        object: devices::sim::ObjectKind::Guava,
+        ..SimTask::default()
+    })
+    .unwrap()
+}
+
+/// A session on a fresh guava world driven by `source`.
+fn on_source(hand: &str, source: Box<dyn Source>) -> (SimSetup, Session) {
+    let setup = guava_setup(hand);
+    let devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    let s = setup
+        .session(devices, false, SessionConfig::default())
+        .unwrap()
+        .with_source(source);
+    (setup, s)
+}
+
+/// The scripted operator's glove keypoints `at_s` into its script.
+fn operator_keypoints(hand: &str, at_s: f64) -> retarget::keypoints::Keypoints {
+    let setup = guava_setup(hand);
+    setup.sim.advance(at_s);
+    setup
+        .sim
+        .glove()
+        .poll()
+        .unwrap()
+        .expect("the operator's glove sends")
+        .keypoints_in_wrist
+}
+
+/// A ψ from a policy goes D → R_h → compliant controller exactly as the
+/// glove's does: the ψ that E gives for some keypoints, sent as a latent
+/// intent, makes the same q_ref and the same hand command as the glove
+/// sending those keypoints.
+#[test]
+fn a_latent_intent_drives_the_hand_exactly_as_the_glove_does() {
+    for hand in ["inspire", "wuji"] {
+        let k = operator_keypoints(hand, 4.0);
+        let mut psi = [0.0; retarget::latent::DEFAULT_DIM];
+        LatentModel::default_model()
+            .unwrap()
+            .encode(&k, &mut psi)
+            .unwrap();
+        let glove_setup = guava_setup(hand);
+        let mut devices = glove_setup
+            .devices(&InputSource::Scripted, Cameras::None)
+            .unwrap();
+        devices.glove = Box::new(Repeat(k, 0));
+        devices.tracker = Box::new(Silent);
+        devices.pedal = None;
+        let mut by_glove = glove_setup
+            .session(devices, false, SessionConfig::default())
+            .unwrap();
+        let (_latent_setup, mut by_latent) = on_source(
+            hand,
+            Box::new(source::Constant::new(
+                Some(HandIntent::Latent(psi)),
+                Some(ArmIntent::Hold),
+            )),
+        );
+        let rest = by_glove.q_ref().to_vec();
+        for _ in 0..10 {
+            by_glove.step().unwrap();
+            by_latent.step().unwrap();
+            assert_eq!(by_latent.psi(), by_glove.psi(), "{hand}");
+            assert_eq!(by_latent.q_ref(), by_glove.q_ref(), "{hand}: q_ref");
+            assert_eq!(by_latent.q_cmd(), by_glove.q_cmd(), "{hand}: q_cmd");
+            assert_eq!(
+                by_latent.output().tau_nm,
+                by_glove.output().tau_nm,
+                "{hand}: τ"
+            );
+        }
+        assert_ne!(by_latent.q_ref(), rest.as_slice(), "{hand}: the ψ moved it");
+        assert_eq!(by_latent.stats().glove.faults, 0);
+    }
+}
+
+/// Joint targets bypass R_h (q_ref is the target as given) but the
+/// command still goes through the controller and the limits: a target
+/// past every joint's limit is clamped into them.
+#[test]
+fn a_joint_intent_bypasses_the_retargeter_and_is_clamped_into_the_limits() {
+    let hand = guava_setup("inspire").hand;
+    let past: Vec<f64> = hand.model.dofs.iter().map(|d| d.upper + 0.5).collect();
+    let target = source::JointTargets::from_slice(&past).unwrap();
+    let (_setup, mut s) = on_source(
+        "inspire",
+        Box::new(source::Constant::new(
+            Some(HandIntent::Joints(target)),
+            Some(ArmIntent::Hold),
+        )),
+    );
+    let rejected = s.stats().retarget_rejected;
+    run_s(&mut s, 1.0);
+    assert_eq!(s.q_ref(), past.as_slice(), "R_h bypassed");
+    assert!(in_limits(s.hand(), s.q_cmd()), "{:?}", s.q_cmd());
+    for (q, d) in s.q_cmd().iter().zip(&s.hand().model.dofs) {
+        assert!(
+            (q - d.upper).abs() < 0.05,
+            "clamped to the limit: {q} vs {}",
+            d.upper
+        );
+    }
+    assert!(in_limits(s.hand(), &s.hand_state().q_rad));
+    assert_eq!(s.stats().retarget_rejected, rejected);
+    assert_eq!(s.stats().glove.faults, 0);
+}
+
+/// Joint targets of the wrong length or not finite, and a non-finite ψ,
+/// are refused and counted; the hand holds its command.
+#[test]
+fn bad_joint_targets_and_a_bad_latent_are_refused_and_counted() {
+    let n = guava_setup("inspire").hand.model.dof_count();
+    let short = source::JointTargets::from_slice(&vec![0.1; n - 1]).unwrap();
+    let mut nan = vec![0.1; n];
+    nan[0] = f64::NAN;
+    let nan = source::JointTargets::from_slice(&nan).unwrap();
+    let bad_psi = [f64::NAN; retarget::latent::DEFAULT_DIM];
+    assert!(source::JointTargets::from_slice(&[0.0; 40]).is_none());
+    for (intent, why) in [
+        (HandIntent::Joints(short), "wrong joint count"),
+        (HandIntent::Joints(nan), "non-finite joint targets"),
+        (HandIntent::Latent(bad_psi), "undecodable ψ"),
+    ] {
+        let (_setup, mut s) = on_source(
+            "inspire",
+            Box::new(source::Constant::new(Some(intent), None)),
+        );
+        let held = s.q_ref().to_vec();
+        for _ in 0..5 {
+            s.step().unwrap();
+            assert_eq!(s.q_ref(), held.as_slice(), "{why}");
+            assert!(in_limits(s.hand(), s.q_cmd()), "{why}");
+        }
+        assert_eq!(s.stats().glove.faults, 5, "{why}");
+        assert_eq!(s.stats().glove.last_error, Some(why));
+    }
+}
+
+/// An end-effector pose target moves the arm there; the e-stop holds it
+/// whatever the source asks.
+#[test]
+fn a_pose_intent_moves_the_arm_and_the_e_stop_holds_it() {
+    let (_setup, mut s) = on_source("inspire", Box::new(source::Constant::new(None, None)));
+    s.step().unwrap();
+    let start = s.arm_state().unwrap().ee_in_world;
+    let mut target = start;
+    target.translation.vector += nalgebra::Vector3::new(0.05, 0.0, 0.03);
+    let old = s.set_source(Box::new(source::Constant::new(
+        None,
+        Some(ArmIntent::EePose(target)),
+    )));
+    let mut names = Vec::new();
+    old.device_names(&mut names);
+    assert_eq!(names[0].0, "source");
+    run_s(&mut s, 2.0);
+    let a = *s.arm_state().unwrap();
+    assert_eq!(a.target_in_world, target);
+    assert!(
+        (a.ee_in_world.translation.vector - target.translation.vector).norm() < 0.01,
+        "{:?}",
+        a.ee_in_world.translation
+    );
+    let mut further = target;
+    further.translation.vector.z += 0.05;
+    s.set_source(Box::new(source::Constant::new(
+        None,
+        Some(ArmIntent::EePose(further)),
+    )));
+    s.apply(&SessionCommand::EStop).unwrap();
+    run_s(&mut s, 1.0);
+    let held = s.arm_state().unwrap().ee_in_world;
+    assert!((held.translation.vector - target.translation.vector).norm() < 0.01);
+}
