@@ -1,7 +1,10 @@
-//! The session's control tick allocates nothing: 40 ticks of `wuji` on the
-//! simulated world (devices included), recording every stream, counted by
-//! a global allocator that counts only this thread (the recorder's writer
-//! thread allocates as it encodes, off the tick).
+//! The session's control tick allocates nothing, whatever its source: 40
+//! ticks of `wuji` and `inspire` on the simulated world (devices included),
+//! recording every stream, for teleoperation (the scripted operator's
+//! glove, tracker and pedal), a replayed recording, a latent ψ source and
+//! a joint-target source, counted by a global allocator that counts only
+//! this thread (the recorder's writer thread allocates as it encodes, off
+//! the tick).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 // A counting global allocator needs `unsafe impl GlobalAlloc`.
@@ -9,10 +12,12 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use dexstudio::session::SessionConfig;
 use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
+use dexstudio::session::source::{Constant, JointTargets};
+use dexstudio::session::{ArmIntent, HandIntent, Session, SessionConfig, Source};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -41,48 +46,138 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+enum Kind<'a> {
+    Teleop,
+    Replay(&'a Path),
+    Latent,
+    Joints,
+}
+
+impl Kind<'_> {
+    fn name(&self) -> &'static str {
+        match self {
+            Kind::Teleop => "teleop",
+            Kind::Replay(_) => "replay",
+            Kind::Latent => "latent",
+            Kind::Joints => "joints",
+        }
+    }
+}
+
+fn setup(hand: &str) -> SimSetup {
+    SimSetup::build(&SimTask {
+        hand: hand.into(),
+        object: devices::sim::ObjectKind::Guava,
+        ..SimTask::default()
+    })
+    .unwrap()
+}
+
+/// A session of `kind` on a fresh world, recording into `out`.
+fn session(hand: &str, kind: &Kind<'_>, out: &Path) -> (SimSetup, Session) {
+    let setup = setup(hand);
+    let mut devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    if let Kind::Replay(path) = kind {
+        dexstudio::gui::replay_input::attach(&mut devices, path, &setup.sim).unwrap();
+    }
+    let mut s = setup
+        .session(devices, false, SessionConfig::default())
+        .unwrap();
+    let n = s.hand().model.dof_count();
+    let source: Option<Box<dyn Source>> = match kind {
+        Kind::Teleop | Kind::Replay(_) => None,
+        Kind::Latent => {
+            let mut psi = [0.0; retarget::latent::DEFAULT_DIM];
+            psi[0] = 0.5;
+            Some(Box::new(Constant::new(
+                Some(HandIntent::Latent(psi)),
+                Some(ArmIntent::Hold),
+            )))
+        }
+        Kind::Joints => {
+            s.step().unwrap();
+            let ee = s.arm_state().unwrap().ee_in_world;
+            Some(Box::new(Constant::new(
+                Some(HandIntent::Joints(
+                    JointTargets::from_slice(&vec![0.3; n]).unwrap(),
+                )),
+                Some(ArmIntent::EePose(ee)),
+            )))
+        }
+    };
+    if let Some(source) = source {
+        s.set_source(source);
+    }
+    s.start_recording(out, recorder::EpisodeMeta::default())
+        .unwrap();
+    (setup, s)
+}
+
+/// The most allocations of one tick, over 40 ticks after a warm-up.
+fn worst_tick(setup: &SimSetup, s: &mut Session) -> usize {
+    // Warm up (buffers reach their sizes), into the grasp.
+    for _ in 0..60 {
+        s.step().unwrap();
+    }
+    let mut worst = 0;
+    for _ in 0..40 {
+        setup.sim.advance(0.05);
+        ALLOCS.store(0, Ordering::Relaxed);
+        HERE.with(|h| h.set(true));
+        s.tick_once().unwrap();
+        HERE.with(|h| h.set(false));
+        worst = worst.max(ALLOCS.load(Ordering::Relaxed));
+    }
+    worst
+}
+
 #[test]
-fn a_recorded_tick_allocates_nothing() {
+fn a_recorded_tick_allocates_nothing_from_any_source() {
     // The counter sees this thread's allocations.
     HERE.with(|h| h.set(true));
     let v = std::hint::black_box(vec![1u8; 64]);
     HERE.with(|h| h.set(false));
     assert!(ALLOCS.load(Ordering::Relaxed) >= 1 && v.len() == 64);
+    let mut failures = Vec::new();
     for hand in ["wuji", "inspire"] {
-        let setup = SimSetup::build(&SimTask {
-            hand: hand.into(),
-            object: devices::sim::ObjectKind::Guava,
-            ..SimTask::default()
-        })
-        .unwrap();
-        let devices = setup
-            .devices(&InputSource::Scripted, Cameras::None)
-            .unwrap();
-        let mut s = setup
-            .session(devices, false, SessionConfig::default())
-            .unwrap();
         let dir =
             std::env::temp_dir().join(format!("dexstudio-alloc-{}-{hand}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        s.start_recording(&dir.join("e.mcap"), recorder::EpisodeMeta::default())
-            .unwrap();
-        // Warm up (buffers reach their sizes), into the grasp.
-        for _ in 0..60 {
-            s.step().unwrap();
+        let teleop = dir.join("teleop.mcap");
+        for kind in [
+            Kind::Teleop,
+            Kind::Replay(&teleop),
+            Kind::Latent,
+            Kind::Joints,
+        ] {
+            let out = dir.join(format!("{}-out.mcap", kind.name()));
+            let out = if matches!(kind, Kind::Teleop) {
+                teleop.clone()
+            } else {
+                out
+            };
+            let (setup, mut s) = session(hand, &kind, &out);
+            let worst = worst_tick(&setup, &mut s);
+            // The source drove the hand on every tick.
+            assert!(
+                s.stats().glove.samples >= 100,
+                "{hand} {}: {} hand intents",
+                kind.name(),
+                s.stats().glove.samples
+            );
+            let r = s.take_recording().unwrap();
+            r.finish(recorder::Outcome::Unlabelled, None).unwrap();
+            if worst > 0 {
+                failures.push(format!("{hand} {}: {worst}", kind.name()));
+            }
         }
-        let mut worst = 0;
-        for _ in 0..40 {
-            setup.sim.advance(0.05);
-            ALLOCS.store(0, Ordering::Relaxed);
-            HERE.with(|h| h.set(true));
-            s.tick_once().unwrap();
-            HERE.with(|h| h.set(false));
-            worst = worst.max(ALLOCS.load(Ordering::Relaxed));
-        }
-        assert_eq!(worst, 0, "{hand}: a tick allocated {worst} times");
-        let r = s.take_recording().unwrap();
-        r.finish(recorder::Outcome::Unlabelled, None).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
     }
+    assert!(
+        failures.is_empty(),
+        "a tick allocated (hand source: most per tick) {failures:?}"
+    );
 }

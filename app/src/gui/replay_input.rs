@@ -1,7 +1,7 @@
-//! A replayed recording as the session's input: the recorder's replay
-//! glove, tracker and pedal, their playhead driven by the session's clock
-//! (the recording restarts at the session's start), sample stamps moved
-//! into the session's time base.
+//! A replayed recording as the session's input: a teleoperation source
+//! over the recorder's replay glove, tracker and pedal, their playhead
+//! driven by the session's clock (the recording restarts at the session's
+//! start), sample stamps moved into the session's time base.
 
 use std::path::Path;
 
@@ -12,6 +12,7 @@ use recorder::EpisodeReader;
 use recorder::replay::{PlaybackClock, Recording};
 
 use crate::session::SessionDevices;
+use crate::session::source::Teleop;
 
 /// Maps session time onto the recording's time.
 #[derive(Clone, Debug)]
@@ -76,8 +77,14 @@ impl devices::Pedal for Pedal {
     }
 }
 
-/// Replaces the glove, tracker and pedal of `devices` with `path`'s.
-pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<()> {
+/// The replayed glove, tracker and pedal of `path`.
+type Inputs = (
+    Box<dyn devices::Glove>,
+    Box<dyn devices::Tracker>,
+    Box<dyn devices::Pedal>,
+);
+
+fn open(path: &Path, sim: &Sim) -> Result<Inputs> {
     let mut reader =
         EpisodeReader::open(path).with_context(|| format!("opening {}", path.display()))?;
     let rec =
@@ -89,9 +96,27 @@ pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<()
         session_t0_ns: sim.time_ns(),
         recording_t0_ns: rec.start_ns,
     };
-    devices.glove = Box::new(Glove(rec.glove_device(&clock), sync.clone()));
-    devices.tracker = Box::new(Tracker(rec.tracker_device(&clock), sync.clone()));
-    devices.pedal = Some(Box::new(Pedal(rec.pedal_device(&clock), sync)));
+    Ok((
+        Box::new(Glove(rec.glove_device(&clock), sync.clone())),
+        Box::new(Tracker(rec.tracker_device(&clock), sync.clone())),
+        Box::new(Pedal(rec.pedal_device(&clock), sync)),
+    ))
+}
+
+/// Replaces the glove, tracker and pedal of `devices` with `path`'s (the
+/// session runs them as its teleoperation source).
+pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<()> {
+    let (glove, tracker, pedal) = open(path, sim)?;
+    devices.glove = glove;
+    devices.tracker = tracker;
+    devices.pedal = Some(pedal);
     devices.phase = None;
     Ok(())
+}
+
+/// `path` replayed as a source: teleoperation over the replayed devices,
+/// for [`crate::session::Session::set_source`].
+pub fn source(path: &Path, sim: &Sim) -> Result<Teleop> {
+    let (glove, tracker, pedal) = open(path, sim)?;
+    Ok(Teleop::new(glove, tracker, Some(pedal)))
 }
