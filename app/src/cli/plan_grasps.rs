@@ -47,6 +47,12 @@ pub struct PlanArgs {
     /// kept).
     #[arg(long, default_value_t = 400)]
     pub max_candidates: usize,
+    /// Start after this many candidates (a second pass over the rest).
+    #[arg(long, default_value_t = 0)]
+    pub skip_candidates: usize,
+    /// Replace an aim in `--out` even when its planned success was higher.
+    #[arg(long)]
+    pub replace: bool,
     /// Control rate of the session, Hz.
     #[arg(long, default_value_t = 20.0)]
     pub rate_hz: f64,
@@ -156,7 +162,11 @@ pub fn plan_object(
             });
         }
     }
-    candidates.truncate(args.max_candidates.max(1));
+    let candidates: Vec<GraspAim> = candidates
+        .into_iter()
+        .skip(args.skip_candidates)
+        .take(args.max_candidates.max(1))
+        .collect();
     let threads = args.threads.max(1);
     let mut best: Option<(usize, usize, GraspAim)> = None;
     let mut trials = 0;
@@ -179,7 +189,7 @@ pub fn plan_object(
             let (won, ran) = scored?;
             trials += ran;
             if best.is_none_or(|(w, _, _)| won > w) {
-                best = Some((won, tried + i, *aim));
+                best = Some((won, args.skip_candidates + tried + i, *aim));
             }
         }
         tried += batch.len();
@@ -228,7 +238,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
                 Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
             };
-            devices::sim::operator::merge_aims_toml(&old, &[])
+            devices::sim::operator::merge_aims_toml(&old, &[], true)
                 .with_context(|| format!("{} is not an aims file", path.display()))?;
             Some(old)
         }
@@ -290,7 +300,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .collect();
     match (&args.out, &old) {
         (Some(path), Some(old)) => {
-            let merged = devices::sim::operator::merge_aims_toml(old, &aims)
+            let merged = devices::sim::operator::merge_aims_toml(old, &aims, !args.replace)
                 .with_context(|| format!("{} is not an aims file", path.display()))?;
             std::fs::write(path, merged).with_context(|| format!("writing {}", path.display()))?;
         }
@@ -314,6 +324,8 @@ mod tests {
             objects: vec!["guava".into()],
             scenes: 1,
             max_candidates: 4,
+            skip_candidates: 0,
+            replace: true,
             rate_hz: 20.0,
             threads: 2,
             out,

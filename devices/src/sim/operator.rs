@@ -460,8 +460,13 @@ pub fn aims_to_toml(aims: &[(String, ObjectKind, GraspAim)]) -> String {
 }
 
 /// `old` (an aims TOML, or empty) with `aims` replacing the entries of the
-/// same hand and object and the rest kept in order.
-pub fn merge_aims_toml(old: &str, aims: &[(String, ObjectKind, GraspAim)]) -> Result<String> {
+/// same hand and object (unless `keep_better` and the old entry's planned
+/// success is higher) and the rest kept in order.
+pub fn merge_aims_toml(
+    old: &str,
+    aims: &[(String, ObjectKind, GraspAim)],
+    keep_better: bool,
+) -> Result<String> {
     let mut file: AimFile = if old.trim().is_empty() {
         AimFile { aim: Vec::new() }
     } else {
@@ -477,6 +482,7 @@ pub fn merge_aims_toml(old: &str, aims: &[(String, ObjectKind, GraspAim)]) -> Re
             .iter_mut()
             .find(|r| r.hand == record.hand && r.object == record.object)
         {
+            Some(r) if keep_better && r.planned_success > record.planned_success => {}
             Some(r) => *r = record,
             None => file.aim.push(record),
         }
