@@ -3,14 +3,27 @@
 //! `wuji` and `inspire` (issue target: ≤ 2 ms at p99 for wuji), and a whole
 //! tick. Each iteration is one 20 Hz tick; the world steps 50 ms between
 //! ticks (outside the measurement, as on the real loop's clock).
+//!
+//! Group `episode`: one whole scripted guava episode on the nominal scene
+//! through the session (`session::scripted`, no cameras, flat out), the
+//! world's 1 kHz stepping included, on the shipped G_h and on the ideal
+//! torque (what the deleted `control::episode` ran); building the world and
+//! the session is outside the measurement. Prints the real-time factor
+//! (simulated s / wall s), ticks per wall second and where the wall time
+//! went (the tick's stages vs stepping the world).
 
 #![allow(clippy::expect_used)]
 
 use std::time::Duration;
 
+use std::ops::ControlFlow;
+
 use criterion::{Criterion, criterion_group, criterion_main};
+use devices::sim::{ObjectKind, SceneSpec};
+use dexstudio::session::scripted::run_scripted;
 use dexstudio::session::sim::{Cameras, InputSource, SimSetup, SimTask};
-use dexstudio::session::{Session, SessionConfig};
+use dexstudio::session::stats::Stage;
+use dexstudio::session::{Session, SessionConfig, TorqueSource};
 
 fn session(hand: &str) -> Session {
     let setup = SimSetup::build(&SimTask {
@@ -43,16 +56,96 @@ fn bench(c: &mut Criterion) {
                 total
             })
         });
-        let summary = |r: &dexstudio::session::stats::Ring| r.summary().expect("samples");
-        let l = summary(&s.stats().glove_to_command_us);
-        let t = summary(&s.stats().tick_us);
-        println!(
-            "{hand}: glove to command median {:.0} µs, p99 {:.0} µs, max {:.0} µs over the last {} ticks; whole tick p99 {:.0} µs",
-            l.median, l.p99, l.max, l.n, t.p99
-        );
+        // No samples when a filter skipped this benchmark.
+        if let (Some(l), Some(t)) = (
+            s.stats().glove_to_command_us.summary(),
+            s.stats().tick_us.summary(),
+        ) {
+            println!(
+                "{hand}: glove to command median {:.0} µs, p99 {:.0} µs, max {:.0} µs over the last {} ticks; whole tick p99 {:.0} µs",
+                l.median, l.p99, l.max, l.n, t.p99
+            );
+        }
     }
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// The nominal guava episode's world and a session on it.
+fn episode_session(hand: &str, torque: TorqueSource) -> (SimSetup, Session) {
+    let setup = SimSetup::build(&SimTask {
+        hand: hand.into(),
+        object: ObjectKind::Guava,
+        scene: Some(SceneSpec::nominal(ObjectKind::Guava)),
+        ..SimTask::default()
+    })
+    .expect("world");
+    let devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .expect("devices");
+    let session = setup
+        .session(
+            devices,
+            false,
+            SessionConfig {
+                torque,
+                ..SessionConfig::default()
+            },
+        )
+        .expect("session");
+    (setup, session)
+}
+
+fn bench_episode(c: &mut Criterion) {
+    let mut g = c.benchmark_group("episode");
+    g.sample_size(10);
+    for hand in ["inspire", "wuji"] {
+        for (torque, source) in [
+            (TorqueSource::Calibrated, "G_h"),
+            (TorqueSource::Ideal, "ideal"),
+        ] {
+            let (mut simulated_s, mut wall_s, mut ticks, mut tick_s) = (0.0, 0.0, 0_u64, 0.0);
+            let mut stage_s = [0.0_f64; Stage::ALL.len()];
+            g.bench_function(format!("{hand} guava {source}"), |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    for _ in 0..iters {
+                        let (setup, mut session) = episode_session(hand, torque);
+                        let run =
+                            run_scripted(&setup, &mut session, |_, _| ControlFlow::Continue(()))
+                                .expect("episode");
+                        total += Duration::from_secs_f64(run.wall_s);
+                        simulated_s += run.simulated_s;
+                        wall_s += run.wall_s;
+                        let st = session.stats();
+                        ticks += st.ticks;
+                        // An episode's ticks fit in the rings.
+                        let sum_s = |r: &dexstudio::session::stats::Ring| {
+                            r.values().iter().map(|&v| f64::from(v)).sum::<f64>() * 1e-6
+                        };
+                        tick_s += sum_s(&st.tick_us);
+                        for k in Stage::ALL {
+                            stage_s[k as usize] += sum_s(&st.stage_us[k as usize]);
+                        }
+                    }
+                    total
+                })
+            });
+            let stages: Vec<String> = Stage::ALL
+                .iter()
+                .map(|&k| format!("{} {:.0} %", k.name(), 100.0 * stage_s[k as usize] / wall_s))
+                .collect();
+            println!(
+                "{hand} guava on {source}: {:.0}× real time, {:.0} ticks/s; wall time: ticks {:.0} % ({}), the world and the rest {:.0} %",
+                simulated_s / wall_s,
+                ticks as f64 / wall_s,
+                100.0 * tick_s / wall_s,
+                stages.join(", "),
+                100.0 * (1.0 - tick_s / wall_s)
+            );
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_episode);
 criterion_main!(benches);
