@@ -1,11 +1,14 @@
 //! The teleoperation session: one fixed-rate loop on an injected clock.
 //!
-//! Per tick: glove → E → ψ → D → R_h → q_ref; hand state → G_h → τ → f, γ →
+//! Per tick: the [`Source`] → hand intent (keypoints → E → ψ → D → R_h, ψ →
+//! D → R_h, or joint targets) → q_ref; hand state → G_h → τ → f, γ →
 //! compliant controller → q_cmd → hand (through the joint-limit guard);
-//! tracker + clutch → arm target; every stream → the recorder's queue. The
-//! devices are trait objects (sim, replay or real drivers); the tick polls
-//! them without blocking, allocates nothing and never waits for the
-//! recorder. Cameras are drained between ticks, never inside one.
+//! arm intent (a pose target or a hold) → arm; every stream → the
+//! recorder's queue (`recording`). The source is teleoperation
+//! ([`source::Teleop`]: glove, tracker + clutch, pedal) unless another is
+//! set; the devices are trait objects (sim, replay or real drivers); the
+//! tick polls them without blocking, allocates nothing and never waits for
+//! the recorder. Cameras are drained between ticks, never inside one.
 //!
 //! Recording: a writer that stops (disk full, file gone) is seen by the
 //! next tick, which stops logging and shows the fault
@@ -22,13 +25,13 @@
 pub mod clock;
 pub mod judge;
 pub mod manual;
+mod recording;
 pub mod scripted;
 pub mod sim;
 pub mod source;
 pub mod stats;
 pub mod workflow;
 
-use std::io::{Seek, Write};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -38,17 +41,18 @@ use control::tick::{ContactTick, TickOutput};
 use devices::{
     Arm, Glove, Hand, HandState, JointLimitGuard, Pedal, RgbdCamera, RgbdFrame, Tracker, WristFt,
 };
-use nalgebra::{Isometry3, Vector3};
-use recorder::record::{ControlMode, Record};
-use recorder::{EpisodeLayout, EpisodeMeta, EpisodeWriter, Recorder, RecorderConfig};
+use nalgebra::Vector3;
+use recorder::RecorderConfig;
 use retarget::LinkPoses;
 use retarget::keypoints::Keypoints;
 use retarget::latent::LatentModel;
 use retarget::solver::{RetargetConfig, Retargeter};
 
 pub use clock::{Clock, SimClock};
+use recording::ActiveRecording;
+pub use recording::EpisodeSink;
 pub use source::{ArmIntent, HandIntent, Intent, Source};
-use source::{InputStatus, PollContext, RecordContext, SourceFault};
+use source::{InputStatus, PollContext, SourceFault};
 pub use stats::{SessionStats, Stage};
 
 /// The highest control rate the loop accepts.
@@ -122,10 +126,6 @@ impl Default for SessionConfig {
     }
 }
 
-/// Where an episode can be written: a file, or a test's failing disk.
-pub trait EpisodeSink: Write + Seek + Send {}
-impl<T: Write + Seek + Send> EpisodeSink for T {}
-
 /// Reports the task phase, where something knows it.
 pub type PhaseFn = Box<dyn FnMut() -> Option<&'static str> + Send>;
 /// Writes the true joint torque into the buffer (simulator ground truth).
@@ -197,16 +197,6 @@ struct Io {
     phase: Option<PhaseFn>,
     true_torque: Option<TorqueFn>,
     object_pose: Option<ObjectPoseFn>,
-}
-
-/// A recording in progress: the recorder and the tick's scratch buffers.
-struct ActiveRecording {
-    recorder: Recorder,
-    links: Vec<Isometry3<f64>>,
-    slots: Vec<Option<usize>>,
-    last_phase: Option<&'static str>,
-    /// Records queued before this step (a headless step waits for them).
-    enqueued_before_step: u64,
 }
 
 /// One teleoperation session.
@@ -500,25 +490,6 @@ impl Session {
         v
     }
 
-    pub fn is_recording(&self) -> bool {
-        self.recording.is_some()
-    }
-
-    pub fn recorder_stats(&self) -> Option<recorder::RecorderStats> {
-        self.recording.as_ref().map(|r| r.recorder.stats())
-    }
-
-    pub fn recording_path(&self) -> Option<&std::path::Path> {
-        self.recording.as_ref().map(|r| r.recorder.path())
-    }
-
-    /// Why the recorder of the current (or last) episode stopped writing (a
-    /// full disk, a vanished file), from the tick after it did until the
-    /// next recording starts. Nothing is logged after it.
-    pub fn recording_fault(&self) -> Option<&str> {
-        self.recording_fault.as_deref()
-    }
-
     /// Replaces the source of hand and arm intent (between ticks) and
     /// returns the one it replaces; the hand and the arm continue from
     /// where they are.
@@ -623,39 +594,8 @@ impl Session {
             self.clock.wait_until(self.next_tick_ns.min(now + SLICE_NS));
             self.service_cameras();
         }
-        if !self.clock.is_realtime()
-            && let Some(rec) = self.recording.as_mut()
-        {
-            rec.enqueued_before_step = rec.recorder.stats().enqueued;
-        }
+        self.mark_queued();
         Ok(())
-    }
-
-    /// Off real time only: waits (up to `recorder_wait`) until the writer
-    /// has dealt with every record queued before this step, so it lags one
-    /// step at most: nothing is dropped, and a write error is seen within a
-    /// step of simulated time.
-    fn wait_for_recorder(&mut self) {
-        let (Some(limit), Some(rec)) = (self.config.recorder_wait, self.recording.as_ref()) else {
-            return;
-        };
-        if self.clock.is_realtime() {
-            return;
-        }
-        let started = Instant::now();
-        let mut polls = 0u32;
-        while !rec.recorder.has_stopped() && started.elapsed() < limit {
-            let s = rec.recorder.stats();
-            if s.written + s.out_of_order >= rec.enqueued_before_step {
-                return;
-            }
-            polls += 1;
-            if polls < 100 {
-                std::thread::yield_now();
-            } else {
-                std::thread::sleep(Duration::from_micros(200));
-            }
-        }
     }
 
     /// Runs ticks until the clock reaches `t_ns`.
@@ -865,21 +805,7 @@ impl Session {
                 .transform_point(&Vector3::from(f.tip_in_link));
             self.tips_in_root.push(p);
         }
-        if let Some(rec) = &self.recording
-            && self.recording_fault.is_none()
-            && rec.recorder.has_stopped()
-        {
-            // Once, when the writer stops: the reason for the operator.
-            self.recording_fault = Some(
-                rec.recorder
-                    .stats()
-                    .error
-                    .unwrap_or_else(|| "the writer thread ended".into()),
-            );
-        }
-        if self.recording.is_some() && self.recording_fault.is_none() {
-            self.log_tick(now);
-        }
+        self.record_tick(now);
         stage(&mut self.stats, Stage::Record);
         self.stats.ticks += 1;
         let total = t0.elapsed();
@@ -888,178 +814,6 @@ impl Session {
             self.stats.overruns += 1;
         }
         Ok(())
-    }
-
-    fn log_tick(&mut self, now: u64) {
-        let Some(rec) = self.recording.as_mut() else {
-            return;
-        };
-        let r = &rec.recorder;
-        let mut dropped = 0;
-        let mut log = |record: Record| {
-            if !r.log(record) {
-                dropped += 1;
-            }
-        };
-        self.io.source.record(
-            &RecordContext {
-                now_ns: now,
-                hand_valid: self.hand_valid,
-                psi: self.psi_this_tick.then_some(&self.psi[..]),
-            },
-            &mut log,
-        );
-        log(Record::hand_joints(
-            &self.state,
-            &self.q_ref,
-            &self.q_applied,
-        ));
-        let out = self.tick.output();
-        log(Record::torque(now, out));
-        log(Record::contact(now, out));
-        let mode = if self.safety.estop {
-            ControlMode::EStop
-        } else if self.safety.glove_timeout || self.safety.hand_fault {
-            ControlMode::Hold
-        } else {
-            ControlMode::Compliant
-        };
-        log(Record::controller(
-            now,
-            mode,
-            self.tick.params().compliant.force_target_n,
-            out,
-        ));
-        log(Record::Faults {
-            t_ns: now,
-            fault: out.fault,
-            glove_timeout: self.safety.glove_timeout,
-            tracker_timeout: self.safety.tracker_timeout,
-        });
-        log(Record::fingertips(now, &self.tips_in_root));
-        if let Some(a) = &self.arm {
-            log(Record::end_effector(a));
-        }
-        if let Some(ft) = self.io.wrist_ft.as_mut()
-            && let Ok(Some(w)) = ft.poll()
-        {
-            log(Record::wrist_wrench(&w));
-        }
-        for (i, slot) in rec.slots.iter().enumerate() {
-            if let (Some(k), Some(p)) = (slot, self.poses.root_from_link.get(i)) {
-                rec.links[*k] = p.to_isometry();
-            }
-        }
-        log(Record::link_poses(now, &rec.links));
-        if let Some(pose_of) = self.io.object_pose.as_mut()
-            && let Some(p) = pose_of()
-        {
-            log(Record::ObjectPose {
-                t_ns: now,
-                object_in_world: recorder::record::PoseRec::from_isometry(&p),
-            });
-        }
-        if let Some(phase_of) = self.io.phase.as_mut()
-            && let Some(phase) = phase_of()
-            && rec.last_phase != Some(phase)
-        {
-            log(Record::Phase { t_ns: now, phase });
-            rec.last_phase = Some(phase);
-        }
-        self.stats.recorder_dropped += dropped;
-    }
-
-    /// Drains the cameras (between ticks): the newest frame of each is kept
-    /// for display and queued to the recorder.
-    pub fn service_cameras(&mut self) {
-        let now = self.clock.now_ns();
-        for ((cam, slot), status) in self
-            .io
-            .cameras
-            .iter_mut()
-            .zip(self.camera_frames.iter_mut())
-            .zip(self.stats.cameras.iter_mut())
-        {
-            status.check(now, 1_000_000_000);
-            let polled = cam.poll();
-            if polled.is_err() {
-                status.faults += 1;
-                status.last_error = Some("camera error");
-            }
-            if let Ok(Some(frame)) = polled {
-                status.sample(now);
-                if let Some(rec) = &self.recording
-                    && self.recording_fault.is_none()
-                    && !rec.recorder.log(Record::Camera(frame.clone()))
-                {
-                    self.stats.recorder_dropped += 1;
-                }
-                *slot = Some(Arc::new(frame));
-            }
-        }
-    }
-
-    /// Starts recording an episode into `path` (which must not exist).
-    pub fn start_recording(&mut self, path: &std::path::Path, meta: EpisodeMeta) -> Result<()> {
-        let (meta, layout) = self.episode_layout(meta)?;
-        let n_links = layout.links.len();
-        let recorder = Recorder::start(path, meta, layout, self.config.recorder.clone())
-            .with_context(|| format!("starting the recording {}", path.display()))?;
-        self.begin_recording(recorder, n_links);
-        Ok(())
-    }
-
-    /// Starts recording an episode into `sink` (`path` names it in errors).
-    pub fn start_recording_on(
-        &mut self,
-        sink: impl EpisodeSink + 'static,
-        path: &std::path::Path,
-        meta: EpisodeMeta,
-    ) -> Result<()> {
-        let (meta, layout) = self.episode_layout(meta)?;
-        let n_links = layout.links.len();
-        let config = &self.config.recorder;
-        let recorder = EpisodeWriter::new(sink, path, meta, layout, config)
-            .and_then(|w| Recorder::start_with(w, config.queue_capacity))
-            .with_context(|| format!("starting the recording {}", path.display()))?;
-        self.begin_recording(recorder, n_links);
-        Ok(())
-    }
-
-    fn episode_layout(&self, mut meta: EpisodeMeta) -> Result<(EpisodeMeta, EpisodeLayout)> {
-        if self.recording.is_some() {
-            bail!("already recording");
-        }
-        let names: Vec<String> = self
-            .io
-            .cameras
-            .iter()
-            .map(|c| c.name().to_owned())
-            .collect();
-        let cams: Vec<&str> = names.iter().map(String::as_str).collect();
-        let layout = EpisodeLayout::for_hand(&self.hand, &cams, &self.calibration_id);
-        meta.calibration_id = self.calibration_id.clone();
-        meta.start_ns = self.clock.now_ns();
-        Ok((meta, layout))
-    }
-
-    fn begin_recording(&mut self, recorder: Recorder, n_links: usize) {
-        let slots = EpisodeLayout::link_slots(&self.hand);
-        let links = vec![Isometry3::identity(); n_links];
-        self.recording_fault = None;
-        self.recording = Some(ActiveRecording {
-            recorder,
-            links,
-            slots,
-            last_phase: None,
-            enqueued_before_step: 0,
-        });
-    }
-
-    /// Takes the recorder out of the loop; the caller finishes or discards
-    /// it (on another thread when the loop must keep its rate).
-    pub fn take_recording(&mut self) -> Option<Recorder> {
-        self.recording.take().map(|r| r.recorder)
     }
 }
 
