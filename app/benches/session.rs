@@ -7,8 +7,8 @@
 //! Group `episode`: one whole scripted guava episode on the nominal scene
 //! through the session (`session::scripted`, no cameras, flat out), the
 //! world's 1 kHz stepping included, on the shipped G_h and on the ideal
-//! torque (what the deleted `control::episode` ran); building the world and
-//! the session is outside the measurement. Prints the real-time factor
+//! torque (the simulator's truth: the loop without G_h's cost); building the
+//! world and the session is outside the measurement. Prints the real-time factor
 //! (simulated s / wall s), ticks per wall second and where the wall time
 //! went (the tick's stages vs stepping the world).
 
