@@ -57,7 +57,8 @@ fn three_recorded_episodes_read_back_complete() {
             meta.calibration_id
         );
         let span_s = (meta.end_ns.unwrap() - meta.start_ns) as f64 * 1e-9;
-        assert!(span_s > 10.0, "{span_s}");
+        // Each episode runs its own operator's script (9–12 s) and 0.5 s.
+        assert!(span_s > 9.0, "{span_s}");
         let channels = r.channels();
         let count = |t: &str| {
             channels

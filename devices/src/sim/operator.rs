@@ -181,6 +181,8 @@ pub struct ScriptedOperator {
     tighten: f64,
     /// When the operator last looked, s.
     observed_s: Option<f64>,
+    /// The grip below which it counts as too weak to carry the object, N.
+    weak_grip_n: f64,
 }
 
 /// How fast a watching operator closes further on a weak grip, grip units/s.
@@ -820,6 +822,7 @@ impl ScriptedOperator {
             squeeze: full_squeeze,
             tighten: 0.0,
             observed_s: None,
+            weak_grip_n: GRIP_MARGIN * spec.mass_kg * 9.81 / spec.pad_friction.max(0.1),
         })
     }
 
@@ -909,9 +912,7 @@ impl ScriptedOperator {
             Phase::Lift | Phase::Transport | Phase::Reposition => true,
             _ => false,
         };
-        let spec = self.config.object.spec();
-        let needed_n = GRIP_MARGIN * spec.mass_kg * 9.81 / spec.pad_friction.max(0.1);
-        if holding && grip_force_n < needed_n {
+        if holding && grip_force_n < self.weak_grip_n {
             let room = (2.0 - self.squeeze).max(0.0);
             self.tighten = (self.tighten + TIGHTEN_PER_S * dt).min(room);
         }
