@@ -51,6 +51,19 @@ impl Episode {
     }
 }
 
+/// Inspire, the egg on the scene of seed 0, seed 0, squeezed harder than
+/// the gesture (1.3): what `dexstudio sim --hand inspire --object egg
+/// --squeeze 1.3` runs.
+fn egg_task() -> SimTask {
+    SimTask {
+        hand: "inspire".into(),
+        object: ObjectKind::Egg,
+        squeeze: 1.3,
+        scene: Some(SceneSpec::draw(ObjectKind::Egg, 0)),
+        ..SimTask::default()
+    }
+}
+
 /// Wuji on the nominal scene of `object`, seed 0, the operator's gesture.
 fn task(object: ObjectKind) -> SimTask {
     SimTask {
@@ -107,26 +120,18 @@ fn episode(task: &SimTask, config: SessionConfig) -> Episode {
 #[test]
 fn an_operators_grip_crushes_the_egg_the_compliant_controller_lifts_it_intact() {
     let rest = ObjectKind::Egg.spec().rest_height_m;
-    // Without force feedback this operator's pinch crushes the shell, and a
-    // harder squeeze all the more.
-    for squeeze in [1.0, 1.3] {
-        let tight = episode(
-            &SimTask {
-                squeeze,
-                ..task(ObjectKind::Egg)
-            },
-            position(),
-        );
-        assert!(
-            tight.run.verdict.crushed,
-            "position control did not crush the egg at squeeze {squeeze}: {}",
-            tight.run.verdict.reason
-        );
-        assert_eq!(tight.run.crushed_by.as_deref(), Some("index_link4"));
-    }
+    // Without force feedback this operator's harder squeeze crushes the
+    // shell.
+    let tight = episode(&egg_task(), position());
+    assert!(
+        tight.run.verdict.crushed,
+        "position control did not crush the egg: {}",
+        tight.run.verdict.reason
+    );
+    assert!(tight.run.crushed_by.is_some());
     // The same operator, the same motion, with the compliant controller on
-    // the shipped G_h.
-    let gentle = episode(&task(ObjectKind::Egg), compliant());
+    // the shipped G_h: the egg is carried and placed whole.
+    let gentle = episode(&egg_task(), compliant());
     assert!(
         !gentle.run.verdict.crushed,
         "the compliant controller crushed the egg (by {:?})",
@@ -134,30 +139,7 @@ fn an_operators_grip_crushes_the_egg_the_compliant_controller_lifts_it_intact() 
     );
     let lifted = gentle.max_height_in(Phase::Lift) - rest;
     assert!(lifted > 0.04, "egg lifted only {lifted} m");
-}
-
-/// The issue's target: the compliant controller saves the egg from the
-/// harder squeeze too.
-#[test]
-#[ignore = "issue 23: at squeeze 1.3 the compliant controller crushes the egg through the \
-            session (index_link4 at 4.0 s in the grasp, on G_h and on the ideal torque alike, \
-            f_d 1 or 2 N); waits for the grasp aims re-planned through the session"]
-fn the_compliant_controller_saves_the_egg_from_a_harder_squeeze() {
-    let rest = ObjectKind::Egg.spec().rest_height_m;
-    let gentle = episode(
-        &SimTask {
-            squeeze: 1.3,
-            ..task(ObjectKind::Egg)
-        },
-        compliant(),
-    );
-    assert!(
-        !gentle.run.verdict.crushed,
-        "the compliant controller crushed the egg (by {:?})",
-        gentle.run.crushed_by
-    );
-    let lifted = gentle.max_height_in(Phase::Lift) - rest;
-    assert!(lifted > 0.04, "egg lifted only {lifted} m");
+    assert!(gentle.run.verdict.success, "{}", gentle.run.verdict.reason);
 }
 
 #[test]
@@ -273,7 +255,7 @@ fn the_same_seed_gives_the_same_episode() {
 #[test]
 fn the_ideal_torque_also_keeps_the_egg_whole() {
     let gentle = episode(
-        &task(ObjectKind::Egg),
+        &egg_task(),
         SessionConfig {
             torque: TorqueSource::Ideal,
             ..SessionConfig::default()

@@ -5,13 +5,15 @@
 //! (`assets/sim/grasp_aims.toml` for the bundled hands).
 //!
 //! The search: candidates in the operator's order
-//! (`devices::sim::operator::candidate_aims`), each first with the hand
-//! family's f_d and then with an object-class alternative; a candidate is
-//! tried on the training scenes in turn and dropped at its first failure
-//! (a trial stops as soon as the judge calls it hopeless). The first that
-//! succeeds on every training scene is the aim; when none does, the one
-//! with the most successes. Training scenes are drawn from their own seed
-//! range, apart from the scenes `demo-check` measures on.
+//! (`devices::sim::operator::candidate_aims`), each with the hand family's
+//! f_d and with object-class alternatives. A candidate is screened on a few
+//! training scenes in turn and dropped at its first failure (a trial stops
+//! as soon as the judge calls it hopeless); one that passes the screen runs
+//! on every confirmation scene. The first confirmed on at least `--accept`
+//! of them is the aim; else, after `--max-confirmed` confirmations or the
+//! candidates, the best (confirmed successes, then screened). Training
+//! scenes are drawn from their own seed range, apart from the scenes
+//! `demo-check` measures on.
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -40,9 +42,21 @@ pub struct PlanArgs {
     /// Comma-separated objects (default: all ten).
     #[arg(long, value_delimiter = ',')]
     pub objects: Vec<String>,
-    /// Training scenes (and seeded operators) each aim must succeed on.
-    #[arg(long, default_value_t = 4)]
+    /// Screening scenes (and seeded operators): a candidate is dropped at
+    /// its first failure on them.
+    #[arg(long, default_value_t = 3)]
     pub scenes: usize,
+    /// Confirmation scenes, run for each candidate that passes the screen
+    /// (0: take the first that passes).
+    #[arg(long, default_value_t = 12)]
+    pub confirm_scenes: usize,
+    /// Share of the confirmation scenes an aim must succeed on to be taken
+    /// at once; else the best confirmed one after `--max-confirmed`.
+    #[arg(long, default_value_t = 0.9)]
+    pub accept: f64,
+    /// Candidates confirmed before the search settles for the best.
+    #[arg(long, default_value_t = 8)]
+    pub max_confirmed: usize,
     /// Give up on an object after this many candidates (the best so far is
     /// kept).
     #[arg(long, default_value_t = 400)]
@@ -76,8 +90,14 @@ pub struct PlannedObject {
     pub offset_m: [f64; 3],
     pub squeeze: f64,
     pub force_n: Option<f64>,
-    pub successes: usize,
+    /// Screening scenes passed (the search stops a candidate at its first
+    /// failure) of `scenes`.
+    pub screened: usize,
     pub scenes: usize,
+    /// Confirmation scenes succeeded of `confirm_scenes` (run only for
+    /// candidates that passed the screen).
+    pub confirmed: usize,
+    pub confirm_scenes: usize,
     /// Candidates tried before this one was chosen.
     pub candidates_tried: usize,
     /// Trial episodes run (incl. those stopped early).
@@ -87,13 +107,13 @@ pub struct PlannedObject {
     pub aim: GraspAim,
 }
 
-/// The f_d alternatives tried after the family's default: lighter for a
+/// The f_d alternatives tried beside the family's default: lighter for a
 /// fragile object, firmer for the rest, N.
-fn force_options(object: ObjectKind) -> [Option<f64>; 2] {
+fn force_options(object: ObjectKind) -> Vec<Option<f64>> {
     if object.spec().crush_force_n.is_some() {
-        [None, Some(1.2)]
+        vec![None, Some(1.2)]
     } else {
-        [None, Some(3.5)]
+        vec![Some(3.5), Some(6.0), None]
     }
 }
 
@@ -133,17 +153,33 @@ fn score(
     hand: &str,
     object: ObjectKind,
     aim: GraspAim,
-    scenes: usize,
+    scenes: std::ops::Range<usize>,
     rate_hz: f64,
 ) -> Result<(usize, usize)> {
     let mut won = 0;
-    for k in 0..scenes {
+    let mut ran = 0;
+    for k in scenes {
+        ran += 1;
         if !trial(hand, object, aim, k, rate_hz)? {
-            return Ok((won, k + 1));
+            break;
         }
         won += 1;
     }
-    Ok((won, scenes))
+    Ok((won, ran))
+}
+
+/// `f` of every item, one thread each, in order.
+fn parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) -> Vec<Result<R>> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items.iter().map(|x| s.spawn(|| f(x))).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a planning trial panicked")))
+            })
+            .collect()
+    })
 }
 
 /// Plans the aim of `hand` for `object`.
@@ -168,38 +204,55 @@ pub fn plan_object(
         .take(args.max_candidates.max(1))
         .collect();
     let threads = args.threads.max(1);
-    let mut best: Option<(usize, usize, GraspAim)> = None;
+    // Best so far: (confirmation successes, screening successes, index, aim).
+    let mut best: Option<(usize, usize, usize, GraspAim)> = None;
     let mut trials = 0;
     let mut tried = 0;
-    for batch in candidates.chunks(threads) {
-        let scores: Vec<Result<(usize, usize)>> = std::thread::scope(|s| {
-            let handles: Vec<_> = batch
-                .iter()
-                .map(|aim| s.spawn(|| score(&args.hand, object, *aim, args.scenes, args.rate_hz)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a planning trial panicked")))
-                })
-                .collect()
+    let mut confirmed = 0;
+    let accept = (args.accept * args.confirm_scenes as f64).ceil() as usize;
+    'search: for batch in candidates.chunks(threads) {
+        let scores: Vec<Result<(usize, usize)>> = parallel(batch, |aim| {
+            score(&args.hand, object, *aim, 0..args.scenes, args.rate_hz)
         });
         for (i, (aim, scored)) in batch.iter().zip(scores).enumerate() {
             let (won, ran) = scored?;
             trials += ran;
-            if best.is_none_or(|(w, _, _)| won > w) {
-                best = Some((won, args.skip_candidates + tried + i, *aim));
+            let index = args.skip_candidates + tried + i;
+            let mut held_up = 0;
+            if won == args.scenes && args.confirm_scenes > 0 {
+                // Passed the screen: every confirmation scene, in parallel.
+                let first = args.scenes;
+                let scenes: Vec<usize> = (first..first + args.confirm_scenes).collect();
+                let results = parallel(&scenes, |k| {
+                    trial(&args.hand, object, *aim, *k, args.rate_hz)
+                });
+                trials += scenes.len();
+                for r in results {
+                    held_up += usize::from(r?);
+                }
+                confirmed += 1;
+            }
+            if best.is_none_or(|(c, w, _, _)| (held_up, won) > (c, w)) {
+                best = Some((held_up, won, index, *aim));
             }
         }
         tried += batch.len();
         bar.inc(batch.len() as u64);
-        if best.is_some_and(|(w, _, _)| w == args.scenes) {
-            break;
+        let done = match best {
+            Some((_, w, _, _)) if args.confirm_scenes == 0 => w == args.scenes,
+            Some((c, _, _, _)) => c >= accept,
+            None => false,
+        };
+        if done || confirmed >= args.max_confirmed {
+            break 'search;
         }
     }
-    let (won, index, mut aim) = best.context("no candidate aims")?;
-    aim.planned_success = won as f64 / args.scenes as f64;
+    let (held_up, won, index, mut aim) = best.context("no candidate aims")?;
+    aim.planned_success = if args.confirm_scenes > 0 {
+        held_up as f64 / args.confirm_scenes as f64
+    } else {
+        won as f64 / args.scenes as f64
+    };
     let v = aim.offset_in_root_m;
     Ok(PlannedObject {
         object: object.name().to_owned(),
@@ -208,8 +261,10 @@ pub fn plan_object(
         offset_m: [v.x, v.y, v.z],
         squeeze: aim.squeeze,
         force_n: aim.force_target_n,
-        successes: won,
+        screened: won,
         scenes: args.scenes,
+        confirmed: held_up,
+        confirm_scenes: args.confirm_scenes,
         candidates_tried: index + 1,
         trials,
         wall_s: started.elapsed().as_secs_f64(),
@@ -271,12 +326,14 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             .with_context(|| format!("planning {} for the {}", hand_name, object.name()))?;
         bar.suspend(|| {
             eprintln!(
-                "{} · {}: {}/{} training scenes with {} roll {:.0}° offset ({:.0}, {:.0}, {:.0}) mm \
-                 squeeze {:.2} f_d {} after {} candidates ({} trials, {:.0} s)",
+                "{} · {}: screen {}/{}, confirmed {}/{} with {} roll {:.0}° offset ({:.0}, {:.0}, \
+                 {:.0}) mm squeeze {:.2} f_d {} after {} candidates ({} trials, {:.0} s)",
                 hand_name,
                 p.object,
-                p.successes,
+                p.screened,
                 p.scenes,
+                p.confirmed,
+                p.confirm_scenes,
                 p.gesture,
                 p.roll_deg,
                 p.offset_m[0] * 1e3,
@@ -323,6 +380,9 @@ mod tests {
             hand: "inspire".into(),
             objects: vec!["guava".into()],
             scenes: 1,
+            confirm_scenes: 2,
+            accept: 0.9,
+            max_confirmed: 2,
             max_candidates: 4,
             skip_candidates: 0,
             replace: true,
@@ -342,9 +402,15 @@ mod tests {
         let a = args(None);
         let p = plan_object(&a, ObjectKind::Guava, &bar).unwrap();
         assert!(p.candidates_tried >= 1 && p.candidates_tried <= 4);
-        assert!(p.trials >= 1 && p.successes <= 1);
-        let again = score("inspire", ObjectKind::Guava, p.aim, 1, 20.0).unwrap();
-        assert_eq!(again.0, p.successes, "a trial repeats");
+        assert!(p.trials >= 1 && p.screened <= 1 && p.confirmed <= 2);
+        let again = score("inspire", ObjectKind::Guava, p.aim, 0..1, 20.0).unwrap();
+        assert_eq!(again.0, p.screened, "a trial repeats");
+        if p.screened == 1 {
+            let confirmed = (1..3)
+                .filter(|k| trial("inspire", ObjectKind::Guava, p.aim, *k, 20.0).unwrap())
+                .count();
+            assert_eq!(confirmed, p.confirmed);
+        }
 
         let dir = std::env::temp_dir().join(format!("dexstudio-plan-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
