@@ -5,7 +5,7 @@
 //! (`assets/sim/grasp_aims.toml` for the bundled hands).
 //!
 //! The search: candidates in the operator's order
-//! (`devices::sim::operator::candidate_aims`), each with the hand family's
+//! (`devices::sim::aims::candidate_aims`), each with the hand family's
 //! f_d and with object-class alternatives. A candidate is screened on a few
 //! training scenes in turn and dropped at its first failure (a trial stops
 //! as soon as the judge calls it hopeless); one that passes the screen runs
@@ -182,6 +182,23 @@ fn parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) -
     })
 }
 
+/// The candidates `plan_object` tries for `object`, in order: each aim with
+/// each f_d option, after `--skip-candidates`, at most `--max-candidates`.
+fn candidates(args: &PlanArgs, object: ObjectKind) -> Vec<GraspAim> {
+    let forces = force_options(object);
+    devices::sim::aims::candidate_aims(object)
+        .into_iter()
+        .flat_map(|aim| {
+            forces.iter().map(move |&force| GraspAim {
+                force_target_n: force,
+                ..aim
+            })
+        })
+        .skip(args.skip_candidates)
+        .take(args.max_candidates.max(1))
+        .collect()
+}
+
 /// Plans the aim of `hand` for `object`.
 pub fn plan_object(
     args: &PlanArgs,
@@ -189,20 +206,7 @@ pub fn plan_object(
     bar: &ProgressBar,
 ) -> Result<PlannedObject> {
     let started = std::time::Instant::now();
-    let mut candidates = Vec::new();
-    for aim in devices::sim::operator::candidate_aims(object) {
-        for force in force_options(object) {
-            candidates.push(GraspAim {
-                force_target_n: force,
-                ..aim
-            });
-        }
-    }
-    let candidates: Vec<GraspAim> = candidates
-        .into_iter()
-        .skip(args.skip_candidates)
-        .take(args.max_candidates.max(1))
-        .collect();
+    let candidates = candidates(args, object);
     let threads = args.threads.max(1);
     // Best so far: (confirmation successes, screening successes, index, aim).
     let mut best: Option<(usize, usize, usize, GraspAim)> = None;
@@ -293,7 +297,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
                 Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
             };
-            devices::sim::operator::merge_aims_toml(&old, &[], true)
+            devices::sim::aims::merge_aims_toml(&old, &[], true)
                 .with_context(|| format!("{} is not an aims file", path.display()))?;
             Some(old)
         }
@@ -306,10 +310,8 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     // Fails early, naming the hands, when the hand does not load.
     hand_name.load_hand()?;
     let hand_name = hand_name.hand_name();
-    let per_object = args
-        .max_candidates
-        .min(devices::sim::operator::candidate_aims(ObjectKind::Mango).len() * 2);
-    let bar = ProgressBar::new((per_object * objects.len()) as u64).with_style(
+    let counts: Vec<usize> = objects.iter().map(|&o| candidates(args, o).len()).collect();
+    let bar = ProgressBar::new(counts.iter().sum::<usize>() as u64).with_style(
         ProgressStyle::with_template(
             "{bar:40} {pos}/{len} candidates (at most) · {msg} · {elapsed}",
         )
@@ -321,7 +323,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let mut planned = Vec::new();
     for (i, &object) in objects.iter().enumerate() {
         bar.set_message(format!("{} ({}/{})", object.name(), i + 1, objects.len()));
-        bar.set_position((i * per_object) as u64);
+        bar.set_position(counts[..i].iter().sum::<usize>() as u64);
         let p = plan_object(args, object, &bar)
             .with_context(|| format!("planning {} for the {}", hand_name, object.name()))?;
         bar.suspend(|| {
@@ -357,11 +359,11 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .collect();
     match (&args.out, &old) {
         (Some(path), Some(old)) => {
-            let merged = devices::sim::operator::merge_aims_toml(old, &aims, !args.replace)
+            let merged = devices::sim::aims::merge_aims_toml(old, &aims, !args.replace)
                 .with_context(|| format!("{} is not an aims file", path.display()))?;
             std::fs::write(path, merged).with_context(|| format!("writing {}", path.display()))?;
         }
-        _ if !args.json => print!("{}", devices::sim::operator::aims_to_toml(&aims)),
+        _ if !args.json => print!("{}", devices::sim::aims::aims_to_toml(&aims)),
         _ => {}
     }
     if args.json {

@@ -234,6 +234,30 @@ impl Teleop {
     }
 }
 
+/// A device's poll as a sample the tick may use: a read error or a sample
+/// that fails `valid` is counted as a fault on `status` (with `invalid` or
+/// "read error" as the reason) and dropped; a good sample is counted.
+fn screened<T, E>(
+    polled: Result<Option<T>, E>,
+    valid: impl FnOnce(&T) -> bool,
+    invalid: &'static str,
+    status: &mut DeviceStatus,
+    now_ns: u64,
+) -> Option<T> {
+    let reason = match polled {
+        Ok(Some(s)) if valid(&s) => {
+            status.sample(now_ns);
+            return Some(s);
+        }
+        Ok(Some(_)) => invalid,
+        Ok(None) => return None,
+        Err(_) => "read error",
+    };
+    status.faults += 1;
+    status.last_error = Some(reason);
+    None
+}
+
 impl Source for Teleop {
     fn poll(
         &mut self,
@@ -243,41 +267,21 @@ impl Source for Teleop {
     ) -> Result<(), SourceFault> {
         out.clear();
         let now = cx.now_ns;
-        self.glove_sample = match self.glove.poll() {
-            Ok(Some(s)) if finite_keypoints(&s.keypoints_in_wrist) => Some(s),
-            Ok(Some(_)) => {
-                status.glove.faults += 1;
-                status.glove.last_error = Some("non-finite keypoints");
-                None
-            }
-            Ok(None) => None,
-            Err(_) => {
-                status.glove.faults += 1;
-                status.glove.last_error = Some("read error");
-                None
-            }
-        };
-        if self.glove_sample.is_some() {
-            status.glove.sample(now);
-        }
+        self.glove_sample = screened(
+            self.glove.poll(),
+            |s| finite_keypoints(&s.keypoints_in_wrist),
+            "non-finite keypoints",
+            status.glove,
+            now,
+        );
         out.hand_timeout = status.glove.check(now, cx.watchdog_ns);
-        self.tracker_sample = match self.tracker.poll() {
-            Ok(Some(s)) if finite_pose(&s.wrist_in_tracker) => Some(s),
-            Ok(Some(_)) => {
-                status.tracker.faults += 1;
-                status.tracker.last_error = Some("non-finite pose");
-                None
-            }
-            Ok(None) => None,
-            Err(_) => {
-                status.tracker.faults += 1;
-                status.tracker.last_error = Some("read error");
-                None
-            }
-        };
-        if self.tracker_sample.is_some() {
-            status.tracker.sample(now);
-        }
+        self.tracker_sample = screened(
+            self.tracker.poll(),
+            |s| finite_pose(&s.wrist_in_tracker),
+            "non-finite pose",
+            status.tracker,
+            now,
+        );
         let tracker_was_out = self.tracker_timeout;
         self.tracker_timeout = status.tracker.check(now, cx.watchdog_ns);
         out.arm_timeout = self.tracker_timeout;

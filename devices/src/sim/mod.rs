@@ -5,6 +5,7 @@
 //! [`SimWorld`] is the physics; [`Sim`] shares it between the device handles
 //! (each implements its device trait, like a real driver) and advances it.
 
+pub mod aims;
 pub mod camera;
 pub mod effort;
 pub mod handles;
@@ -14,15 +15,14 @@ pub mod render;
 pub mod scene;
 pub mod world;
 
+pub use aims::GraspAim;
 pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, SyncSimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
 pub use handles::{
     Sim, SimArm, SimGlove, SimHand, SimLoadCell, SimPedal, SimTether, SimTracker, SimWristFt,
 };
 pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
-pub use operator::{
-    GraspAim, OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp,
-};
+pub use operator::{OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp};
 pub use render::{Renderer, RgbdImage, Scene, ScenePart, View};
 pub use scene::{SceneError, SceneSpec};
 pub use world::{
