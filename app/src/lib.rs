@@ -6,4 +6,5 @@ pub mod cli;
 pub mod gui;
 pub mod hands;
 pub mod plot;
+pub mod policy;
 pub mod session;
