@@ -12,7 +12,9 @@
 //! Pure and allocation-free per tick: every buffer is sized when a tick is
 //! built. No I/O besides parsing bytes a caller hands in, no threads.
 //!
-//! Feature flags: none.
+//! Feature flags: `train` (the G_h trainer), `policy` (MARC, [`policy`]:
+//! candle on the CPU; its tick-side use is the app's inference thread, never
+//! the control tick).
 
 pub mod calibration;
 pub mod compliant;
@@ -20,6 +22,8 @@ pub mod contact;
 pub mod error;
 pub mod handover;
 pub mod params;
+#[cfg(feature = "policy")]
+pub mod policy;
 pub mod predictor;
 pub mod steady;
 pub mod tick;
