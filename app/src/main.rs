@@ -39,6 +39,9 @@ enum Command {
     /// Plan the scripted operator's grasp aims for a hand through the
     /// session on randomised training scenes; writes the aims TOML.
     PlanGrasps(cli::plan_grasps::PlanArgs),
+    /// A trained policy on fresh randomised scenes, judged by the
+    /// reach-and-lift rule: successes per hand and object.
+    Rollout(cli::rollout::RolloutArgs),
     /// Channels, schemas, counts, rates, gaps and metadata of an episode file.
     Inspect(cli::dataset::InspectArgs),
     /// A directory of episodes by hand / task / object / outcome, against the quota.
@@ -61,6 +64,9 @@ enum TrainCommand {
     Latent(cli::latent::TrainLatentArgs),
     /// G_h from calibration logs: ablation tables, the chosen models, plots.
     Torque(cli::train_torque::TrainTorqueArgs),
+    /// The MARC policy (or sDiT, or an ablation) from recorded
+    /// demonstrations: checkpoint, loss curve.
+    Policy(cli::train_policy::TrainPolicyArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -85,6 +91,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::DemoCheck(args)) => cli::demo_check::run(&args),
         Some(Command::Record(args)) => cli::record::run(&args).map(|_| ()),
         Some(Command::PlanGrasps(args)) => cli::plan_grasps::run(&args),
+        Some(Command::Rollout(args)) => cli::rollout::run(&args),
         Some(Command::Calibrate(args)) => cli::calibrate::run(&args).map(|_| ()),
         Some(Command::Inspect(args)) => {
             cli::dataset::run_inspect(&args, &mut std::io::stdout().lock())
@@ -97,6 +104,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Some(Command::Train(TrainCommand::Latent(args))) => cli::latent::run_train(&args),
         Some(Command::Train(TrainCommand::Torque(args))) => cli::train_torque::run(&args),
+        Some(Command::Train(TrainCommand::Policy(args))) => {
+            cli::train_policy::run(&args).map(|_| ())
+        }
         Some(Command::Latent(cli::latent::LatentCommand::Eval(args))) => {
             cli::latent::run_eval(&args)
         }

@@ -12,7 +12,9 @@ pub mod motion;
 pub mod plan_grasps;
 pub mod record;
 pub mod retarget;
+pub mod rollout;
 pub mod sim;
+pub mod train_policy;
 pub mod train_torque;
 
 /// A failure that asks for its own exit status (`record` interrupted by a

@@ -157,6 +157,9 @@ pub enum InputSource {
     Manual(ManualInput),
 }
 
+/// The template crop's side, px (docs/policy.md: `paper` resizes from it).
+pub const TEMPLATE_SIZE_PX: u32 = 96;
+
 /// Which cameras and how they run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Cameras {
@@ -268,6 +271,15 @@ impl SimSetup {
                     .into_iter()
                     .map(|c| Box::new(c) as Box<dyn devices::RgbdCamera>),
             ),
+        }
+        // The object-template stream cropped from the scene camera (the
+        // policy's third image stream), polled right after it.
+        if !cams.is_empty() {
+            let scene = cams.remove(0);
+            let (scene, template) =
+                devices::sim::with_template(scene, sim, self.object, TEMPLATE_SIZE_PX);
+            cams.insert(0, Box::new(scene));
+            cams.insert(1, Box::new(template));
         }
         let phase_sim = sim.clone();
         let torque_sim = sim.clone();

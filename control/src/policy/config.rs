@@ -124,11 +124,11 @@ impl PolicyConfig {
     /// half an hour (every difference from `paper` is in docs/policy.md).
     pub fn cpu() -> Self {
         Self {
-            resize_h: 64,
-            resize_w: 64,
-            crop_h: 56,
-            crop_w: 56,
-            template_size: 32,
+            resize_h: 48,
+            resize_w: 48,
+            crop_h: 40,
+            crop_w: 40,
+            template_size: 24,
             widths: [16, 32, 64, 128],
             gn_groups: 8,
             keypoints: 8,
@@ -136,9 +136,9 @@ impl PolicyConfig {
             heads: 4,
             depth: 4,
             action_patch: 5,
-            batch: 32,
+            batch: 16,
             lr: 3e-4,
-            steps: 3_000,
+            steps: 2_000,
             checkpoint_every: 250,
             ..Self::paper()
         }

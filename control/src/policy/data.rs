@@ -185,6 +185,57 @@ impl Demo {
         self.states.is_empty()
     }
 
+    /// A demonstration of random images and smooth states and actions at
+    /// the sizes `cfg` needs, for benchmarks and tests (nothing to learn).
+    pub fn synthetic(cfg: &super::config::PolicyConfig, id: &str, ticks: usize, seed: u64) -> Self {
+        let mut rng = retarget::rng::Rng::new(seed);
+        let mut d = Demo {
+            id: id.into(),
+            hand: "inspire".into(),
+            ..Demo::default()
+        };
+        for t in 0..ticks {
+            let x = t as f32 / ticks.max(1) as f32;
+            d.states
+                .push(std::array::from_fn(|i| (x * (i as f32 + 1.0)).sin()));
+            d.actions
+                .push(std::array::from_fn(|i| (x * (i as f32 + 2.0)).cos()));
+        }
+        for (s_idx, s) in super::spec::Stream::ALL.iter().enumerate() {
+            let (w, h) = if *s == super::spec::Stream::Template {
+                (cfg.template_size, cfg.template_size)
+            } else {
+                (cfg.resize_w, cfg.resize_h)
+            };
+            for _ in 0..ticks {
+                let img = if s.is_depth() {
+                    Image {
+                        width: w,
+                        height: h,
+                        pixels: Pixels::DepthMm(
+                            (0..w * h)
+                                .map(|_| (rng.uniform() * 1500.0) as u16)
+                                .collect(),
+                        ),
+                    }
+                } else {
+                    Image {
+                        width: w,
+                        height: h,
+                        pixels: Pixels::Rgb8(
+                            (0..w * h * 3)
+                                .map(|_| (rng.uniform() * 255.0) as u8)
+                                .collect(),
+                        ),
+                    }
+                };
+                d.frames[s_idx].push(img);
+            }
+            d.frame_at[s_idx] = (0..ticks as u32).collect();
+        }
+        d
+    }
+
     /// Every array the same length, every value finite, every frame index
     /// in range.
     pub fn validate(&self) -> Result<()> {

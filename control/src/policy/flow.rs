@@ -43,11 +43,12 @@ pub fn sample_chunk(net: &Marc, vis: &Tensor, state: &Tensor, noise: &Tensor) ->
     let b = state.dim(0)?;
     let s_emb = net.state_embedding(state)?;
     let dt = 1.0 / steps as f64;
+    let kv = net.cross_kv(vis)?;
     let mut a = noise.clone();
     for k in 0..steps {
         let u = Tensor::full((k as f64 * dt) as f32, b, state.device())?;
         let cond = (net.time_embedding(&u)? + &s_emb)?;
-        let v = net.velocity(&a, &cond, vis)?;
+        let v = net.velocity_kv(&a, &cond, &kv)?;
         a = (a + (v * dt)?)?;
     }
     a.clamp(-1f32, 1f32)

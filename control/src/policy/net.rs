@@ -6,7 +6,9 @@
 //! reference `python/marc_reference.py`.
 
 use candle_core::{D, DType, Device, Module, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, Init, Linear, VarBuilder};
+use candle_nn::{GroupNorm, Init, Linear, VarBuilder};
+
+use super::conv::conv2d;
 
 use super::config::PolicyConfig;
 use super::spec::{ACTION_DIM, N_STREAMS, OBS_STEPS, STEP_DIM, Stream};
@@ -22,20 +24,38 @@ fn group_norm(c: usize, groups: usize, vb: VarBuilder) -> Result<GroupNorm> {
     candle_nn::group_norm(groups.min(c), c, GN_EPS, vb)
 }
 
+/// A bias-free convolution through [`conv2d`] (im2col + GEMM).
+#[derive(Debug)]
+struct Conv {
+    weight: Tensor,
+    stride: usize,
+    pad: usize,
+}
+
+impl Conv {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        conv2d(x, &self.weight, self.stride, self.pad)
+    }
+}
+
 fn conv(
     c_in: usize,
     c_out: usize,
     k: usize,
     stride: usize,
-    padding: usize,
+    pad: usize,
     vb: VarBuilder,
-) -> Result<Conv2d> {
-    let cfg = Conv2dConfig {
-        padding,
+) -> Result<Conv> {
+    let weight = vb.get_with_hints(
+        (c_out, c_in, k, k),
+        "weight",
+        candle_nn::init::DEFAULT_KAIMING_NORMAL,
+    )?;
+    Ok(Conv {
+        weight,
         stride,
-        ..Default::default()
-    };
-    candle_nn::conv2d_no_bias(c_in, c_out, k, cfg, vb)
+        pad,
+    })
 }
 
 /// A linear layer whose weight and bias start at zero (adaLN-Zero, the
@@ -49,11 +69,11 @@ fn zero_linear(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Linear> {
 /// torchvision's BasicBlock with GroupNorm.
 #[derive(Debug)]
 struct BasicBlock {
-    conv1: Conv2d,
+    conv1: Conv,
     bn1: GroupNorm,
-    conv2: Conv2d,
+    conv2: Conv,
     bn2: GroupNorm,
-    downsample: Option<(Conv2d, GroupNorm)>,
+    downsample: Option<(Conv, GroupNorm)>,
 }
 
 impl BasicBlock {
@@ -130,10 +150,11 @@ fn phase(x: &Tensor, dim: usize, offset: usize, n: usize) -> Result<Tensor> {
 /// One stream's encoder: ResNet-18-GN, SpatialSoftmax, token projection.
 #[derive(Debug)]
 pub struct Encoder {
-    conv1: Conv2d,
+    conv1: Conv,
     bn1: GroupNorm,
     layers: Vec<BasicBlock>,
-    keypoints: Conv2d,
+    keypoints: Conv,
+    keypoints_bias: Tensor,
     proj: Linear,
 }
 
@@ -156,12 +177,22 @@ impl Encoder {
                 c = width;
             }
         }
-        let kp_cfg = Conv2dConfig::default();
         Ok(Self {
             conv1: conv(c_in, w[0], 7, 2, 3, vb.pp("conv1"))?,
             bn1: group_norm(w[0], cfg.gn_groups, vb.pp("bn1"))?,
             layers,
-            keypoints: candle_nn::conv2d(c, cfg.keypoints, 1, kp_cfg, vb.pp("keypoints"))?,
+            keypoints: conv(c, cfg.keypoints, 1, 1, 0, vb.pp("keypoints"))?,
+            keypoints_bias: {
+                let bound = 1.0 / (c as f64).sqrt();
+                vb.pp("keypoints").get_with_hints(
+                    cfg.keypoints,
+                    "bias",
+                    Init::Uniform {
+                        lo: -bound,
+                        up: bound,
+                    },
+                )?
+            },
             proj: candle_nn::linear(c + 2, cfg.d_model, vb.pp("proj"))?,
         })
     }
@@ -181,6 +212,7 @@ impl Encoder {
         let (n, c, h, w) = x.dims4()?;
         let heat = self.keypoints.forward(x)?; // [N, K, h, w]
         let k = heat.dim(1)?;
+        let heat = heat.broadcast_add(&self.keypoints_bias.reshape((1, k, 1, 1))?)?;
         let attn = candle_nn::ops::softmax(&heat.reshape((n, k, h * w))?, D::Minus1)?;
         let (xs, ys) = cell_centres(h, w, x.device())?;
         let ex = attn.broadcast_mul(&xs)?.sum_keepdim(D::Minus1)?; // [N, K, 1]
@@ -280,7 +312,14 @@ impl DitBlock {
     }
 
     /// x `[B, T, d]`, cond_act = SiLU(cond) `[B, d]`, vis `[B, N, d]`.
-    fn forward(&self, x: &Tensor, cond_act: &Tensor, vis: &Tensor) -> Result<Tensor> {
+    /// The cross-attention keys and values of the visual tokens (they do
+    /// not depend on the flow time: the sampler computes them once a chunk).
+    fn kv(&self, vis: &Tensor) -> Result<(Tensor, Tensor)> {
+        let kv = self.cross_kv.forward(vis)?.chunk(2, D::Minus1)?;
+        Ok((kv[0].clone(), kv[1].clone()))
+    }
+
+    fn forward(&self, x: &Tensor, cond_act: &Tensor, kv: &(Tensor, Tensor)) -> Result<Tensor> {
         let m = self.adaln.forward(cond_act)?.chunk(9, D::Minus1)?;
         let gate = |g: &Tensor, y: Tensor| y.broadcast_mul(&g.unsqueeze(1)?);
         let h = modulate(x, &m[0], &m[1])?;
@@ -291,10 +330,9 @@ impl DitBlock {
         let x = (x + gate(&m[2], a)?)?;
         let h = modulate(&x, &m[3], &m[4])?;
         let q = self.cross_q.forward(&h)?;
-        let kv = self.cross_kv.forward(vis)?.chunk(2, D::Minus1)?;
         let c = self
             .cross_proj
-            .forward(&attention(&q, &kv[0], &kv[1], self.heads)?)?;
+            .forward(&attention(&q, &kv.0, &kv.1, self.heads)?)?;
         let x = (x + gate(&m[5], c)?)?;
         let h = modulate(&x, &m[6], &m[7])?;
         let y = self.fc2.forward(&self.fc1.forward(&h)?.gelu()?)?;
@@ -420,6 +458,21 @@ impl Marc {
     /// The velocity `[B, H, 24]` at `a_u` `[B, H, 24]` given the condition
     /// and the visual tokens.
     pub fn velocity(&self, a_u: &Tensor, cond: &Tensor, vis: &Tensor) -> Result<Tensor> {
+        self.velocity_kv(a_u, cond, &self.cross_kv(vis)?)
+    }
+
+    /// Every block's cross-attention keys and values for `vis`.
+    pub fn cross_kv(&self, vis: &Tensor) -> Result<Vec<(Tensor, Tensor)>> {
+        self.blocks.iter().map(|b| b.kv(vis)).collect()
+    }
+
+    /// [`Self::velocity`] with the keys and values computed already.
+    pub fn velocity_kv(
+        &self,
+        a_u: &Tensor,
+        cond: &Tensor,
+        kv: &[(Tensor, Tensor)],
+    ) -> Result<Tensor> {
         let (b, h, a) = a_u.dims3()?;
         let p = self.cfg.action_patch;
         let x = a_u.reshape((b, h / p, a * p))?;
@@ -428,8 +481,8 @@ impl Marc {
             .forward(&x)?
             .broadcast_add(&self.action_pos.unsqueeze(0)?)?;
         let c = cond.silu()?;
-        for blk in &self.blocks {
-            x = blk.forward(&x, &c, vis)?;
+        for (blk, kv) in self.blocks.iter().zip(kv) {
+            x = blk.forward(&x, &c, kv)?;
         }
         let m = self.final_adaln.forward(&c)?.chunk(2, D::Minus1)?;
         let y = self.final_linear.forward(&modulate(&x, &m[0], &m[1])?)?;

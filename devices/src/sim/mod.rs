@@ -16,6 +16,8 @@ pub mod scene;
 pub mod world;
 
 pub use aims::GraspAim;
+pub mod template;
+pub use template::{TEMPLATE_CAMERA, TemplateCamera, with_template};
 pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, SyncSimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
 pub use handles::{
