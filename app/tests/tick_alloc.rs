@@ -1,8 +1,10 @@
 //! The session's control tick allocates nothing, whatever its source: 40
 //! ticks of `wuji` and `inspire` on the simulated world (devices included),
 //! recording every stream, for teleoperation (the scripted operator's
-//! glove, tracker and pedal), a replayed recording, a latent ψ source and
-//! a joint-target source, counted by a global allocator that counts only
+//! glove, tracker and pedal), a replayed recording, a latent ψ source, a
+//! joint-target source and a policy (`PolicySource`: an untrained tiny
+//! network on its inference thread, steps and chunks passing every few
+//! ticks), counted by a global allocator that counts only
 //! this thread (the recorder's writer thread allocates as it encodes, off
 //! the tick).
 
@@ -51,6 +53,7 @@ enum Kind<'a> {
     Replay(&'a Path),
     Latent,
     Joints,
+    Policy,
 }
 
 impl Kind<'_> {
@@ -60,6 +63,7 @@ impl Kind<'_> {
             Kind::Replay(_) => "replay",
             Kind::Latent => "latent",
             Kind::Joints => "joints",
+            Kind::Policy => "policy",
         }
     }
 }
@@ -70,6 +74,69 @@ fn setup(hand: &str) -> SimSetup {
         object: devices::sim::ObjectKind::Guava,
         ..SimTask::default()
     })
+    .unwrap()
+}
+
+/// An untrained tiny policy (horizon 8, 7 executed) as a source, not in
+/// lockstep: chunks arrive whenever the thread has them.
+fn policy_source(hand: &str) -> dexstudio::policy::rollout::PolicySource {
+    use control::policy::spec::{ACTION_DIM, STEP_DIM};
+    use control::policy::{Checkpoint, Demo, Image, Policy, PolicyConfig, PolicyDataset, Stream};
+    let mut c = PolicyConfig::cpu();
+    (c.resize_h, c.resize_w, c.crop_h, c.crop_w, c.template_size) = (20, 20, 16, 16, 16);
+    c.widths = [4, 8, 8, 8];
+    c.blocks = [1, 1, 1, 1];
+    (c.gn_groups, c.keypoints, c.d_model, c.heads, c.depth) = (2, 2, 64, 2, 2);
+    (c.horizon, c.executed, c.action_patch) = (8, 7, 2);
+    let mut d = Demo {
+        id: "d".into(),
+        hand: hand.into(),
+        ..Demo::default()
+    };
+    for t in 0..4 {
+        let mut s = [0f32; STEP_DIM];
+        s[0] = t as f32;
+        d.states.push(s);
+        d.actions.push([0.01 * t as f32; ACTION_DIM]);
+    }
+    for s in Stream::ALL {
+        let n = if s == Stream::Template { 16 } else { 20 };
+        d.frames[s.index()].push(if s.is_depth() {
+            Image::depth_mm(n, n, vec![500; n * n]).unwrap()
+        } else {
+            Image::rgb8(n, n, vec![90; n * n * 3]).unwrap()
+        });
+        d.frame_at[s.index()] = vec![0; 4];
+    }
+    let data = PolicyDataset::new(vec![d]).unwrap();
+    let t = control::policy::train::Trainer::new(
+        c.clone(),
+        control::policy::Variant::Marc,
+        data,
+        Vec::new(),
+        1,
+    )
+    .unwrap();
+    let ckpt = Checkpoint {
+        meta: t.meta(vec![hand.into()], Vec::new(), "test", 0.0, None),
+        tensors: t.tensors().unwrap(),
+    };
+    let policy = Policy::from_checkpoint(ckpt, Path::new("tiny")).unwrap();
+    dexstudio::policy::rollout::PolicySource::start(
+        "tiny",
+        policy,
+        dexstudio::policy::rollout::RolloutConfig {
+            rate_hz: 20.0,
+            horizon: c.horizon,
+            executed: c.executed,
+            cameras_off: Vec::new(),
+            lockstep: false,
+            initial_psi: [0.0; 15],
+            seed: 0,
+            latency_guess_s: 0.0,
+        },
+        None,
+    )
     .unwrap()
 }
 
@@ -96,6 +163,7 @@ fn session(hand: &str, kind: &Kind<'_>, out: &Path) -> (SimSetup, Session) {
                 Some(ArmIntent::Hold),
             )))
         }
+        Kind::Policy => Some(Box::new(policy_source(s.hand_name()))),
         Kind::Joints => {
             s.step().unwrap();
             let ee = s.arm_state().unwrap().ee_in_world;
@@ -152,6 +220,7 @@ fn a_recorded_tick_allocates_nothing_from_any_source() {
             Kind::Replay(&teleop),
             Kind::Latent,
             Kind::Joints,
+            Kind::Policy,
         ] {
             let out = dir.join(format!("{}-out.mcap", kind.name()));
             let out = if matches!(kind, Kind::Teleop) {

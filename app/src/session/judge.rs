@@ -16,10 +16,16 @@
 //!   [`Criteria::handover_tolerance_m`] of the person's grip;
 //! - not crushed: no crush event on it, ever.
 //!
+//! A policy rollout is judged by the same rule with the goal
+//! [`Goal::ReachLift`] (the paper's reach-and-lift, Sec. 4.4): there is no
+//! operator and no phase, the whole rollout counts as lifting; lifted for
+//! [`Criteria::hold_min_s`], not dropped (falling back below the mark after
+//! a lift that long), still lifted at the end of the rollout, never crushed.
+//!
 //! The first rule broken, in that order of precedence (crushed first), is
 //! the reason given.
 
-use devices::sim::{OperatorConfig, Phase, TaskKind};
+use devices::sim::{ObjectKind, OperatorConfig, Phase, TaskKind};
 use nalgebra::Vector3;
 
 /// The thresholds of the rule.
@@ -80,6 +86,16 @@ impl Verdict {
     }
 }
 
+/// What the episode had to achieve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Goal {
+    /// The scripted operator's task: lift and carry during its phases, then
+    /// place or hand over.
+    Task(TaskKind),
+    /// A policy rollout: lift and keep it lifted to the end.
+    ReachLift,
+}
+
 fn carrying(phase: Phase) -> bool {
     matches!(phase, Phase::Lift | Phase::Transport | Phase::Reposition)
 }
@@ -89,7 +105,7 @@ fn carrying(phase: Phase) -> bool {
 #[derive(Clone, Debug)]
 pub struct Judge {
     criteria: Criteria,
-    task: TaskKind,
+    goal: Goal,
     rest_height_m: f64,
     place_xy_m: [f64; 2],
     person_grip_m: Vector3<f64>,
@@ -111,7 +127,7 @@ impl Judge {
         let h = config.handover_point_m;
         Self {
             criteria,
-            task: config.task,
+            goal: Goal::Task(config.task),
             rest_height_m: config.object.spec().rest_height_m,
             place_xy_m: config.place_xy_m,
             // Where the simulated person holds what it takes (see
@@ -128,6 +144,30 @@ impl Judge {
         }
     }
 
+    /// A judge of a reach-and-lift rollout of `object` (no operator).
+    pub fn reach_and_lift(object: ObjectKind, criteria: Criteria) -> Self {
+        Self {
+            goal: Goal::ReachLift,
+            ..Self::new(
+                &OperatorConfig {
+                    object,
+                    ..OperatorConfig::default()
+                },
+                criteria,
+            )
+        }
+    }
+
+    pub fn goal(&self) -> Goal {
+        self.goal
+    }
+
+    /// One instant of a reach-and-lift rollout: time, the object's true
+    /// centre (world), whether it has been crushed by now.
+    pub fn observe_rollout(&mut self, t_s: f64, object_m: Vector3<f64>, crushed: bool) {
+        self.observe(t_s, Phase::Lift, object_m, crushed);
+    }
+
     /// One instant: time, the operator's phase, the object's true centre
     /// (world) and whether it has been crushed by now.
     pub fn observe(&mut self, t_s: f64, phase: Phase, object_m: Vector3<f64>, crushed: bool) {
@@ -137,7 +177,8 @@ impl Judge {
         self.last = Some(object_m);
         self.phase = Some(phase);
         let lift = object_m.z - self.rest_height_m;
-        if !carrying(phase) {
+        let reach_lift = self.goal == Goal::ReachLift;
+        if !reach_lift && !carrying(phase) {
             if let Some(since) = self.lifted_since_s.take() {
                 self.longest_lift_s = self.longest_lift_s.max(t_s - since);
             }
@@ -149,8 +190,14 @@ impl Judge {
             let since = *self.lifted_since_s.get_or_insert(t_s);
             self.longest_lift_s = self.longest_lift_s.max(t_s - since);
         } else if let Some(since) = self.lifted_since_s.take() {
-            // Fell back below the mark while still being carried.
-            if self.dropped_at.is_none() && phase != Phase::Lift {
+            // Fell back below the mark while still being carried (in a
+            // rollout: after it had been held up long enough to count).
+            let drop = if reach_lift {
+                t_s - since >= self.criteria.hold_min_s
+            } else {
+                phase != Phase::Lift
+            };
+            if self.dropped_at.is_none() && drop {
                 self.dropped_at = Some((t_s, phase, t_s - since));
             }
         }
@@ -196,6 +243,13 @@ impl Judge {
                 self.longest_lift_s,
                 c.hold_min_s
             ))
+        } else if self.goal == Goal::ReachLift && self.carried_m < c.lift_min_m {
+            fail(format!(
+                "lifted {:.0} mm for {:.1} s, but {:.0} mm above its rest at the end",
+                self.max_lift_m * 1e3,
+                self.longest_lift_s,
+                self.carried_m * 1e3
+            ))
         } else if self.carried_m < c.lift_min_m {
             fail(format!(
                 "not carried: {:.0} mm above its rest when the carry ended",
@@ -208,8 +262,17 @@ impl Judge {
                 self.longest_lift_s
             );
             let end = self.last.unwrap_or_else(Vector3::zeros);
-            match self.task {
-                TaskKind::PickPlace => {
+            match self.goal {
+                Goal::ReachLift => (
+                    true,
+                    format!(
+                        "lifted {:.0} mm for {:.1} s, {:.0} mm up at the end",
+                        self.max_lift_m * 1e3,
+                        self.longest_lift_s,
+                        self.carried_m * 1e3
+                    ),
+                ),
+                Goal::Task(TaskKind::PickPlace) => {
                     let off = (end.x - self.place_xy_m[0]).hypot(end.y - self.place_xy_m[1]);
                     let dz = end.z - self.rest_height_m;
                     if dz.abs() > c.rest_tolerance_m {
@@ -230,7 +293,7 @@ impl Judge {
                         )
                     }
                 }
-                TaskKind::Handover => {
+                Goal::Task(TaskKind::Handover) => {
                     let off = (end - self.person_grip_m).norm();
                     let up = end.z - self.rest_height_m;
                     if up < c.lift_min_m || off > c.handover_tolerance_m {
@@ -352,6 +415,47 @@ mod tests {
             "{}",
             v.reason
         );
+    }
+
+    /// A reach-and-lift rollout at 100 Hz over 6 s with the object at
+    /// `height(t)` above its rest.
+    fn rollout(height: impl Fn(f64) -> f64) -> Verdict {
+        let rest = ObjectKind::Egg.spec().rest_height_m;
+        let mut j = Judge::reach_and_lift(ObjectKind::Egg, Criteria::default());
+        for i in 0..600 {
+            let t = f64::from(i) * 0.01;
+            j.observe_rollout(t, Vector3::new(0.0, 0.0, rest + height(t)), false);
+        }
+        j.verdict()
+    }
+
+    #[test]
+    fn a_rollout_succeeds_when_still_lifted_at_the_end() {
+        let v = rollout(|t| (0.05 * (t - 2.0)).clamp(0.0, 0.06));
+        assert!(v.success, "{}", v.reason);
+        assert!(v.reason.contains("60 mm up at the end"), "{}", v.reason);
+        // Lifted long enough, then let go: a drop.
+        let v = rollout(|t| if (2.0..4.0).contains(&t) { 0.05 } else { 0.0 });
+        assert!(
+            !v.success && v.reason.starts_with("dropped at 4.0 s"),
+            "{}",
+            v.reason
+        );
+        // A twitch above the mark, then lifted to the end: a success.
+        let v = rollout(|t| match t {
+            t if (1.0..1.2).contains(&t) => 0.03,
+            t if t >= 3.0 => 0.04,
+            _ => 0.0,
+        });
+        assert!(v.success, "{}", v.reason);
+        // Lifted too briefly, never at the end.
+        let v = rollout(|t| if (5.0..5.3).contains(&t) { 0.05 } else { 0.0 });
+        assert!(
+            !v.success && v.reason.contains("but only for"),
+            "{}",
+            v.reason
+        );
+        assert!(!rollout(|_| 0.0).success);
     }
 
     #[test]

@@ -607,6 +607,8 @@ impl Session {
             clutch_key: self.clutch_key,
             reanchor: self.reanchor,
             arm: self.arm.as_ref(),
+            contact: &self.tick.output().fingers,
+            cameras: &self.camera_frames,
         };
         let mut status = InputStatus {
             glove: &mut self.stats.glove,
@@ -616,7 +618,12 @@ impl Session {
         if let Err(SourceFault(why)) = self.io.source.poll(&cx, &mut status, &mut self.intent) {
             self.stats.glove.faults += 1;
             self.stats.glove.last_error = Some(why);
-            self.intent = Intent::default();
+            // Hold the hand (q_ref stays) and the arm: a failed source's last
+            // target is not to be trusted.
+            self.intent = Intent {
+                arm: Some(ArmIntent::Hold),
+                ..Intent::default()
+            };
         }
         self.reanchor = false;
         self.safety.glove_timeout = self.intent.hand_timeout;

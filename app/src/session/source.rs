@@ -10,10 +10,14 @@
 //! replayed recording is a `Teleop` over the recorder's replay devices, see
 //! `gui::replay_input`) and [`Constant`] (a fixed intent every tick: a
 //! policy's stand-in in tests and benches). A policy or a task machine
-//! implements [`Source`] the same way.
+//! implements [`Source`] the same way (`crate::policy::rollout::PolicySource`).
 
+use std::sync::Arc;
+
+use control::tick::FingerState;
 use devices::{
-    ArmState, ClutchRelay, Glove, GloveSample, Pedal, PedalSample, Tracker, TrackerSample,
+    ArmState, ClutchRelay, Glove, GloveSample, Pedal, PedalSample, RgbdFrame, Tracker,
+    TrackerSample,
 };
 use nalgebra::Isometry3;
 use recorder::record::{MAX_DOF, Record};
@@ -108,6 +112,12 @@ pub struct PollContext<'a> {
     pub reanchor: bool,
     /// The arm's state after the last tick.
     pub arm: Option<&'a ArmState>,
+    /// Each finger's contact state (f in the root frame, c, ρ, ℓ) after the
+    /// last tick, in the hand's finger order (what `/hand/contact` records).
+    pub contact: &'a [FingerState],
+    /// The newest frame of each camera, as drained between ticks (None
+    /// before a camera's first frame). Cloning an `Arc` allocates nothing.
+    pub cameras: &'a [Option<Arc<RgbdFrame>>],
 }
 
 /// The session's status rows of a source's inputs (shown in the GUI as the
@@ -132,7 +142,7 @@ pub struct RecordContext<'a> {
 }
 
 /// A source that failed this tick: counted on the hand input's row, the
-/// session holds its last command.
+/// session holds its last hand command and holds the arm.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SourceFault(pub &'static str);
 

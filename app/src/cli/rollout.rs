@@ -1,0 +1,421 @@
+//! `dexstudio rollout`: a trained policy on fresh randomised scenes, judged
+//! by the reach-and-lift rule (`session::judge::Goal::ReachLift`), reported
+//! like the paper's Table 2 (rows: the hand, columns: the objects, cells:
+//! successes / episodes) with one line per episode.
+//!
+//! Each object × episode gets a scene of its own (scene seeds S, S + 1, …;
+//! by default S = [`DEFAULT_SCENE_SEED`], far from the seeds the recorder's
+//! training scenes use) and a fresh session on the simulated clock, run flat
+//! out with the policy in lockstep (`policy::rollout`: the chunk latency is
+//! the one measured, counted in simulated ticks).
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use control::policy::spec::{Camera, LATENT_DIM};
+use control::policy::{ObservationStep, Policy, PolicyError};
+use devices::sim::SceneSpec;
+use serde::Serialize;
+
+use crate::cli::seed_range;
+use crate::policy::rollout::{
+    BoundsFn, ChunkModel, PolicySource, RolloutConfig, RolloutSync, run_rollout,
+};
+use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
+use crate::session::{MAX_RATE_HZ, SessionConfig};
+
+/// The first scene seed by default: disjoint from the recorder's (its
+/// training scenes count up from `--seed`, 21 and the like).
+pub const DEFAULT_SCENE_SEED: u64 = 900_000;
+
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    /// The policy checkpoint (`dexstudio train policy`).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// A bundled hand, or a URDF file.
+    #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
+    pub hand: String,
+    /// Objects, comma-separated (mango, egg, …).
+    #[arg(long, value_delimiter = ',', default_value = "mango")]
+    pub object: Vec<String>,
+    /// Episodes per object.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Scene seed of the first episode; episode i uses scene-seed + i.
+    #[arg(long, default_value_t = DEFAULT_SCENE_SEED)]
+    pub scene_seed: u64,
+    /// Treat this camera as failed (scene or wrist): its streams are masked.
+    #[arg(long)]
+    pub mask_camera: Option<String>,
+    /// Record each rollout into this directory.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated seconds per rollout.
+    #[arg(long, default_value_t = 12.0)]
+    pub seconds: f64,
+    /// Control rate of the session, Hz (one chunk step per tick).
+    #[arg(long, default_value_t = 20.0)]
+    pub rate_hz: f64,
+}
+
+/// One rollout.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeReport {
+    pub object: String,
+    pub scene_seed: u64,
+    pub success: bool,
+    pub verdict: String,
+    pub lifted_m: f64,
+    pub end_lift_m: f64,
+    pub lifted_s: f64,
+    pub crushed: bool,
+    pub crushed_by: Option<String>,
+    pub max_grip_n: f64,
+    pub simulated_s: f64,
+    pub wall_s: f64,
+    pub chunks: u64,
+    pub failed_chunks: u64,
+    /// Ticks held without a chunk step (before the first, or a late one).
+    pub held_ticks: u64,
+    pub chunk_latency_mean_s: f64,
+    pub chunk_latency_max_s: f64,
+    /// Per stream (scene_rgb, scene_depth, wrist_rgb, wrist_depth,
+    /// template): observation steps the policy saw an image of.
+    pub stream_steps: [u64; control::policy::N_STREAMS],
+    /// How far a joint command went outside its limit, rad (0: none).
+    pub joint_limit_excess_rad: f64,
+    /// Commands the joint-limit guard clamped.
+    pub clamped_commands: u64,
+    /// Ticks the source faulted (non-finite observation or action, failed
+    /// inference).
+    pub source_faults: u64,
+    pub inference_error: Option<String>,
+    pub recording: Option<PathBuf>,
+}
+
+/// The run, as `--json` prints it.
+#[derive(Clone, Debug, Serialize)]
+pub struct RolloutReport {
+    pub policy: PathBuf,
+    pub hand: String,
+    /// The hands the policy was trained on.
+    pub policy_hands: Vec<String>,
+    /// The hand is not among them.
+    pub cross_embodiment: bool,
+    pub masked_camera: Option<String>,
+    pub objects: Vec<String>,
+    /// Per object (in `objects` order): successes.
+    pub successes: Vec<usize>,
+    pub episodes_per_object: usize,
+    pub episodes: Vec<EpisodeReport>,
+}
+
+/// A loaded policy shared by the rollouts (one inference thread each).
+impl ChunkModel for Arc<Policy> {
+    type Encoded = control::policy::infer::EncodedStep;
+
+    fn encode(
+        &self,
+        step: &ObservationStep,
+        cameras_off: &[Camera],
+    ) -> Result<Self::Encoded, PolicyError> {
+        self.encode_step(step, cameras_off)
+    }
+
+    fn chunk(
+        &self,
+        prev: &Self::Encoded,
+        now: &Self::Encoded,
+        seed: u64,
+    ) -> Result<control::policy::Chunk, PolicyError> {
+        Policy::chunk(self, prev, now, seed)
+    }
+}
+
+/// ψ of the scripted operator's open hand (what a recording's first ψ is),
+/// the rollout's ψ before its first chunk.
+fn open_hand_psi(setup: &SimSetup) -> Result<[f64; LATENT_DIM]> {
+    let k = setup
+        .sim
+        .with_shared(|s| s.operator.as_ref().map(|o| o.keypoints_for_grip(0.0)))
+        .context("the simulated world has no operator to take the open hand from")?;
+    let mut latent = retarget::latent::LatentModel::default_model()?;
+    let mut psi = [0.0; LATENT_DIM];
+    latent
+        .encode(&k, &mut psi)
+        .map_err(|r| anyhow::anyhow!("encoding the open hand: {r:?}"))?;
+    Ok(psi)
+}
+
+/// What [`rollouts`] tells as it goes.
+#[derive(Clone, Copy, Debug)]
+pub enum Progress<'a> {
+    /// Something to say before the episodes (a cross-embodiment rollout).
+    Note(&'a str),
+    Episode(&'a EpisodeReport),
+}
+
+/// Runs the rollouts of `args` (nothing printed).
+pub fn rollouts(
+    args: &RolloutArgs,
+    mut progress: impl FnMut(Progress<'_>),
+) -> Result<RolloutReport> {
+    if !(args.rate_hz.is_finite() && args.rate_hz >= 1.0 && args.rate_hz <= MAX_RATE_HZ) {
+        bail!("--rate-hz must be in [1, {MAX_RATE_HZ}]");
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds must be positive");
+    }
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let cameras_off: Vec<Camera> = match &args.mask_camera {
+        None => Vec::new(),
+        Some(name) => vec![
+            Camera::from_name(name)
+                .with_context(|| format!("--mask-camera {name:?}: one of scene, wrist"))?,
+        ],
+    };
+    let objects = args
+        .object
+        .iter()
+        .map(|o| object_named(o.trim()))
+        .collect::<Result<Vec<_>>>()?;
+    if objects.is_empty() {
+        bail!("--object names none");
+    }
+    let seeds = seed_range(args.scene_seed, args.episodes)?;
+    let policy = Arc::new(
+        Policy::load(&args.policy)
+            .with_context(|| format!("loading the policy {}", args.policy.display()))?,
+    );
+    let meta = policy.meta();
+    let cfg = meta.config.clone();
+    let policy_hands = meta.hands.clone();
+    let hand_name = SimTask {
+        hand: args.hand.clone(),
+        ..SimTask::default()
+    }
+    .hand_name();
+    let cross_embodiment = !policy_hands.contains(&hand_name);
+    if cross_embodiment {
+        progress(Progress::Note(&cross_embodiment_note(
+            &hand_name,
+            &policy_hands,
+        )));
+    }
+    if let Some(dir) = &args.record {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut report = RolloutReport {
+        policy: args.policy.clone(),
+        hand: hand_name,
+        cross_embodiment,
+        policy_hands,
+        masked_camera: args.mask_camera.clone(),
+        objects: objects.iter().map(|o| o.name().to_owned()).collect(),
+        successes: vec![0; objects.len()],
+        episodes_per_object: args.episodes,
+        episodes: Vec::new(),
+    };
+    for (oi, &object) in objects.iter().enumerate() {
+        for scene_seed in seeds.clone() {
+            let task = SimTask {
+                hand: args.hand.clone(),
+                object,
+                seed: scene_seed,
+                scene: Some(SceneSpec::draw(object, scene_seed)),
+                ..SimTask::default()
+            };
+            let setup = SimSetup::build(&task)
+                .with_context(|| format!("the scene of seed {scene_seed} for {}", object.name()))?;
+            let mut devices = setup.devices(&InputSource::Scripted, Cameras::Synchronous)?;
+            // No operator drives this episode: no scripted phases recorded.
+            devices.phase = None;
+            let config = SessionConfig {
+                rate_hz: args.rate_hz,
+                ..SessionConfig::default()
+            };
+            let mut session = setup.session(devices, false, config)?;
+            let bounds_sim = setup.sim.clone();
+            let obj = setup.object;
+            let bounds: BoundsFn =
+                Box::new(move || bounds_sim.with_world(|w| w.object_bounds(obj)));
+            let source = PolicySource::start(
+                &args.policy.display().to_string(),
+                policy.clone(),
+                RolloutConfig {
+                    rate_hz: args.rate_hz,
+                    horizon: cfg.horizon,
+                    executed: cfg.executed,
+                    cameras_off: cameras_off.clone(),
+                    lockstep: true,
+                    initial_psi: open_hand_psi(&setup)?,
+                    seed: scene_seed,
+                    latency_guess_s: 0.5,
+                },
+                Some(bounds),
+            )?;
+            let sync: RolloutSync = source.sync();
+            session.set_source(Box::new(source));
+            let recording = match &args.record {
+                Some(dir) => {
+                    let path = episode_path(dir, &setup.hand_name, object.name(), scene_seed);
+                    let meta = recorder::EpisodeMeta {
+                        hand: setup.hand_name.clone(),
+                        task: "reach_lift".into(),
+                        object: object.name().to_string(),
+                        operator: format!("policy {}", args.policy.display()),
+                        wall_start_unix_ns: recorder::meta::unix_now_ns(),
+                        software_version: env!("CARGO_PKG_VERSION").into(),
+                        seed: Some(scene_seed),
+                        scene: Some(task.scene_meta()),
+                        ..Default::default()
+                    };
+                    session.start_recording(&path, meta)?;
+                    Some(path)
+                }
+                None => None,
+            };
+            let run = run_rollout(&setup, &mut session, &sync, args.seconds, true, |_, _| {
+                ControlFlow::Continue(())
+            })
+            .with_context(|| {
+                format!(
+                    "rolling out {} on the {} (scene {scene_seed})",
+                    setup.hand_name,
+                    object.name()
+                )
+            })?;
+            let v = &run.verdict;
+            if let Some(r) = session.take_recording() {
+                let outcome = if v.success {
+                    recorder::Outcome::Success
+                } else {
+                    recorder::Outcome::Failure
+                };
+                r.finish_judged(outcome, None, Some(v.to_meta()))
+                    .context("finishing the recording")?;
+            }
+            let lat = &run.stats.latency_s;
+            let ep = EpisodeReport {
+                object: object.name().to_owned(),
+                scene_seed,
+                success: v.success,
+                verdict: v.reason.clone(),
+                lifted_m: v.max_lift_m,
+                end_lift_m: v.carried_m,
+                lifted_s: v.lifted_s,
+                crushed: v.crushed,
+                crushed_by: run.crushed_by.clone(),
+                max_grip_n: run.max_grip_n,
+                simulated_s: run.simulated_s,
+                wall_s: run.wall_s,
+                chunks: run.stats.chunks,
+                failed_chunks: run.stats.failed_chunks,
+                held_ticks: run.stats.late_ticks,
+                chunk_latency_mean_s: lat.iter().sum::<f64>() / lat.len().max(1) as f64,
+                chunk_latency_max_s: lat.iter().copied().fold(0.0, f64::max),
+                stream_steps: run.stats.stream_steps,
+                joint_limit_excess_rad: run.joint_limit_excess_rad,
+                clamped_commands: session.stats().clamped_commands,
+                source_faults: session.stats().glove.faults,
+                inference_error: run.stats.error.clone(),
+                recording,
+            };
+            if ep.success {
+                report.successes[oi] += 1;
+            }
+            progress(Progress::Episode(&ep));
+            report.episodes.push(ep);
+        }
+    }
+    Ok(report)
+}
+
+fn episode_path(dir: &Path, hand: &str, object: &str, seed: u64) -> PathBuf {
+    dir.join(format!("rollout-{hand}-{object}-{seed}.mcap"))
+}
+
+/// The note printed for a hand the policy was not trained on.
+pub fn cross_embodiment_note(hand: &str, trained: &[String]) -> String {
+    format!(
+        "note: {hand} is not among the policy's training hands ({}): a cross-embodiment rollout",
+        if trained.is_empty() {
+            "none recorded".to_owned()
+        } else {
+            trained.join(", ")
+        }
+    )
+}
+
+pub fn run(args: &RolloutArgs) -> Result<()> {
+    let json = args.json;
+    let report = rollouts(args, |p| match p {
+        Progress::Note(note) => eprintln!("{note}"),
+        Progress::Episode(_) if json => {}
+        Progress::Episode(ep) => {
+            println!(
+                "  {} scene {}: {} · lifted {:.0} mm ({:.0} mm at the end), crushed: {}, \
+                 {} chunks ({:.0} ms mean), held {} ticks — {}",
+                ep.object,
+                ep.scene_seed,
+                if ep.success { "success" } else { "failure" },
+                ep.lifted_m * 1e3,
+                ep.end_lift_m * 1e3,
+                ep.crushed_by.as_deref().map_or_else(
+                    || if ep.crushed {
+                        "yes".into()
+                    } else {
+                        "no".into()
+                    },
+                    |l| { format!("yes, by {l}") }
+                ),
+                ep.chunks,
+                ep.chunk_latency_mean_s * 1e3,
+                ep.held_ticks,
+                ep.verdict
+            );
+        }
+    })?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    print!("{}", table(&report));
+    Ok(())
+}
+
+/// The Table 2 layout: one row (the hand), a column per object.
+pub fn table(r: &RolloutReport) -> String {
+    let width = |s: &str| s.chars().count();
+    let hand_w = width(&r.hand).max(4);
+    let cells: Vec<String> = r
+        .successes
+        .iter()
+        .map(|s| format!("{s}/{}", r.episodes_per_object))
+        .collect();
+    let cols: Vec<usize> = r
+        .objects
+        .iter()
+        .zip(&cells)
+        .map(|(o, c)| width(o).max(width(c)))
+        .collect();
+    let mut out = format!("{:hand_w$}", "hand");
+    for (o, w) in r.objects.iter().zip(&cols) {
+        out.push_str(&format!("  {o:>w$}"));
+    }
+    out.push('\n');
+    out.push_str(&format!("{:hand_w$}", r.hand));
+    for (c, w) in cells.iter().zip(&cols) {
+        out.push_str(&format!("  {c:>w$}"));
+    }
+    out.push('\n');
+    out
+}

@@ -1,0 +1,788 @@
+//! A trained policy as the session's [`Source`] ([`PolicySource`]), and one
+//! reach-and-lift rollout on the simulated world ([`run_rollout`]).
+//!
+//! **Threads.** The network runs on its own thread; the tick never waits
+//! for it. Each tick `poll` builds the observation step from what the
+//! session saw after the last tick (the state exactly as
+//! [`super::dataset`] builds it from a recording: the end-effector pose,
+//! the fingertips decoded by the shipped latent decoder from the ψ sent on
+//! the previous tick, each finger's force and (c, ρ, ℓ) from the contact
+//! channel, ψ_{t−1}, presence; the newest scene and wrist frames as
+//! `Arc`s) and, on the ticks the schedule below names, hands it to the
+//! inference thread through a two-slot inbox taken with `try_lock` (no
+//! allocation: the frames travel as `Arc` clones, the state as an array;
+//! images are converted and resized on the inference thread; the template
+//! is the session's `scene_template` camera where it has one, else cut
+//! there from the scene frame with the object's true bounds). Chunks come back the same way
+//! and are copied into buffers sized at start.
+//!
+//! **Feature reuse.** A chunk needs the steps t − 1 and t. The step of tick
+//! r − 1 is sent ahead ("prepare"): the thread encodes its streams and keeps
+//! the [`control::policy::infer::EncodedStep`]; at tick r the step of r is
+//! sent with the request, so the latency of a chunk is one step's encoders
+//! plus the sampler.
+//!
+//! **Execution and the early request.** Step i of a chunk is executed at
+//! tick i after its observation (tick r), up to `executed` steps. The next
+//! chunk is requested at `r + executed − ceil(latency / tick) − margin`
+//! ([`MARGIN_TICKS`]), with the latency the last chunk took (wall clock,
+//! measured from the request to the chunk's arrival), so it is there before
+//! the current one runs out. A late chunk means holding: `ArmIntent::Hold`
+//! and the last ψ, counted ([`RolloutStats::late_ticks`]). Before the first
+//! chunk the hand holds the initial ψ and the arm holds.
+//!
+//! **Simulated time.** On a clock that is not real time (a flat-out
+//! [`crate::session::SimClock`]) the rollout is *lockstep*: after a step
+//! the driver waits, off the tick ([`RolloutSync::wait_in_flight`]), for a
+//! chunk in flight, and the source takes that chunk only at the tick it
+//! would have arrived at in real time (`request + ceil(latency / tick)`),
+//! so a flat-out rollout sees the latency a live one would.
+//!
+//! **Faults.** A non-finite observation or action, or an inference error,
+//! is a [`SourceFault`] (the session then holds the hand and the arm); a
+//! failed request is retried on the schedule. Joint limits are the session's
+//! `JointLimitGuard`'s.
+//!
+//! Not done: the chunks are not recorded on a topic of their own (the
+//! recorder's schema has none; each executed step is recorded as the
+//! session's ψ on `/latent` and its end-effector target on
+//! `/arm/end_effector`).
+
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use control::policy::spec::{
+    ACTION_DIM, Camera, FINGERS, LATENT_DIM, N_FINGERS, STEP_DIM, StateInput, split_action,
+};
+use control::policy::{Chunk, Image, ObservationStep, Policy, PolicyError, Stream};
+use devices::RgbdFrame;
+use nalgebra::Vector3;
+use retarget::latent::LatentModel;
+
+use super::dataset::TEMPLATE_CAMERAS;
+use crate::session::judge::{Criteria, Judge, Verdict};
+use crate::session::sim::SimSetup;
+use crate::session::source::{InputStatus, PollContext, SourceFault};
+use crate::session::{ArmIntent, HandIntent, Intent, Session, Source};
+
+/// Ticks of slack between the expected arrival of the next chunk and the
+/// end of the current one.
+pub const MARGIN_TICKS: u64 = 2;
+
+/// The side of the template crop cut from the scene camera, pixels (the
+/// simulated scene camera's, `devices::sim::CameraConfig::scene`); the
+/// policy resizes it to its `template_size`.
+pub const TEMPLATE_CROP_PX: u32 = 96;
+
+/// What the inference thread needs of a policy: a step's encoders and the
+/// sampler over two encoded steps. [`Policy`] is the real one; tests use
+/// stand-ins.
+pub trait ChunkModel: Send + 'static {
+    type Encoded: Send;
+    fn encode(
+        &self,
+        step: &ObservationStep,
+        cameras_off: &[Camera],
+    ) -> Result<Self::Encoded, PolicyError>;
+    fn chunk(
+        &self,
+        prev: &Self::Encoded,
+        now: &Self::Encoded,
+        seed: u64,
+    ) -> Result<Chunk, PolicyError>;
+}
+
+impl ChunkModel for Policy {
+    type Encoded = control::policy::infer::EncodedStep;
+
+    fn encode(
+        &self,
+        step: &ObservationStep,
+        cameras_off: &[Camera],
+    ) -> Result<Self::Encoded, PolicyError> {
+        self.encode_step(step, cameras_off)
+    }
+
+    fn chunk(
+        &self,
+        prev: &Self::Encoded,
+        now: &Self::Encoded,
+        seed: u64,
+    ) -> Result<Chunk, PolicyError> {
+        Policy::chunk(self, prev, now, seed)
+    }
+}
+
+/// The task object's bounding box in the world (min, max corners, m), for
+/// the template crop.
+pub type BoundsFn = Box<dyn FnMut() -> Option<(Vector3<f64>, Vector3<f64>)> + Send>;
+
+/// How a [`PolicySource`] runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutConfig {
+    /// The session's control rate, Hz (one chunk step per tick).
+    pub rate_hz: f64,
+    /// Steps per chunk (the policy's `horizon`).
+    pub horizon: usize,
+    /// Steps of a chunk executed before the next takes over.
+    pub executed: usize,
+    /// Cameras treated as failed (their streams masked).
+    pub cameras_off: Vec<Camera>,
+    /// Take a chunk at the tick it would arrive at in real time (see the
+    /// module docs); off, as soon as it is there.
+    pub lockstep: bool,
+    /// ψ before the first chunk (and ψ_{t−1} of the first observation).
+    pub initial_psi: [f64; LATENT_DIM],
+    /// Seeds the sampler's noise (chunk k uses `seed + k`).
+    pub seed: u64,
+    /// A first guess of a chunk's latency, s, until one is measured.
+    pub latency_guess_s: f64,
+}
+
+/// Counters of a rollout, readable while it runs ([`RolloutSync::stats`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RolloutStats {
+    /// Chunks delivered.
+    pub chunks: u64,
+    /// Chunks that failed (inference error).
+    pub failed_chunks: u64,
+    /// Ticks held because no chunk step was due (before the first chunk or
+    /// a late one).
+    pub late_ticks: u64,
+    /// Ticks the inbox was busy or full (the step went next tick).
+    pub busy_ticks: u64,
+    /// Wall time from request to delivery of each chunk, s.
+    pub latency_s: Vec<f64>,
+    /// Per stream ([`Stream::ALL`] order): observation steps encoded with
+    /// an image of it (not masked, not missing).
+    pub stream_steps: [u64; control::policy::N_STREAMS],
+    /// The first inference error, if any.
+    pub error: Option<String>,
+}
+
+struct StepMsg {
+    tick: u64,
+    sent: Instant,
+    state: [f32; STEP_DIM],
+    /// In [`Camera::ALL`] order.
+    frames: [Option<Arc<RgbdFrame>>; 2],
+    /// The session's template stream, where it has one.
+    template: Option<Arc<RgbdFrame>>,
+    template_bounds: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Sample a chunk with this seed (else only encode and keep the step).
+    chunk_seed: Option<u64>,
+}
+
+#[derive(Default)]
+struct Inbox {
+    queue: [Option<StepMsg>; 2],
+}
+
+struct Delivered {
+    obs_tick: u64,
+    latency_s: f64,
+    steps: Result<Vec<[f32; ACTION_DIM]>, String>,
+}
+
+#[derive(Default)]
+struct Outbox {
+    ready: Option<Delivered>,
+    /// The chunk the tick last took, dropped by the thread (not the tick).
+    used: Option<Delivered>,
+    stats: RolloutStats,
+}
+
+#[derive(Default)]
+struct Shared {
+    inbox: Mutex<Inbox>,
+    wake: Condvar,
+    outbox: Mutex<Outbox>,
+    delivered: Condvar,
+    in_flight: AtomicBool,
+    stop: AtomicBool,
+    /// The inference thread ended (it panicked).
+    dead: AtomicBool,
+    late_ticks: AtomicU64,
+    busy_ticks: AtomicU64,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The driver's side of a [`PolicySource`]: waits for a chunk in flight
+/// (lockstep rollouts) and reads the counters.
+#[derive(Clone)]
+pub struct RolloutSync(Arc<Shared>);
+
+impl std::fmt::Debug for RolloutSync {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RolloutSync")
+            .field("in_flight", &self.0.in_flight.load(Ordering::Relaxed))
+            .finish()
+    }
+}
+
+impl RolloutSync {
+    /// Blocks (between ticks, never inside one) until no chunk is in
+    /// flight.
+    pub fn wait_in_flight(&self) {
+        let mut g = lock(&self.0.outbox);
+        while self.0.in_flight.load(Ordering::Acquire) {
+            g = self
+                .0
+                .delivered
+                .wait(g)
+                .unwrap_or_else(PoisonError::into_inner);
+        }
+    }
+
+    pub fn stats(&self) -> RolloutStats {
+        let mut s = lock(&self.0.outbox).stats.clone();
+        s.late_ticks = self.0.late_ticks.load(Ordering::Relaxed);
+        s.busy_ticks = self.0.busy_ticks.load(Ordering::Relaxed);
+        s
+    }
+}
+
+/// A chunk as the tick executes it (buffers sized at start).
+struct Buffered {
+    obs_tick: u64,
+    /// The tick from which it may be executed.
+    from_tick: u64,
+    steps: Vec<[f32; ACTION_DIM]>,
+}
+
+impl Buffered {
+    fn new(horizon: usize) -> Self {
+        Self {
+            obs_tick: 0,
+            from_tick: u64::MAX,
+            steps: Vec::with_capacity(horizon),
+        }
+    }
+}
+
+/// Where the request schedule stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Schedule {
+    /// Send the prepare step at `tick − 1`, the request at `tick`.
+    At(u64),
+    /// The prepare step went at the tick before; the request is due.
+    Prepared,
+    /// A request is with the thread.
+    InFlight,
+}
+
+/// A policy as the session's source of hand and arm intent (see the module
+/// docs).
+pub struct PolicySource {
+    name: String,
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+    config: RolloutConfig,
+    decoder: LatentModel,
+    bounds: Option<BoundsFn>,
+    tick: u64,
+    schedule: Schedule,
+    requests: u64,
+    /// Measured (or guessed) latency of a chunk, ticks.
+    latency_ticks: u64,
+    current: Buffered,
+    pending: Buffered,
+    last_psi: [f64; LATENT_DIM],
+    /// An error delivered, to report as a fault on the next poll.
+    failed: bool,
+}
+
+impl std::fmt::Debug for PolicySource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicySource")
+            .field("name", &self.name)
+            .field("tick", &self.tick)
+            .field("schedule", &self.schedule)
+            .finish()
+    }
+}
+
+impl PolicySource {
+    /// Starts the inference thread on `model`. `bounds` gives the task
+    /// object's box for the template crop (None: the template stream is
+    /// masked).
+    pub fn start<M: ChunkModel>(
+        name: &str,
+        model: M,
+        config: RolloutConfig,
+        bounds: Option<BoundsFn>,
+    ) -> Result<Self> {
+        anyhow::ensure!(
+            config.rate_hz.is_finite() && config.rate_hz > 0.0,
+            "rate {} Hz must be positive",
+            config.rate_hz
+        );
+        anyhow::ensure!(
+            config.executed >= 1 && config.executed <= config.horizon,
+            "executed {} must be in 1..={}",
+            config.executed,
+            config.horizon
+        );
+        let shared = Arc::new(Shared::default());
+        let cameras_off = config.cameras_off.clone();
+        let thread_shared = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("policy".into())
+            .spawn(move || serve(&model, &thread_shared, &cameras_off))
+            .context("starting the policy's inference thread")?;
+        let latency_ticks = ticks_of(config.latency_guess_s, config.rate_hz);
+        Ok(Self {
+            name: name.to_owned(),
+            shared,
+            thread: Some(thread),
+            decoder: LatentModel::default_model().context("loading the latent decoder")?,
+            bounds,
+            tick: 0,
+            schedule: Schedule::At(1),
+            requests: 0,
+            latency_ticks,
+            current: Buffered::new(config.horizon),
+            pending: Buffered::new(config.horizon),
+            last_psi: config.initial_psi,
+            failed: false,
+            config,
+        })
+    }
+
+    /// The driver's handle (lockstep waits, counters).
+    pub fn sync(&self) -> RolloutSync {
+        RolloutSync(self.shared.clone())
+    }
+
+    /// This tick's state (docs/policy.md), as the dataset builds it.
+    fn state(&mut self, cx: &PollContext<'_>) -> Option<[f32; STEP_DIM]> {
+        let arm = cx.arm?;
+        let tips = self.decoder.fingertips(&self.last_psi).ok()?;
+        let mut s = StateInput {
+            ee_in_world: arm.ee_in_world,
+            tip_in_wrist_m: tips.map(|p| [p.x, p.y, p.z]),
+            tip_force_in_root_n: [[0.0; 3]; N_FINGERS],
+            descriptors: [[0.0; 3]; N_FINGERS],
+            prev_latent: self.last_psi,
+            present: [false; N_FINGERS],
+        };
+        for fc in cx.contact {
+            let Some(f) = fc.name.and_then(|n| finger_index(n.as_str())) else {
+                continue;
+            };
+            let v = fc.tip.force_n;
+            s.tip_force_in_root_n[f] = [v.x, v.y, v.z];
+            let d = fc.descriptors;
+            s.descriptors[f] = [d.c, d.rho, d.lateral];
+            s.present[f] = true;
+        }
+        Some(s.to_vector())
+    }
+
+    /// Sends this tick's step (a prepare, or a request with `chunk_seed`);
+    /// false when the inbox was busy or full.
+    fn send(
+        &mut self,
+        tick: u64,
+        cx: &PollContext<'_>,
+        state: [f32; STEP_DIM],
+        chunk_seed: Option<u64>,
+    ) -> bool {
+        let Ok(mut inbox) = self.shared.inbox.try_lock() else {
+            return false;
+        };
+        let Some(slot) = inbox.queue.iter_mut().find(|s| s.is_none()) else {
+            return false;
+        };
+        let mut frames: [Option<Arc<RgbdFrame>>; 2] = [None, None];
+        let mut template = None;
+        for f in cx.cameras.iter().flatten() {
+            if let Some(c) = Camera::from_name(&f.camera) {
+                frames[c.index()] = Some(f.clone());
+            } else if TEMPLATE_CAMERAS.contains(&f.camera.as_str()) {
+                template = Some(f.clone());
+            }
+        }
+        // Cut here only when the session has no template stream.
+        let template_bounds = match template {
+            None => self.bounds.as_mut().and_then(|b| b()),
+            Some(_) => None,
+        };
+        *slot = Some(StepMsg {
+            tick,
+            sent: Instant::now(),
+            state,
+            frames,
+            template,
+            template_bounds,
+            chunk_seed,
+        });
+        if chunk_seed.is_some() {
+            self.shared.in_flight.store(true, Ordering::Release);
+        }
+        drop(inbox);
+        self.shared.wake.notify_one();
+        true
+    }
+
+    /// Takes a delivered chunk into `pending` (copied; the thread drops
+    /// its vector).
+    fn receive(&mut self, tick: u64) {
+        let Ok(mut out) = self.shared.outbox.try_lock() else {
+            return;
+        };
+        let Some(d) = out.ready.take() else {
+            return;
+        };
+        match &d.steps {
+            Ok(steps) => {
+                let lat = ticks_of(d.latency_s, self.config.rate_hz);
+                self.latency_ticks = lat;
+                let from = if self.config.lockstep {
+                    d.obs_tick + lat.max(1)
+                } else {
+                    tick
+                };
+                self.pending.steps.clear();
+                let n = steps.len().min(self.config.horizon);
+                self.pending.steps.extend_from_slice(&steps[..n]);
+                self.pending.obs_tick = d.obs_tick;
+                self.pending.from_tick = from;
+            }
+            Err(_) => self.failed = true,
+        }
+        out.used = Some(d);
+        drop(out);
+        // The next request follows the current chunk (or goes now after a
+        // failure or a chunk too late to leave room).
+        let obs = self.pending.obs_tick;
+        let due = (obs + self.config.executed as u64)
+            .saturating_sub(self.latency_ticks + MARGIN_TICKS)
+            .max(tick + 2);
+        self.schedule = Schedule::At(if self.failed { tick + 2 } else { due });
+    }
+
+    /// The action step due this tick, if any.
+    fn due_step(&mut self, tick: u64) -> Option<[f32; ACTION_DIM]> {
+        if self.pending.from_tick <= tick {
+            std::mem::swap(&mut self.current, &mut self.pending);
+            self.pending.from_tick = u64::MAX;
+        }
+        if self.current.from_tick > tick {
+            return None;
+        }
+        let i = (tick - self.current.obs_tick) as usize;
+        let n = self.config.executed.min(self.current.steps.len());
+        (i < n).then(|| self.current.steps[i])
+    }
+}
+
+impl Drop for PolicySource {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        {
+            let _g = lock(&self.shared.inbox);
+            self.shared.wake.notify_all();
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Source for PolicySource {
+    fn poll(
+        &mut self,
+        cx: &PollContext<'_>,
+        status: &mut InputStatus<'_>,
+        out: &mut Intent,
+    ) -> Result<(), SourceFault> {
+        *out = Intent::default();
+        out.clutch = cx.clutch_key;
+        let tick = self.tick;
+        self.tick += 1;
+        if self.shared.dead.load(Ordering::Acquire) {
+            return Err(SourceFault("the policy's inference thread stopped"));
+        }
+        if self.schedule == Schedule::InFlight && !self.shared.in_flight.load(Ordering::Acquire) {
+            self.receive(tick);
+        }
+        let state = self.state(cx);
+        if let Some(s) = &state
+            && !s.iter().all(|v| v.is_finite())
+        {
+            return Err(SourceFault("non-finite policy observation"));
+        }
+        if let Some(state) = state {
+            match self.schedule {
+                Schedule::At(r) if tick + 1 >= r => {
+                    if self.send(tick, cx, state, None) {
+                        self.schedule = Schedule::Prepared;
+                    } else {
+                        self.shared.busy_ticks.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Schedule::Prepared => {
+                    let seed = self.config.seed.wrapping_add(self.requests);
+                    if self.send(tick, cx, state, Some(seed)) {
+                        self.requests += 1;
+                        self.schedule = Schedule::InFlight;
+                    } else {
+                        self.shared.busy_ticks.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                _ => {}
+            }
+        }
+        status.glove.sample(cx.now_ns);
+        status.tracker.sample(cx.now_ns);
+        if std::mem::take(&mut self.failed) {
+            return Err(SourceFault("policy inference failed"));
+        }
+        match self.due_step(tick) {
+            Some(a) if a.iter().all(|v| v.is_finite()) => {
+                let (psi, target) = split_action(&a);
+                self.last_psi = psi;
+                out.hand = Some(HandIntent::Latent(psi));
+                out.arm = Some(if cx.estop {
+                    ArmIntent::Hold
+                } else {
+                    ArmIntent::EePose(target)
+                });
+                Ok(())
+            }
+            Some(_) => Err(SourceFault("non-finite policy action")),
+            None => {
+                self.shared.late_ticks.fetch_add(1, Ordering::Relaxed);
+                out.hand = Some(HandIntent::Latent(self.last_psi));
+                out.arm = Some(ArmIntent::Hold);
+                Ok(())
+            }
+        }
+    }
+
+    fn device_names(&self, out: &mut Vec<(&'static str, String)>) {
+        out.push(("policy", self.name.clone()));
+    }
+}
+
+/// Ticks of `s` seconds at `rate_hz`, rounded up.
+fn ticks_of(s: f64, rate_hz: f64) -> u64 {
+    (s * rate_hz).ceil().max(0.0) as u64
+}
+
+/// The state's finger slot of a finger name (`pinky` is the little finger),
+/// as [`super::dataset`] maps the recorded names.
+fn finger_index(name: &str) -> Option<usize> {
+    let name = if name == "pinky" { "little" } else { name };
+    FINGERS.iter().position(|f| *f == name)
+}
+
+/// The inference thread: takes steps in order, encodes each once, samples a
+/// chunk from the kept previous step and this one when asked.
+fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera]) {
+    /// However the thread ends, nobody waits for it any more.
+    struct Ended<'a>(&'a Shared);
+    impl Drop for Ended<'_> {
+        fn drop(&mut self) {
+            self.0.dead.store(true, Ordering::Release);
+            let _g = lock(&self.0.outbox);
+            self.0.in_flight.store(false, Ordering::Release);
+            self.0.delivered.notify_all();
+        }
+    }
+    let _ended = Ended(shared);
+    let mut prev: Option<M::Encoded> = None;
+    loop {
+        let msg = {
+            let mut inbox = lock(&shared.inbox);
+            loop {
+                if shared.stop.load(Ordering::Acquire) {
+                    return;
+                }
+                if let Some(m) = inbox.queue[0].take() {
+                    inbox.queue[0] = inbox.queue[1].take();
+                    break m;
+                }
+                inbox = shared
+                    .wake
+                    .wait(inbox)
+                    .unwrap_or_else(PoisonError::into_inner);
+            }
+        };
+        let step = observation_step(&msg);
+        if let Ok(step) = &step {
+            let mut out = lock(&shared.outbox);
+            for (n, (s, image)) in out
+                .stats
+                .stream_steps
+                .iter_mut()
+                .zip(Stream::ALL.iter().zip(&step.images))
+            {
+                if image.is_some() && !cameras_off.contains(&s.camera()) {
+                    *n += 1;
+                }
+            }
+        }
+        let encoded = step.and_then(|s| model.encode(&s, cameras_off));
+        let Some(seed) = msg.chunk_seed else {
+            prev = encoded.ok();
+            continue;
+        };
+        let steps = encoded.and_then(|now| {
+            // Without a kept step (its prepare failed) t − 1 = t, as at the
+            // start of a recording.
+            let chunk = model.chunk(prev.as_ref().unwrap_or(&now), &now, seed);
+            prev = Some(now);
+            chunk.map(|c| c.steps)
+        });
+        let latency_s = msg.sent.elapsed().as_secs_f64();
+        let obs_tick = msg.tick;
+        drop(msg);
+        let mut out = lock(&shared.outbox);
+        out.used = None;
+        match &steps {
+            Ok(_) => {
+                out.stats.chunks += 1;
+                out.stats.latency_s.push(latency_s);
+            }
+            Err(e) => {
+                out.stats.failed_chunks += 1;
+                out.stats.error.get_or_insert_with(|| e.to_string());
+            }
+        }
+        out.ready = Some(Delivered {
+            obs_tick,
+            latency_s,
+            steps: steps.map_err(|e| e.to_string()),
+        });
+        shared.in_flight.store(false, Ordering::Release);
+        drop(out);
+        shared.delivered.notify_all();
+    }
+}
+
+/// The network's observation step of a message: the state, the camera
+/// frames as images, the template cut from the scene frame.
+fn observation_step(msg: &StepMsg) -> Result<ObservationStep, PolicyError> {
+    let mut images: [Option<Image>; control::policy::N_STREAMS] = Default::default();
+    for s in Stream::ALL {
+        let Some(f) = &msg.frames[s.camera().index()] else {
+            continue;
+        };
+        let (w, h) = (f.intrinsics.width as usize, f.intrinsics.height as usize);
+        images[s.index()] = match s {
+            Stream::SceneRgb | Stream::WristRgb => Some(Image::rgb8(w, h, f.rgb.clone())?),
+            Stream::SceneDepth | Stream::WristDepth => {
+                Some(Image::depth_mm(w, h, f.depth_mm.clone())?)
+            }
+            Stream::Template => match (&msg.template, &msg.template_bounds) {
+                (Some(t), _) => Some(Image::rgb8(
+                    t.intrinsics.width as usize,
+                    t.intrinsics.height as usize,
+                    t.rgb.clone(),
+                )?),
+                (None, Some(b)) => devices::sim::camera::template_crop(f, b, TEMPLATE_CROP_PX)
+                    .map(|t| {
+                        let n = TEMPLATE_CROP_PX as usize;
+                        Image::rgb8(n, n, t.rgb)
+                    })
+                    .transpose()?,
+                (None, None) => None,
+            },
+        };
+    }
+    Ok(ObservationStep {
+        state: msg.state,
+        images,
+    })
+}
+
+/// What one rollout did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutRun {
+    pub verdict: Verdict,
+    /// Simulated time the rollout ran, s.
+    pub simulated_s: f64,
+    pub wall_s: f64,
+    /// The largest total normal force of the hand on the object, N.
+    pub max_grip_n: f64,
+    /// The hand link that crushed the object, by name.
+    pub crushed_by: Option<String>,
+    /// How far the most out-of-limit joint command went past its limit over
+    /// the rollout, rad (0: every command inside the limits).
+    pub joint_limit_excess_rad: f64,
+    pub stats: RolloutStats,
+}
+
+/// Runs a reach-and-lift rollout of `seconds` on `session` (built on
+/// `setup`, with a [`PolicySource`] whose handle is `sync`), judged by
+/// [`Judge::reach_and_lift`]; `each` after every step may stop it early.
+pub fn run_rollout(
+    setup: &SimSetup,
+    session: &mut Session,
+    sync: &RolloutSync,
+    seconds: f64,
+    lockstep: bool,
+    mut each: impl FnMut(&Session, &Judge) -> ControlFlow<()>,
+) -> Result<RolloutRun> {
+    let obj = setup.object;
+    let mut judge = Judge::reach_and_lift(setup.task.object, Criteria::default());
+    let t0 = session.now_ns();
+    let end = t0 + (seconds * 1e9) as u64;
+    let started = Instant::now();
+    let mut max_grip_n = 0.0_f64;
+    let mut excess = 0.0_f64;
+    let model = &setup.hand.model;
+    while session.now_ns() < end {
+        session.step()?;
+        if lockstep {
+            sync.wait_in_flight();
+        }
+        for ((q, lo), hi) in session
+            .q_cmd()
+            .iter()
+            .zip(model.dof_lower())
+            .zip(model.dof_upper())
+        {
+            excess = excess.max(lo - q).max(q - hi);
+        }
+        setup.sim.with_world(|w| {
+            let crushed = w.crush_events().iter().any(|c| c.object == obj);
+            max_grip_n = max_grip_n.max(w.grip_force_n(obj));
+            if let Some(p) = w.object_pose(obj) {
+                let t = (w.time_ns().saturating_sub(t0)) as f64 * 1e-9;
+                judge.observe_rollout(t, p.translation.vector, crushed);
+            }
+        });
+        if each(session, &judge).is_break() {
+            break;
+        }
+    }
+    let crushed_by = setup.sim.with_world(|w| {
+        w.crush_events()
+            .iter()
+            .find(|c| c.object == obj)
+            .and_then(|c| setup.hand.model.links.get(c.link))
+            .map(|l| l.name.clone())
+    });
+    Ok(RolloutRun {
+        verdict: judge.verdict(),
+        simulated_s: session.now_ns().saturating_sub(t0) as f64 * 1e-9,
+        wall_s: started.elapsed().as_secs_f64(),
+        max_grip_n,
+        crushed_by,
+        joint_limit_excess_rad: excess.max(0.0),
+        stats: sync.stats(),
+    })
+}
+
+#[cfg(test)]
+mod tests;
