@@ -79,11 +79,11 @@ PAPER = MarcConfig(
 PAPER_TRAIN = TrainConfig(executed=149, batch=64, lr=1.4e-4, steps=60_000)
 
 CPU = MarcConfig(
-    resize_h=64, resize_w=64, crop_h=56, crop_w=56, template_size=32,
+    resize_h=48, resize_w=48, crop_h=40, crop_w=40, template_size=24,
     widths=[16, 32, 64, 128], blocks=[2, 2, 2, 2], gn_groups=8, keypoints=8,
     d_model=128, heads=4, depth=4, horizon=150, action_patch=5,
 )
-CPU_TRAIN = TrainConfig(executed=149, batch=32, lr=3e-4, steps=3_000)
+CPU_TRAIN = TrainConfig(executed=149, batch=16, lr=3e-4, steps=2_000)
 
 # The fixture's network (resize is not used by the network: images arrive cropped).
 TINY = MarcConfig(
@@ -322,16 +322,24 @@ class Marc(nn.Module):
     def condition(self, state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         return self.time_mlp(timestep_embedding(u)) + self.state_mlp(state)
 
+    def velocity(self, a_u, cond, vis):
+        """The DiT alone, given the condition and the visual tokens (the
+        sampler encodes the images once per chunk)."""
+        cfg = self.cfg
+        b = a_u.shape[0]
+        p = cfg.action_patch
+        x = self.action_in(a_u.reshape(b, cfg.horizon // p, ACTION_DIM * p)) + self.action_pos.unsqueeze(0)
+        for blk in self.blocks:
+            x = blk(x, cond, vis)
+        return self.final(x, cond).reshape(b, cfg.horizon, ACTION_DIM)
+
     def forward(self, images, state, a_u, u, token_mask, return_debug: bool = False):
         cfg = self.cfg
         b = a_u.shape[0]
         p = cfg.action_patch
         vis = self.visual_tokens(images, token_mask)
         cond = self.condition(state, u)
-        x = self.action_in(a_u.reshape(b, cfg.horizon // p, ACTION_DIM * p)) + self.action_pos.unsqueeze(0)
-        for blk in self.blocks:
-            x = blk(x, cond, vis)
-        v = self.final(x, cond).reshape(b, cfg.horizon, ACTION_DIM)
+        v = self.velocity(a_u, cond, vis)
         if return_debug:
             return v, {"tokens": vis, "cond": cond}
         return v
