@@ -165,7 +165,9 @@ pub fn run(args: &TrainPolicyArgs) -> Result<TrainReport> {
                     "step {}/{} · loss {e:.4}{} · {rate:.2} steps/s · checkpoint {}",
                     trainer.step,
                     cfg.steps,
-                    last_val.map(|v| format!(" · val {v:.4}")).unwrap_or_default(),
+                    last_val
+                        .map(|v| format!(" · val {v:.4}"))
+                        .unwrap_or_default(),
                     args.out.display()
                 );
             }

@@ -155,7 +155,11 @@ fn snapshot_scene_view() {
 #[test]
 fn snapshot_live_window() {
     let snap = live_snapshot("live_window");
-    assert_eq!(snap.cameras.len(), 3, "scene, its object template and wrist cameras");
+    assert_eq!(
+        snap.cameras.len(),
+        3,
+        "scene, its object template and wrist cameras"
+    );
     assert!(snap.history.len() >= 90);
     let mut h = Harness::builder()
         .with_size(egui::vec2(1500.0, 900.0))

@@ -17,7 +17,6 @@ pub mod world;
 
 pub use aims::GraspAim;
 pub mod template;
-pub use template::{TEMPLATE_CAMERA, TemplateCamera, with_template};
 pub use camera::{CameraConfig, CameraMount, DepthNoise, SimCamera, SyncSimCamera, look_at};
 pub use effort::{EffortProxy, InspireProxyParams, WujiProxyParams};
 pub use handles::{
@@ -27,6 +26,7 @@ pub use objects::{ObjectKind, ObjectSpec, Part, Primitive};
 pub use operator::{OperatorConfig, OperatorSample, Phase, ScriptedOperator, TaskKind, plan_grasp};
 pub use render::{Renderer, RgbdImage, Scene, ScenePart, View};
 pub use scene::{SceneError, SceneSpec};
+pub use template::{TEMPLATE_CAMERA, TemplateCamera, with_template};
 pub use world::{
     ArmParams, ContactParams, CrushEvent, HandContact, PersonPull, SimObject, SimWorld, Tether,
     Touched, WorldConfig,

@@ -35,7 +35,10 @@ pub struct TemplateCamera {
 
 impl std::fmt::Debug for CroppingCamera {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CroppingCamera").field("camera", &self.inner.name()).field("object", &self.object).finish()
+        f.debug_struct("CroppingCamera")
+            .field("camera", &self.inner.name())
+            .field("object", &self.object)
+            .finish()
     }
 }
 
@@ -48,12 +51,30 @@ impl std::fmt::Debug for TemplateCamera {
 /// Splits `camera` into itself and a template camera cropping `object` to
 /// `size × size`. Poll the first before the second (the session polls its
 /// cameras in order) so that each crop belongs to the frame just taken.
-pub fn with_template(camera: Box<dyn RgbdCamera>, sim: &Sim, object: usize, size: u32) -> (CroppingCamera, TemplateCamera) {
+pub fn with_template(
+    camera: Box<dyn RgbdCamera>,
+    sim: &Sim,
+    object: usize,
+    size: u32,
+) -> (CroppingCamera, TemplateCamera) {
     let slot: Slot = Arc::new(Mutex::new(None));
     let k = camera.intrinsics();
-    let intrinsics = Intrinsics { width: size, height: size, fx: k.fx, fy: k.fy, cx: 0.5 * f64::from(size) - 0.5, cy: 0.5 * f64::from(size) - 0.5 };
+    let intrinsics = Intrinsics {
+        width: size,
+        height: size,
+        fx: k.fx,
+        fy: k.fy,
+        cx: 0.5 * f64::from(size) - 0.5,
+        cy: 0.5 * f64::from(size) - 0.5,
+    };
     (
-        CroppingCamera { inner: camera, sim: sim.clone(), object, size, slot: slot.clone() },
+        CroppingCamera {
+            inner: camera,
+            sim: sim.clone(),
+            object,
+            size,
+            slot: slot.clone(),
+        },
         TemplateCamera { slot, intrinsics },
     )
 }
@@ -71,10 +92,12 @@ impl RgbdCamera for CroppingCamera {
         let frame = self.inner.poll()?;
         if let Some(f) = &frame {
             let bounds = self.sim.with_world(|w| w.object_bounds(self.object));
-            let crop = bounds.and_then(|b| template_crop(f, &b, self.size)).map(|mut c| {
-                c.camera = TEMPLATE_CAMERA.to_string();
-                c
-            });
+            let crop = bounds
+                .and_then(|b| template_crop(f, &b, self.size))
+                .map(|mut c| {
+                    c.camera = TEMPLATE_CAMERA.to_string();
+                    c
+                });
             if let Ok(mut s) = self.slot.lock() {
                 *s = crop;
             }
