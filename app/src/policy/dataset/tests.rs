@@ -469,11 +469,9 @@ fn frames_are_picked_at_or_before_each_tick() {
 }
 
 /// A scripted episode with the simulated cameras through the real session
-/// and recorder: the streams the loader needs are there except the
-/// template, which the session does not record yet. With a template
-/// stream added (a centre crop of the scene frames, written back with the
-/// recorder), the episode loads; cold and cached load times are printed
-/// (`-- --nocapture`). About 10 s in a debug build.
+/// and recorder (scene, its object template and wrist streams) loads; cold
+/// and cached load times are printed (`-- --nocapture`). About 10 s in a
+/// debug build.
 #[test]
 fn a_recorded_camera_episode() {
     use crate::cli::record::{CameraMode, RecordArgs, run};
@@ -485,23 +483,15 @@ fn a_recorded_camera_episode() {
     .unwrap();
     let recorded = report.episodes[0].path.clone();
     assert_eq!(report.episodes[0].outcome, "success");
-    let e = format!("{:#}", load(std::slice::from_ref(&recorded)).unwrap_err());
-    assert!(
-        e.contains("template") && e.contains("/camera/scene/template/color"),
-        "{e}"
-    );
-
-    let with_template = dir.join("ep.mcap");
-    add_template(&recorded, &with_template);
     let t0 = std::time::Instant::now();
-    let cold = load(std::slice::from_ref(&with_template)).unwrap();
+    let cold = load(std::slice::from_ref(&recorded)).unwrap();
     let cold_s = t0.elapsed().as_secs_f64();
     let t0 = std::time::Instant::now();
-    let warm = load(std::slice::from_ref(&with_template)).unwrap();
+    let warm = load(std::slice::from_ref(&recorded)).unwrap();
     let warm_s = t0.elapsed().as_secs_f64();
     let d = &cold.demos[0];
     assert_same(d, &warm.demos[0]);
-    let cache_bytes: u64 = cache_files(&dir)
+    let cache_bytes: u64 = cache_files(&dir.join("raw"))
         .iter()
         .map(|p| std::fs::metadata(p).unwrap().len())
         .sum();
@@ -514,124 +504,8 @@ fn a_recorded_camera_episode() {
     // Reach and lift of the scripted pick-and-place: 6 s of its 11 s.
     assert!((100..200).contains(&d.len()), "{}", d.len());
     assert!(d.frame_at.iter().all(|f| f.iter().all(|&i| i != NO_FRAME)));
+    // The template frames are the recorded crop, at the config's size.
+    let t = &d.frames[control::policy::Stream::Template.index()][0];
+    assert_eq!((t.width, t.height), (24, 24));
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Rewrites `src` into `dst` with what the loader reads and a
-/// `scene_template` stream: the centre 96 × 96 of each scene frame.
-fn add_template(src: &Path, dst: &Path) {
-    let mut r = EpisodeReader::open(src).unwrap();
-    let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    let layout = EpisodeLayout::for_hand(&hand, &[], "test");
-    let mut records: Vec<Record> = Vec::new();
-    for (t_ns, m) in r.read_topic::<v1::Latent>(topic::LATENT).unwrap() {
-        records.push(Record::Latent {
-            t_ns,
-            psi: std::array::from_fn(|i| m.psi[i]),
-        });
-    }
-    for (t_ns, m) in r
-        .read_topic::<v1::EndEffector>(topic::END_EFFECTOR)
-        .unwrap()
-    {
-        let pose = |p: Option<&v1::Pose>| PoseRec::from_isometry(&pose_of(p).unwrap());
-        records.push(Record::EndEffector {
-            t_ns,
-            ee_in_world: pose(m.ee_in_world.as_ref()),
-            target_in_world: pose(m.target_in_world.as_ref()),
-            linear_velocity_m_s: [0.0; 3],
-            angular_velocity_rad_s: [0.0; 3],
-        });
-    }
-    for (t_ns, m) in r.read_topic::<v1::Contact>(topic::CONTACT).unwrap() {
-        let mut fingers = [FingerRec::default(); 5];
-        for (slot, f) in fingers.iter_mut().zip(&m.fingers) {
-            let v = f.force_in_root_n.unwrap_or_default();
-            *slot = FingerRec {
-                force_in_root_n: [v.x, v.y, v.z],
-                rank_deficient: false,
-                c: f.c,
-                rho: f.rho,
-                lateral: f.lateral,
-            };
-        }
-        records.push(Record::Contact {
-            t_ns,
-            n: m.fingers.len(),
-            fingers,
-        });
-    }
-    const NAMES: [&str; 11] = [
-        "reach",
-        "approach",
-        "grasp",
-        "lift",
-        "transport",
-        "reposition",
-        "place",
-        "handover",
-        "release",
-        "retreat",
-        "done",
-    ];
-    for (t_ns, m) in r.read_topic::<v1::TaskPhase>(topic::PHASE).unwrap() {
-        let phase = NAMES
-            .iter()
-            .find(|n| **n == m.phase)
-            .copied()
-            .unwrap_or("done");
-        records.push(Record::Phase { t_ns, phase });
-    }
-    for camera in ["scene", "wrist"] {
-        let color = r.camera_color_png(camera).unwrap();
-        let depth: Vec<(u64, Vec<u8>)> = r
-            .messages(&[topic::camera_depth(camera).as_str()])
-            .unwrap()
-            .map(|m| m.map(|m| (m.log_time_ns, m.data)).unwrap())
-            .collect();
-        assert_eq!(color.len(), depth.len());
-        for ((t_ns, png), (_, raw)) in color.iter().zip(&depth) {
-            let (w, h, rgb) = recorder::image::decode_png_rgb8(png).unwrap();
-            let d = depth::decode_depth_mm(raw).unwrap();
-            let control::policy::data::Pixels::DepthMm(depth_mm) = d.pixels else {
-                unreachable!()
-            };
-            let f = RgbdFrame {
-                t_ns: *t_ns,
-                camera: camera.into(),
-                intrinsics: Intrinsics::from_fov(w, h, 1.2),
-                camera_in_world: Isometry3::identity(),
-                rgb,
-                depth_mm,
-            };
-            if camera == "scene" {
-                let (x0, y0, n) = ((w as usize - 96) / 2, (h as usize - 96) / 2, 96usize);
-                let crop = |src: &[u8], c: usize| -> Vec<u8> {
-                    (0..n)
-                        .flat_map(|j| {
-                            src[c * ((y0 + j) * w as usize + x0)
-                                ..c * ((y0 + j) * w as usize + x0 + n)]
-                                .to_vec()
-                        })
-                        .collect()
-                };
-                records.push(Record::Camera(RgbdFrame {
-                    camera: "scene_template".into(),
-                    intrinsics: Intrinsics::from_fov(96, 96, 0.5),
-                    rgb: crop(&f.rgb, 3),
-                    depth_mm: vec![0; n * n],
-                    ..f.clone()
-                }));
-            }
-            records.push(Record::Camera(f));
-        }
-    }
-    records.sort_by_key(Record::t_ns);
-    let meta = r.meta().unwrap();
-    let outcome = meta.outcome;
-    let mut w = EpisodeWriter::create(dst, meta, layout, &RecorderConfig::default()).unwrap();
-    for rec in &records {
-        w.write(rec).unwrap();
-    }
-    drop(w.finish(outcome, None).unwrap());
 }
