@@ -1,8 +1,8 @@
 //! MARC's speed: one action chunk (both observation steps through every
 //! stream's encoder, then 16 Euler steps of the DiT) for the `paper` and
 //! `cpu` configs, and the same with the previous step's features reused
-//! (what a rollout pays per chunk); one `cpu`-config training step (batch
-//! 32, forward, backward, AdamW). Untrained weights: the cost does not
+//! (what a rollout pays per chunk); one `cpu`-config training step (its
+//! batch of 16, forward, backward, AdamW, the weights' moving average). Untrained weights: the cost does not
 //! depend on them.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -66,8 +66,11 @@ fn chunks(c: &mut Criterion) {
 }
 
 fn train_step(c: &mut Criterion) {
-    let (mut trainer, _) = setup(&PolicyConfig::cpu());
-    c.bench_function("train_step/cpu_b32", |b| b.iter(|| trainer.step().unwrap()));
+    let cfg = PolicyConfig::cpu();
+    let (mut trainer, _) = setup(&cfg);
+    c.bench_function(&format!("train_step/cpu_b{}", cfg.batch), |b| {
+        b.iter(|| trainer.step().unwrap())
+    });
 }
 
 criterion_group! {

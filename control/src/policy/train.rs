@@ -1,7 +1,7 @@
 //! The trainer: minibatches of (two observation steps, the action chunk
 //! that follows) drawn from in-memory demonstrations, MARC's masking, the
 //! flow-matching loss, AdamW; validation on held-out demonstrations; the
-//! parameters for a checkpoint.
+//! parameters for a checkpoint (their exponential moving average).
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -234,6 +234,9 @@ pub struct Trainer {
     /// Optimisation steps done.
     pub step: usize,
     device: Device,
+    /// The exponential moving average of every parameter, by name (what a
+    /// checkpoint stores and a rollout runs; Diffusion Policy's schedule).
+    ema: Vec<(String, Var, Tensor)>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -275,6 +278,7 @@ impl Trainer {
                 ..Default::default()
             },
         )?;
+        let ema = ema_init(&varmap)?;
         Ok(Self {
             cfg,
             variant,
@@ -287,6 +291,7 @@ impl Trainer {
             seed,
             step: 0,
             device,
+            ema,
         })
     }
 
@@ -297,6 +302,7 @@ impl Trainer {
         let mut t = Self::new(m.config.clone(), m.variant, data, val, m.seed)?;
         t.data.norm = m.norm.clone();
         set_weights(&t.varmap, ckpt)?;
+        t.ema = ema_init(&t.varmap)?;
         t.step = m.steps;
         t.rng = Rng::new(m.seed ^ (m.steps as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         t.opt.set_learning_rate(learning_rate(&t.cfg, t.step));
@@ -329,6 +335,10 @@ impl Trainer {
         self.opt
             .set_learning_rate(learning_rate(&self.cfg, self.step));
         self.opt.backward_step(&loss)?;
+        let decay = ema_decay(self.step);
+        for (_, var, avg) in &mut self.ema {
+            *avg = ((&*avg * decay)? + (var.as_tensor() * (1.0 - decay))?)?.detach();
+        }
         self.step += 1;
         Ok(value)
     }
@@ -357,16 +367,10 @@ impl Trainer {
         Ok(Some(sum / n_batches as f32))
     }
 
-    /// Every parameter by name, for a checkpoint.
+    /// Every parameter by name, as their moving average, for a checkpoint.
     pub fn tensors(&self) -> Result<Tensors> {
-        let data = self
-            .varmap
-            .data()
-            .lock()
-            .map_err(|_| PolicyError::Dataset("poisoned parameters".into()))?;
         let mut out = Tensors::new();
-        for (name, var) in data.iter() {
-            let t = var.as_tensor();
+        for (name, _, t) in &self.ema {
             out.insert(
                 name.clone(),
                 (t.dims().to_vec(), t.flatten_all()?.to_vec1::<f32>()?),
@@ -402,6 +406,26 @@ impl Trainer {
     pub fn net(&self) -> &Marc {
         &self.net
     }
+}
+
+/// The moving average starts at the parameters themselves.
+fn ema_init(varmap: &VarMap) -> Result<Vec<(String, Var, Tensor)>> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PolicyError::Dataset("poisoned parameters".into()))?;
+    let mut v: Vec<(String, Var, Tensor)> = data
+        .iter()
+        .map(|(n, var)| Ok((n.clone(), var.clone(), var.as_tensor().copy()?.detach())))
+        .collect::<Result<_>>()?;
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(v)
+}
+
+/// Diffusion Policy's EMA schedule: decay 1 − (1 + step)^(−3/4), at most
+/// 0.9999 (so the average follows the early steps and settles later).
+pub fn ema_decay(step: usize) -> f64 {
+    (1.0 - (1.0 + step as f64).powf(-0.75)).clamp(0.0, 0.9999)
 }
 
 /// Redraws every randomly initialised parameter from `rng` with the spread
