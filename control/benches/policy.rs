@@ -2,8 +2,8 @@
 //! stream's encoder, then 16 Euler steps of the DiT) for the `paper` and
 //! `cpu` configs, and the same with the previous step's features reused
 //! (what a rollout pays per chunk); one `cpu`-config training step (its
-//! batch of 16, forward, backward, AdamW, the weights' moving average). Untrained weights: the cost does not
-//! depend on them.
+//! batch of 16, forward, backward, AdamW, the weights' moving average).
+//! Untrained weights: the cost does not depend on them.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
