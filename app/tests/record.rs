@@ -90,7 +90,7 @@ fn three_recorded_episodes_read_back_complete() {
             (ticks - span_s * 20.0).abs() <= 2.0,
             "{ticks} ticks in {span_s} s"
         );
-        for cam in ["scene", "wrist"] {
+        for cam in ["scene", "scene_template", "wrist"] {
             let frames = count(&format!("/camera/{cam}/color")) as f64;
             assert!(
                 (frames - span_s * 30.0).abs() <= 3.0,
@@ -126,9 +126,11 @@ fn three_recorded_episodes_read_back_complete() {
     p.seek(p.start_ns + 5_000_000_000);
     let mut snap = dexstudio::gui::live::Snapshot::default();
     p.snapshot(&mut snap);
-    assert_eq!(snap.cameras.len(), 2);
+    // Scene, its object-template crop (96 × 96) and wrist.
+    assert_eq!(snap.cameras.len(), 3);
     for f in &snap.cameras {
-        assert_eq!(f.rgb.len(), 320 * 240 * 3, "{}", f.camera);
+        let side = if f.camera == "scene_template" { 96 * 96 } else { 320 * 240 };
+        assert_eq!(f.rgb.len(), side * 3, "{}", f.camera);
         assert!(f.t_ns <= p.now_ns() && f.t_ns + 40_000_000 > p.now_ns());
     }
     let catalog = recorder::catalog::Catalog::scan(&dir, |_, _| {}).unwrap();
