@@ -129,7 +129,11 @@ fn three_recorded_episodes_read_back_complete() {
     // Scene, its object-template crop (96 × 96) and wrist.
     assert_eq!(snap.cameras.len(), 3);
     for f in &snap.cameras {
-        let side = if f.camera == "scene_template" { 96 * 96 } else { 320 * 240 };
+        let side = if f.camera == "scene_template" {
+            96 * 96
+        } else {
+            320 * 240
+        };
         assert_eq!(f.rgb.len(), side * 3, "{}", f.camera);
         assert!(f.t_ns <= p.now_ns() && f.t_ns + 40_000_000 > p.now_ns());
     }
