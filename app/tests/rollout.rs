@@ -19,26 +19,6 @@ use devices::sim::{ObjectKind, SceneSpec};
 use dexstudio::cli::rollout::{Progress, RolloutArgs, rollouts, table};
 use nalgebra::{Isometry3, Vector3};
 
-/// The train.rs tests' tiny network.
-fn tiny() -> PolicyConfig {
-    let mut c = PolicyConfig::cpu();
-    (c.resize_h, c.resize_w, c.crop_h, c.crop_w, c.template_size) = (20, 20, 16, 16, 16);
-    c.widths = [4, 8, 8, 8];
-    c.blocks = [1, 1, 1, 1];
-    c.gn_groups = 2;
-    c.keypoints = 2;
-    c.d_model = 64;
-    c.heads = 2;
-    c.depth = 2;
-    c.horizon = 8;
-    c.executed = 7;
-    c.action_patch = 2;
-    c.batch = 8;
-    c.lr = 2e-3;
-    c.steps = 20;
-    c
-}
-
 /// A synthetic demonstration near the scene's start: the end effector
 /// creeping down towards the object, the hand closing a little.
 fn demo(id: &str, cfg: &PolicyConfig, start: &Isometry3<f64>, ticks: usize) -> Demo {
@@ -137,7 +117,14 @@ fn temp_dir(name: &str) -> PathBuf {
 #[test]
 fn a_tiny_policy_rolls_out_through_the_cli_inside_the_joint_limits() {
     let dir = temp_dir("rollout");
-    let path = checkpoint(&dir, tiny(), 20);
+    let path = checkpoint(
+        &dir,
+        PolicyConfig {
+            steps: 20,
+            ..PolicyConfig::tiny()
+        },
+        20,
+    );
     let mut a = args(path, 2.0);
     a.record = Some(dir.join("episodes"));
     let mut notes = Vec::new();

@@ -15,15 +15,13 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use control::policy::Policy;
 use control::policy::spec::{Camera, LATENT_DIM};
-use control::policy::{ObservationStep, Policy, PolicyError};
 use devices::sim::SceneSpec;
 use serde::Serialize;
 
 use crate::cli::seed_range;
-use crate::policy::rollout::{
-    BoundsFn, ChunkModel, PolicySource, RolloutConfig, RolloutSync, run_rollout,
-};
+use crate::policy::rollout::{BoundsFn, PolicySource, RolloutConfig, RolloutSync, run_rollout};
 use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named};
 use crate::session::{MAX_RATE_HZ, SessionConfig};
 
@@ -114,28 +112,6 @@ pub struct RolloutReport {
     pub successes: Vec<usize>,
     pub episodes_per_object: usize,
     pub episodes: Vec<EpisodeReport>,
-}
-
-/// A loaded policy shared by the rollouts (one inference thread each).
-impl ChunkModel for Arc<Policy> {
-    type Encoded = control::policy::infer::EncodedStep;
-
-    fn encode(
-        &self,
-        step: &ObservationStep,
-        cameras_off: &[Camera],
-    ) -> Result<Self::Encoded, PolicyError> {
-        self.encode_step(step, cameras_off)
-    }
-
-    fn chunk(
-        &self,
-        prev: &Self::Encoded,
-        now: &Self::Encoded,
-        seed: u64,
-    ) -> Result<control::policy::Chunk, PolicyError> {
-        Policy::chunk(self, prev, now, seed)
-    }
 }
 
 /// ψ of the scripted operator's open hand (what a recording's first ψ is),

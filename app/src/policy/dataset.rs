@@ -42,7 +42,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use control::policy::data::NO_FRAME;
-use control::policy::spec::{FINGERS, LATENT_DIM, N_FINGERS, StateInput, action_vector};
+use control::policy::spec::{LATENT_DIM, N_FINGERS, StateInput, action_vector, finger_slot};
 use control::policy::{Demo, Image, N_STREAMS, PolicyConfig, Stream};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use recorder::schema::{topic, v1};
@@ -202,7 +202,7 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
     let hand = reader.hand()?;
     let mut hand_has = [false; N_FINGERS];
     for f in &hand.fingers {
-        if let Some(i) = finger_index(f) {
+        if let Some(i) = finger_slot(f) {
             hand_has[i] = true;
         }
     }
@@ -238,7 +238,7 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
             .context("no contact message yet")?
             .fingers
         {
-            let Some(f) = finger_index(&fc.finger) else {
+            let Some(f) = finger_slot(&fc.finger) else {
                 continue;
             };
             if let Some(v) = &fc.force_in_root_n {
@@ -354,12 +354,6 @@ fn pose_of(p: Option<&v1::Pose>) -> Option<Isometry3<f64>> {
         Translation3::from(Vector3::new(t.x, t.y, t.z)),
         UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
     ))
-}
-
-/// The state's finger slot of a recorded finger name.
-fn finger_index(name: &str) -> Option<usize> {
-    let name = if name == "pinky" { "little" } else { name };
-    FINGERS.iter().position(|f| *f == name)
 }
 
 fn ns_to_s(t_ns: u64, start_ns: u64) -> f64 {

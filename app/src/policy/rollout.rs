@@ -56,7 +56,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use control::policy::spec::{
-    ACTION_DIM, Camera, FINGERS, LATENT_DIM, N_FINGERS, STEP_DIM, StateInput, split_action,
+    ACTION_DIM, Camera, LATENT_DIM, N_FINGERS, STEP_DIM, StateInput, finger_slot, split_action,
 };
 use control::policy::{Chunk, Image, ObservationStep, Policy, PolicyError, Stream};
 use devices::RgbdFrame;
@@ -114,6 +114,28 @@ impl ChunkModel for Policy {
         seed: u64,
     ) -> Result<Chunk, PolicyError> {
         Policy::chunk(self, prev, now, seed)
+    }
+}
+
+/// A model shared by several rollouts (one inference thread each).
+impl<M: ChunkModel + Sync> ChunkModel for Arc<M> {
+    type Encoded = M::Encoded;
+
+    fn encode(
+        &self,
+        step: &ObservationStep,
+        cameras_off: &[Camera],
+    ) -> Result<Self::Encoded, PolicyError> {
+        M::encode(self, step, cameras_off)
+    }
+
+    fn chunk(
+        &self,
+        prev: &Self::Encoded,
+        now: &Self::Encoded,
+        seed: u64,
+    ) -> Result<Chunk, PolicyError> {
+        M::chunk(self, prev, now, seed)
     }
 }
 
@@ -374,7 +396,7 @@ impl PolicySource {
             present: [false; N_FINGERS],
         };
         for fc in cx.contact {
-            let Some(f) = fc.name.and_then(|n| finger_index(n.as_str())) else {
+            let Some(f) = fc.name.and_then(|n| finger_slot(n.as_str())) else {
                 continue;
             };
             let v = fc.tip.force_n;
@@ -578,13 +600,6 @@ fn ticks_of(s: f64, rate_hz: f64) -> u64 {
     (s * rate_hz).ceil().max(0.0) as u64
 }
 
-/// The state's finger slot of a finger name (`pinky` is the little finger),
-/// as [`super::dataset`] maps the recorded names.
-fn finger_index(name: &str) -> Option<usize> {
-    let name = if name == "pinky" { "little" } else { name };
-    FINGERS.iter().position(|f| *f == name)
-}
-
 /// The inference thread: takes steps in order, encodes each once, samples a
 /// chunk from the kept previous step and this one when asked.
 fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera]) {
@@ -766,13 +781,7 @@ pub fn run_rollout(
             break;
         }
     }
-    let crushed_by = setup.sim.with_world(|w| {
-        w.crush_events()
-            .iter()
-            .find(|c| c.object == obj)
-            .and_then(|c| setup.hand.model.links.get(c.link))
-            .map(|l| l.name.clone())
-    });
+    let crushed_by = crate::session::scripted::crushing_link(setup);
     Ok(RolloutRun {
         verdict: judge.verdict(),
         simulated_s: session.now_ns().saturating_sub(t0) as f64 * 1e-9,

@@ -40,6 +40,17 @@ impl ScriptedRun {
     }
 }
 
+/// The hand link of the first crush event on the task's object, if any.
+pub fn crushing_link(setup: &SimSetup) -> Option<String> {
+    setup.sim.with_world(|w| {
+        w.crush_events()
+            .iter()
+            .find(|c| c.object == setup.object)
+            .and_then(|c| setup.hand.model.links.get(c.link))
+            .map(|l| l.name.clone())
+    })
+}
+
 /// How long the scripted episode of `setup` runs, s.
 pub fn episode_s(setup: &SimSetup) -> f64 {
     setup.duration_s + SETTLE_S
@@ -80,13 +91,7 @@ pub fn run_scripted(
             break;
         }
     }
-    let crushed_by = setup.sim.with_world(|w| {
-        w.crush_events()
-            .iter()
-            .find(|c| c.object == obj)
-            .and_then(|c| setup.hand.model.links.get(c.link))
-            .map(|l| l.name.clone())
-    });
+    let crushed_by = crushing_link(setup);
     Ok(ScriptedRun {
         verdict: judge.verdict(),
         simulated_s: session.now_ns().saturating_sub(t0) as f64 * 1e-9,

@@ -144,6 +144,27 @@ impl PolicyConfig {
         }
     }
 
+    /// A network small enough to train in seconds (16 px images, d = 64,
+    /// H = 8), for tests and examples; it learns nothing useful.
+    pub fn tiny() -> Self {
+        let mut c = Self::cpu();
+        (c.resize_h, c.resize_w, c.crop_h, c.crop_w, c.template_size) = (20, 20, 16, 16, 16);
+        c.widths = [4, 8, 8, 8];
+        c.blocks = [1, 1, 1, 1];
+        c.gn_groups = 2;
+        c.keypoints = 2;
+        c.d_model = 64;
+        c.heads = 2;
+        c.depth = 2;
+        c.horizon = 8;
+        c.executed = 7;
+        c.action_patch = 2;
+        c.batch = 8;
+        c.lr = 2e-3;
+        c.steps = 400;
+        c
+    }
+
     /// `paper`, `cpu` or a TOML file (all fields, as `to_toml` writes them).
     pub fn named_or_file(name: &str) -> Result<Self> {
         match name {

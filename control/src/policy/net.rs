@@ -578,22 +578,7 @@ mod tests {
 
     #[test]
     fn the_network_gives_a_chunk_and_its_gradient_reaches_every_stream() {
-        let mut cfg = PolicyConfig::cpu();
-        cfg.crop_h = 16;
-        cfg.crop_w = 16;
-        cfg.resize_h = 16;
-        cfg.resize_w = 16;
-        cfg.template_size = 16;
-        cfg.widths = [4, 8, 8, 8];
-        cfg.blocks = [1, 1, 1, 1];
-        cfg.gn_groups = 2;
-        cfg.keypoints = 2;
-        cfg.d_model = 16;
-        cfg.heads = 2;
-        cfg.depth = 1;
-        cfg.horizon = 10;
-        cfg.action_patch = 2;
-        cfg.executed = 9;
+        let cfg = PolicyConfig::tiny();
         let dev = Device::Cpu;
         let map = VarMap::new();
         let vb = VarBuilder::from_varmap(&map, DType::F32, &dev);
@@ -603,11 +588,11 @@ mod tests {
             Tensor::randn(0f32, 1.0, (b, 2, Stream::ALL[s].channels(), 16, 16), &dev).unwrap()
         });
         let state = Tensor::randn(0f32, 1.0, (b, 148), &dev).unwrap();
-        let a_u = Tensor::randn(0f32, 1.0, (b, 10, ACTION_DIM), &dev).unwrap();
+        let a_u = Tensor::randn(0f32, 1.0, (b, cfg.horizon, ACTION_DIM), &dev).unwrap();
         let u = Tensor::new(&[0.2f32, 0.8], &dev).unwrap();
         let mask = Tensor::zeros((b, 2, N_STREAMS, 2), DType::F32, &dev).unwrap();
         let v = net.forward(&images, &state, &a_u, &u, &mask).unwrap();
-        assert_eq!(v.dims3().unwrap(), (b, 10, ACTION_DIM));
+        assert_eq!(v.dims3().unwrap(), (b, cfg.horizon, ACTION_DIM));
         // adaLN-Zero: the untrained network predicts zero velocity.
         assert_eq!(
             v.abs()

@@ -87,6 +87,13 @@ impl Camera {
 /// Fingers in the state's order.
 pub const FINGERS: [&str; 5] = ["thumb", "index", "middle", "ring", "little"];
 pub const N_FINGERS: usize = 5;
+
+/// The state's slot of a finger name as the hands and recordings spell it
+/// (`pinky` is the little finger); None for anything else.
+pub fn finger_slot(name: &str) -> Option<usize> {
+    let name = if name == "pinky" { "little" } else { name };
+    FINGERS.iter().position(|f| *f == name)
+}
 /// The latent's dimension (ψ).
 pub const LATENT_DIM: usize = 15;
 /// The paper's s_t: x (9), p (15), f (15), γ (15), ψ_{t−1} (15).

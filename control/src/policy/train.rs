@@ -504,25 +504,6 @@ mod tests {
     use crate::policy::infer::{Observation, ObservationStep, Policy};
     use crate::policy::spec::ACTION_DIM;
 
-    pub(crate) fn tiny() -> PolicyConfig {
-        let mut c = PolicyConfig::cpu();
-        (c.resize_h, c.resize_w, c.crop_h, c.crop_w, c.template_size) = (20, 20, 16, 16, 16);
-        c.widths = [4, 8, 8, 8];
-        c.blocks = [1, 1, 1, 1];
-        c.gn_groups = 2;
-        c.keypoints = 2;
-        c.d_model = 64;
-        c.heads = 2;
-        c.depth = 2;
-        c.horizon = 8;
-        c.executed = 7;
-        c.action_patch = 2;
-        c.batch = 8;
-        c.lr = 2e-3;
-        c.steps = 400;
-        c
-    }
-
     /// A demonstration whose action is a fixed function of its state, with
     /// images that carry the tick.
     fn demo(id: &str, ticks: usize, scale: f32) -> Demo {
@@ -560,7 +541,14 @@ mod tests {
     #[test]
     fn training_lowers_the_loss_and_the_checkpoint_acts_like_the_trainer() {
         let data = PolicyDataset::new(vec![demo("a", 30, 1.0), demo("b", 30, 1.0)]).unwrap();
-        let mut t = Trainer::new(tiny(), Variant::Marc, data, vec![demo("v", 20, 1.0)], 5).unwrap();
+        let mut t = Trainer::new(
+            PolicyConfig::tiny(),
+            Variant::Marc,
+            data,
+            vec![demo("v", 20, 1.0)],
+            5,
+        )
+        .unwrap();
         let first = t.validate().unwrap().unwrap();
         let mut last = 0.0;
         for _ in 0..400 {
@@ -621,7 +609,7 @@ mod tests {
     fn the_same_seed_trains_the_same_network() {
         let run = || {
             let data = PolicyDataset::new(vec![demo("a", 12, 1.0)]).unwrap();
-            let mut t = Trainer::new(tiny(), Variant::Marc, data, vec![], 9).unwrap();
+            let mut t = Trainer::new(PolicyConfig::tiny(), Variant::Marc, data, vec![], 9).unwrap();
             (0..3).map(|_| t.step().unwrap()).collect::<Vec<_>>()
         };
         let (a, b) = (run(), run());
@@ -633,7 +621,7 @@ mod tests {
 
     #[test]
     fn masking_draws_whole_cameras_and_patches() {
-        let mut cfg = tiny();
+        let mut cfg = PolicyConfig::tiny();
         cfg.camera_mask_p = 0.5;
         cfg.patch_mask_p = 0.0;
         let demos = vec![demo("a", 10, 1.0)];

@@ -203,8 +203,8 @@ fn a_non_finite_observation_is_a_fault_and_nothing_is_commanded() {
 
 #[test]
 fn fingers_map_as_the_dataset_maps_them() {
-    assert_eq!(finger_index("pinky"), Some(4));
-    assert_eq!(finger_index("little"), Some(4));
-    assert_eq!(finger_index("thumb"), Some(0));
-    assert_eq!(finger_index("palm"), None);
+    assert_eq!(finger_slot("pinky"), Some(4));
+    assert_eq!(finger_slot("little"), Some(4));
+    assert_eq!(finger_slot("thumb"), Some(0));
+    assert_eq!(finger_slot("palm"), None);
 }
