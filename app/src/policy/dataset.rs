@@ -41,7 +41,7 @@ mod depth;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use control::policy::data::NO_FRAME;
+use control::policy::data::{NO_FRAME, stream_frame};
 use control::policy::spec::{LATENT_DIM, N_FINGERS, StateInput, action_vector, finger_slot};
 use control::policy::{Demo, Image, N_STREAMS, PolicyConfig, Stream};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -254,11 +254,6 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
 
     let tick_ns: Vec<u64> = ticks.iter().map(|(t, _)| *t).collect();
     for s in Stream::ALL {
-        let (w, h) = if s == Stream::Template {
-            (cfg.template_size, cfg.template_size)
-        } else {
-            (cfg.resize_w, cfg.resize_h)
-        };
         let name = &streams[s.index()];
         let (frames, frame_at) = if s.is_depth() {
             let raw: Vec<(u64, Vec<u8>)> = reader
@@ -266,7 +261,7 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
                 .map(|m| m.map(|m| (m.log_time_ns, m.data)))
                 .collect::<recorder::Result<_>>()?;
             select_frames(&raw, &tick_ns, |bytes| {
-                Ok(depth::decode_depth_mm(bytes)?.resized(w, h))
+                Ok(stream_frame(cfg, s, &depth::decode_depth_mm(bytes)?))
             })
         } else {
             let camera = name
@@ -276,7 +271,11 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
             let png = reader.camera_color_png(camera)?;
             select_frames(&png, &tick_ns, |bytes| {
                 let (pw, ph, rgb) = recorder::image::decode_png_rgb8(bytes)?;
-                Ok(Image::rgb8(pw as usize, ph as usize, rgb)?.resized(w, h))
+                Ok(stream_frame(
+                    cfg,
+                    s,
+                    &Image::rgb8(pw as usize, ph as usize, rgb)?,
+                ))
             })
         }
         .with_context(|| format!("decoding {name}"))?;

@@ -16,6 +16,12 @@ pub struct PolicyConfig {
     pub resize_w: usize,
     pub crop_h: usize,
     pub crop_w: usize,
+    /// The part of the scene camera's image (both its streams) the network
+    /// sees, as fractions of the frame: x0, y0, width, height. Applied
+    /// before the resize, so a small network can afford the pixels where
+    /// the object and the hand are. `[0, 0, 1, 1]` is the whole frame.
+    #[serde(default = "whole_frame")]
+    pub scene_roi: [f32; 4],
     /// The template crop's side after resizing.
     pub template_size: usize,
     /// Depth beyond this reads as the far end of the range, m.
@@ -49,6 +55,12 @@ pub struct PolicyConfig {
     pub steps: usize,
     /// Checkpoint and validation every this many steps.
     pub checkpoint_every: usize,
+}
+
+/// [`PolicyConfig::scene_roi`] of the whole frame (checkpoints and files
+/// written before the field existed).
+pub fn whole_frame() -> [f32; 4] {
+    [0.0, 0.0, 1.0, 1.0]
 }
 
 /// The variants of the paper's comparisons (Table 2, the ablation table).
@@ -95,6 +107,7 @@ impl PolicyConfig {
             resize_w: 320,
             crop_h: 216,
             crop_w: 288,
+            scene_roi: whole_frame(),
             template_size: 96,
             depth_max_m: 1.5,
             widths: [64, 128, 256, 512],
@@ -126,8 +139,12 @@ impl PolicyConfig {
         Self {
             resize_h: 48,
             resize_w: 48,
-            crop_h: 40,
-            crop_w: 40,
+            crop_h: 44,
+            crop_w: 44,
+            // The table's middle (the object's ±6 cm box, the approach and the
+            // lift): 128 × 128 of the 320 × 240 scene frame, so the object
+            // spans ~5 px at 48 px instead of ~2.
+            scene_roi: [0.275, 0.2333, 0.4, 0.5333],
             template_size: 24,
             widths: [16, 32, 64, 128],
             gn_groups: 8,
@@ -227,6 +244,20 @@ impl PolicyConfig {
             return bad(format!(
                 "crop {}×{} must fit inside resize {}×{} and be at least 8×8",
                 self.crop_h, self.crop_w, self.resize_h, self.resize_w
+            ));
+        }
+        let [x0, y0, w, h] = self.scene_roi;
+        if !(self.scene_roi.iter().all(|v| v.is_finite())
+            && x0 >= 0.0
+            && y0 >= 0.0
+            && w > 0.0
+            && h > 0.0
+            && x0 + w <= 1.0 + 1e-6
+            && y0 + h <= 1.0 + 1e-6)
+        {
+            return bad(format!(
+                "scene_roi {:?} must be x0, y0, width, height inside the frame (fractions 0–1)",
+                self.scene_roi
             ));
         }
         if self.template_size < 8 {

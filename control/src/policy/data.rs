@@ -4,8 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::config::{PolicyConfig, whole_frame};
 use super::error::{PolicyError, Result};
-use super::spec::{ACTION_DIM, N_STREAMS, STEP_DIM};
+use super::spec::{ACTION_DIM, N_STREAMS, STEP_DIM, Stream};
 
 /// An image of one stream: 8-bit RGB or depth in millimetres (0 = no
 /// return), row-major.
@@ -148,6 +149,50 @@ impl Image {
                 }
             }
         }
+    }
+}
+
+/// The window of `img` a fractional region `[x0, y0, w, h]` covers (at
+/// least one pixel).
+fn region(img: &Image, roi: [f32; 4]) -> Image {
+    let px = |f: f32, n: usize| ((f64::from(f) * n as f64).round() as usize).min(n);
+    let (x0, y0) = (
+        px(roi[0], img.width).min(img.width - 1),
+        px(roi[1], img.height).min(img.height - 1),
+    );
+    let w = px(roi[2], img.width).clamp(1, img.width - x0);
+    let h = px(roi[3], img.height).clamp(1, img.height - y0);
+    if (x0, y0, w, h) == (0, 0, img.width, img.height) {
+        return img.clone();
+    }
+    let rows = (y0..y0 + h).map(|y| y * img.width + x0);
+    let pixels = match &img.pixels {
+        Pixels::Rgb8(src) => Pixels::Rgb8(
+            rows.flat_map(|r| src[3 * r..3 * (r + w)].iter().copied())
+                .collect(),
+        ),
+        Pixels::DepthMm(src) => {
+            Pixels::DepthMm(rows.flat_map(|r| src[r..r + w].iter().copied()).collect())
+        }
+    };
+    Image {
+        width: w,
+        height: h,
+        pixels,
+    }
+}
+
+/// A camera frame as the policy stores it, the one preparation training
+/// and inference share: the scene camera's streams cut to
+/// [`PolicyConfig::scene_roi`], then every stream resized (cameras to
+/// `resize_w × resize_h`, the template to `template_size²`).
+pub fn stream_frame(cfg: &PolicyConfig, s: Stream, img: &Image) -> Image {
+    match s {
+        Stream::Template => img.resized(cfg.template_size, cfg.template_size),
+        Stream::SceneRgb | Stream::SceneDepth if cfg.scene_roi != whole_frame() => {
+            region(img, cfg.scene_roi).resized(cfg.resize_w, cfg.resize_h)
+        }
+        _ => img.resized(cfg.resize_w, cfg.resize_h),
     }
 }
 
@@ -401,6 +446,25 @@ mod tests {
             matches!(d.pixels, Pixels::DepthMm(ref v) if v.iter().all(|&x| x == 0 || x == 500))
         );
         assert!(Image::rgb8(2, 2, vec![0; 5]).is_err());
+    }
+
+    #[test]
+    fn the_scene_roi_cuts_the_scene_streams_only() {
+        // 4 × 4 depth frame whose value is its pixel index.
+        let d = Image::depth_mm(4, 4, (0..16).collect()).unwrap();
+        let mut cfg = super::super::config::PolicyConfig::tiny();
+        (cfg.resize_w, cfg.resize_h) = (2, 2);
+        cfg.scene_roi = [0.5, 0.25, 0.5, 0.5];
+        // Columns 2–3 of rows 1–2, at their own size.
+        let f = stream_frame(&cfg, Stream::SceneDepth, &d);
+        assert_eq!(f.pixels, Pixels::DepthMm(vec![6, 7, 10, 11]));
+        // The wrist camera sees its whole frame (nearest of each 2 × 2 block).
+        let w = stream_frame(&cfg, Stream::WristDepth, &d);
+        assert_eq!(w.pixels, Pixels::DepthMm(vec![5, 7, 13, 15]));
+        cfg.scene_roi = whole_frame();
+        assert_eq!(stream_frame(&cfg, Stream::SceneDepth, &d), w);
+        cfg.scene_roi = [0.6, 0.0, 0.5, 1.0];
+        assert!(cfg.validate().is_err());
     }
 
     #[test]

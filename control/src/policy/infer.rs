@@ -13,7 +13,7 @@ use retarget::rng::Rng;
 
 use super::checkpoint::{Checkpoint, CheckpointMeta};
 use super::config::PolicyConfig;
-use super::data::Image;
+use super::data::{Image, stream_frame};
 use super::error::{PolicyError, Result};
 use super::flow;
 use super::net::Marc;
@@ -130,12 +130,8 @@ impl Policy {
                         )));
                     }
                     let (h, w) = input_size(cfg, *s);
-                    let (rw, rh) = if *s == Stream::Template {
-                        (w, h)
-                    } else {
-                        (cfg.resize_w, cfg.resize_h)
-                    };
-                    let resized = img.resized(rw, rh);
+                    let resized = stream_frame(cfg, *s, img);
+                    let (rw, rh) = (resized.width, resized.height);
                     let mut input = vec![0f32; s.channels() * h * w];
                     resized.write_input(
                         (rw - w) / 2,

@@ -52,6 +52,9 @@ pub fn cache_path(episode: &Path, cfg: &PolicyConfig) -> Option<PathBuf> {
     for v in [cfg.resize_h, cfg.resize_w, cfg.template_size] {
         h.write(&(v as u64).to_le_bytes());
     }
+    for v in cfg.scene_roi {
+        h.write(&v.to_le_bytes());
+    }
     h.write(&VERSION.to_le_bytes());
     let stem = episode.file_stem()?.to_string_lossy();
     let dir = episode.parent().unwrap_or(Path::new("."));
