@@ -74,6 +74,15 @@ pub enum RecorderError {
     /// neither.
     #[error("{path} is neither {what} nor a directory")]
     NotFileOrDirectory { path: PathBuf, what: &'static str },
+    /// Writing an export (LeRobot: Parquet, the dataset layout).
+    #[error("{path}: {reason}")]
+    Export { path: PathBuf, reason: String },
+    /// ffmpeg is missing, lacks an encoder, or failed on a stream.
+    #[error("ffmpeg ({ffmpeg}): {reason}")]
+    Ffmpeg { ffmpeg: PathBuf, reason: String },
+    /// An export target that exists (refused unless overwriting).
+    #[error("{path} exists{hint}")]
+    OutputExists { path: PathBuf, hint: String },
     /// A directory of episodes holds no `.mcap` file.
     #[error("no .mcap files in {path}")]
     NoMcapFiles { path: PathBuf },

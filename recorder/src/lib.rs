@@ -26,6 +26,7 @@ pub mod catalog;
 pub mod error;
 pub mod image;
 pub mod inspect;
+pub mod lerobot;
 pub mod meta;
 pub mod reader;
 pub mod record;
