@@ -46,6 +46,9 @@ enum Command {
     Inspect(cli::dataset::InspectArgs),
     /// A directory of episodes by hand / task / object / outcome, against the quota.
     Dataset(cli::dataset::DatasetArgs),
+    /// Recorded episodes as a dataset other tools read (LeRobot v3.0).
+    #[command(subcommand)]
+    Export(cli::export::ExportCommand),
     /// Recover an interrupted recording up to its last complete chunk.
     Repair(cli::dataset::RepairArgs),
     /// Run the torque-calibration rig (simulated) and log it into MCAP.
@@ -99,6 +102,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Dataset(args)) => {
             cli::dataset::run_dataset(&args, &mut std::io::stdout().lock())
         }
+        Some(Command::Export(cmd)) => cli::export::run(&cmd),
         Some(Command::Repair(args)) => {
             cli::dataset::run_repair(&args, &mut std::io::stdout().lock())
         }

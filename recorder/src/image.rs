@@ -78,3 +78,44 @@ mod tests {
         assert!(decode_png_rgb8(b"not a png").is_err());
     }
 }
+
+/// Decode a depth message as the recorder writes it (`foxglove.RawImage`,
+/// encoding `16UC1`, little-endian millimetres, 0 = no return); returns
+/// (width, height, millimetres row-major).
+pub fn decode_depth_mm(message: &[u8]) -> Result<(u32, u32, Vec<u16>)> {
+    use prost::Message as _;
+    let m = foxglove::messages::RawImage::decode(message)
+        .map_err(|e| RecorderError::Image(format!("depth message: {e}")))?;
+    if m.encoding != "16UC1" {
+        return Err(RecorderError::Image(format!(
+            "depth encoding {:?}; the recorder writes 16UC1",
+            m.encoding
+        )));
+    }
+    let (w, h) = (m.width as usize, m.height as usize);
+    let step = m.step as usize;
+    if step < w * 2 || m.data.len() < step * h {
+        return Err(RecorderError::Image(format!(
+            "depth frame of {w} × {h} with step {step} holds {} bytes",
+            m.data.len()
+        )));
+    }
+    let mut mm = Vec::with_capacity(w * h);
+    for row in m.data.chunks_exact(step).take(h) {
+        mm.extend(
+            row[..w * 2]
+                .chunks_exact(2)
+                .map(|b| u16::from_le_bytes([b[0], b[1]])),
+        );
+    }
+    Ok((m.width, m.height, mm))
+}
+
+/// The image bytes (PNG as the recorder writes them) of one
+/// `foxglove.CompressedImage` message.
+pub fn compressed_image_data(message: &[u8]) -> Result<Vec<u8>> {
+    use prost::Message as _;
+    foxglove::messages::CompressedImage::decode(message)
+        .map(|m| m.data.to_vec())
+        .map_err(|e| RecorderError::Image(format!("colour message: {e}")))
+}

@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod dataset;
 pub mod demo_check;
+pub mod export;
 pub mod grasp_check;
 pub mod hands;
 pub mod keypoints_csv;

@@ -42,9 +42,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use control::policy::data::{NO_FRAME, stream_frame};
-use control::policy::spec::{LATENT_DIM, N_FINGERS, StateInput, action_vector, finger_slot};
+use control::policy::spec::{
+    ACTION_DIM, LATENT_DIM, N_FINGERS, STEP_DIM, StateInput, action_vector, finger_slot,
+};
 use control::policy::{Demo, Image, N_STREAMS, PolicyConfig, Stream};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use recorder::reader::RecordedHand;
 use recorder::schema::{topic, v1};
 use recorder::{EpisodeReader, Outcome};
 use retarget::latent::LatentModel;
@@ -200,57 +203,17 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
     }
 
     let hand = reader.hand()?;
-    let mut hand_has = [false; N_FINGERS];
-    for f in &hand.fingers {
-        if let Some(i) = finger_slot(f) {
-            hand_has[i] = true;
-        }
-    }
+    let (states, actions) = policy_steps(&hand, &ticks, &ee, &contact, decoder)?;
     let mut demo = Demo {
         id: path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default(),
         hand: hand.info.name.clone(),
+        states,
+        actions,
         ..Demo::default()
     };
-    let mut prev_psi = psi_of(ticks[0])?;
-    for &tick in &ticks {
-        let t = &tick.0;
-        let psi = psi_of(tick)?;
-        let e = latest(&ee, *t).context("no end-effector message yet")?;
-        let ee_in_world = pose_of(e.ee_in_world.as_ref())
-            .with_context(|| format!("{} at {t} ns: no ee_in_world", topic::END_EFFECTOR))?;
-        let target_in_world = pose_of(e.target_in_world.as_ref())
-            .with_context(|| format!("{} at {t} ns: no target_in_world", topic::END_EFFECTOR))?;
-        let tips = decoder
-            .fingertips(&prev_psi)
-            .map_err(|r| anyhow::anyhow!("decoding ψ at {t} ns: {r:?}"))?;
-        let mut state = StateInput {
-            ee_in_world,
-            tip_in_wrist_m: tips.map(|p| [p.x, p.y, p.z]),
-            tip_force_in_root_n: [[0.0; 3]; N_FINGERS],
-            descriptors: [[0.0; 3]; N_FINGERS],
-            prev_latent: prev_psi,
-            present: [false; N_FINGERS],
-        };
-        for fc in &latest(&contact, *t)
-            .context("no contact message yet")?
-            .fingers
-        {
-            let Some(f) = finger_slot(&fc.finger) else {
-                continue;
-            };
-            if let Some(v) = &fc.force_in_root_n {
-                state.tip_force_in_root_n[f] = [v.x, v.y, v.z];
-            }
-            state.descriptors[f] = [fc.c, fc.rho, fc.lateral];
-            state.present[f] = hand_has[f];
-        }
-        demo.states.push(state.to_vector());
-        demo.actions.push(action_vector(&psi, &target_in_world));
-        prev_psi = psi;
-    }
 
     let tick_ns: Vec<u64> = ticks.iter().map(|(t, _)| *t).collect();
     for s in Stream::ALL {
@@ -287,6 +250,70 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
         cache::write(file, &demo);
     }
     Ok(Loaded::Demo(Box::new(demo)))
+}
+
+/// The policy's state and action at each of `ticks` (`/latent` messages in
+/// time order, none before the first `ee` and `contact` message), as the
+/// module documentation says: the one builder of both, for the
+/// demonstrations and for `dexstudio export lerobot`.
+pub fn policy_steps(
+    hand: &RecordedHand,
+    ticks: &[&(u64, v1::Latent)],
+    ee: &[(u64, v1::EndEffector)],
+    contact: &[(u64, v1::Contact)],
+    decoder: &mut LatentModel,
+) -> Result<(Vec<[f32; STEP_DIM]>, Vec<[f32; ACTION_DIM]>)> {
+    let mut hand_has = [false; N_FINGERS];
+    for f in &hand.fingers {
+        if let Some(i) = finger_slot(f) {
+            hand_has[i] = true;
+        }
+    }
+    let (mut states, mut actions) = (
+        Vec::with_capacity(ticks.len()),
+        Vec::with_capacity(ticks.len()),
+    );
+    let Some(first) = ticks.first() else {
+        return Ok((states, actions));
+    };
+    let mut prev_psi = psi_of(first)?;
+    for &tick in ticks {
+        let t = &tick.0;
+        let psi = psi_of(tick)?;
+        let e = latest(ee, *t).context("no end-effector message yet")?;
+        let ee_in_world = pose_of(e.ee_in_world.as_ref())
+            .with_context(|| format!("{} at {t} ns: no ee_in_world", topic::END_EFFECTOR))?;
+        let target_in_world = pose_of(e.target_in_world.as_ref())
+            .with_context(|| format!("{} at {t} ns: no target_in_world", topic::END_EFFECTOR))?;
+        let tips = decoder
+            .fingertips(&prev_psi)
+            .map_err(|r| anyhow::anyhow!("decoding ψ at {t} ns: {r:?}"))?;
+        let mut state = StateInput {
+            ee_in_world,
+            tip_in_wrist_m: tips.map(|p| [p.x, p.y, p.z]),
+            tip_force_in_root_n: [[0.0; 3]; N_FINGERS],
+            descriptors: [[0.0; 3]; N_FINGERS],
+            prev_latent: prev_psi,
+            present: [false; N_FINGERS],
+        };
+        for fc in &latest(contact, *t)
+            .context("no contact message yet")?
+            .fingers
+        {
+            let Some(f) = finger_slot(&fc.finger) else {
+                continue;
+            };
+            if let Some(v) = &fc.force_in_root_n {
+                state.tip_force_in_root_n[f] = [v.x, v.y, v.z];
+            }
+            state.descriptors[f] = [fc.c, fc.rho, fc.lateral];
+            state.present[f] = hand_has[f];
+        }
+        states.push(state.to_vector());
+        actions.push(action_vector(&psi, &target_in_world));
+        prev_psi = psi;
+    }
+    Ok((states, actions))
 }
 
 /// When the first `lift` phase ends: the time of the next phase message,

@@ -155,6 +155,41 @@ impl StateInput {
     }
 }
 
+/// The names of the 9 pose values [`pose_to_9`] writes, after `prefix`.
+fn pose_names(prefix: &str) -> impl Iterator<Item = String> + '_ {
+    ["x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21"]
+        .into_iter()
+        .map(move |n| format!("{prefix}{n}"))
+}
+
+/// One name per value of [`StateInput::to_vector`], in its order (units and
+/// frames as its fields say): `ee.x … ee.r21`, `tip.<finger>.x`,
+/// `force.<finger>.x`, `descriptor.<finger>.c|rho|lateral`, `prev_psi.<i>`,
+/// `present.<finger>`.
+pub fn state_names() -> Vec<String> {
+    let per_finger = |what: &str, parts: [&str; 3]| {
+        FINGERS
+            .iter()
+            .flat_map(move |f| parts.map(|p| format!("{what}.{f}.{p}")))
+            .collect::<Vec<_>>()
+    };
+    let mut names: Vec<String> = pose_names("ee.").collect();
+    names.extend(per_finger("tip", ["x", "y", "z"]));
+    names.extend(per_finger("force", ["x", "y", "z"]));
+    names.extend(per_finger("descriptor", ["c", "rho", "lateral"]));
+    names.extend((0..LATENT_DIM).map(|i| format!("prev_psi.{i}")));
+    names.extend(FINGERS.iter().map(|f| format!("present.{f}")));
+    names
+}
+
+/// One name per value of [`action_vector`]: `psi.<i>`, then the
+/// end-effector target `target.x … target.r21`.
+pub fn action_names() -> Vec<String> {
+    let mut names: Vec<String> = (0..LATENT_DIM).map(|i| format!("psi.{i}")).collect();
+    names.extend(pose_names("target."));
+    names
+}
+
 /// One action step: ψ and the end-effector target.
 pub fn action_vector(
     psi: &[f64; LATENT_DIM],
@@ -227,6 +262,20 @@ mod tests {
         let back = pose_from_9(&pose_to_9(&pose));
         assert!((back.translation.vector - pose.translation.vector).norm() < 1e-6);
         assert!(back.rotation.angle_to(&pose.rotation) < 1e-5);
+    }
+
+    #[test]
+    fn every_state_and_action_value_has_one_name() {
+        let s = state_names();
+        assert_eq!(s.len(), STEP_DIM);
+        assert_eq!(s[offset::TIP_FORCE], "force.thumb.x");
+        assert_eq!(s[offset::DESCRIPTOR + 4], "descriptor.index.rho");
+        assert_eq!(s[offset::PRESENCE + 4], "present.little");
+        let a = action_names();
+        assert_eq!(a.len(), ACTION_DIM);
+        assert_eq!(a[LATENT_DIM], "target.x");
+        let unique: std::collections::HashSet<_> = s.iter().chain(&a).collect();
+        assert_eq!(unique.len(), STEP_DIM + ACTION_DIM);
     }
 
     #[test]
