@@ -17,6 +17,7 @@ use super::data::{Image, stream_frame};
 use super::error::{PolicyError, Result};
 use super::flow;
 use super::net::Marc;
+use super::sampler::{self, FastDit};
 use super::spec::{ACTION_DIM, Camera, N_STREAMS, OBS_STEPS, STEP_DIM, Stream};
 use super::train::{input_size, normalized_state};
 
@@ -61,6 +62,8 @@ pub struct Chunk {
 #[derive(Debug)]
 pub struct Policy {
     net: Marc,
+    /// The DiT's weights for the plain-Rust sampler.
+    dit: FastDit,
     meta: CheckpointMeta,
     device: Device,
 }
@@ -81,8 +84,10 @@ impl Policy {
             path: path.into(),
             reason: format!("its parameters do not build the network its config describes: {e}"),
         })?;
+        let dit = FastDit::new(&net)?;
         Ok(Self {
             net,
+            dit,
             meta: ckpt.meta,
             device,
         })
@@ -187,7 +192,7 @@ impl Policy {
         let vis = self.net.visual_tokens(&raw, &mask)?;
         let mut rng = Rng::new(seed);
         let noise = flow::noise(&mut rng, &[1, cfg.horizon, ACTION_DIM], &self.device)?;
-        let a = flow::sample_chunk(&self.net, &vis, &state, &noise)?;
+        let a = sampler::sample_chunk(&self.net, &self.dit, &vis, &state, &noise)?;
         let a: Vec<Vec<f32>> = a.squeeze(0)?.to_vec2()?;
         let mut steps = Vec::with_capacity(a.len());
         for row in a {

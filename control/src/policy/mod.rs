@@ -7,7 +7,8 @@
 //! fills them from recorded episodes), [`net`] the candle network (ResNet-18
 //! with GroupNorm and SpatialSoftmax per image stream, a DiT with adaLN-Zero
 //! over the action chunk, cross-attention to the visual tokens), [`flow`] the
-//! flow-matching loss and the Euler sampler, [`train`] the trainer,
+//! flow-matching loss and the Euler sampler, [`sampler`] the same sampler's
+//! DiT in plain Rust for one observation (what inference runs), [`train`] the trainer,
 //! [`checkpoint`] the safetensors file and its metadata, [`infer`] a loaded
 //! policy answering one observation with one action chunk. The layout and
 //! every choice the paper leaves open are in `docs/policy.md`.
@@ -20,6 +21,7 @@ pub mod error;
 pub mod flow;
 pub mod infer;
 pub mod net;
+pub mod sampler;
 pub mod spec;
 pub mod train;
 

@@ -16,7 +16,7 @@ use super::spec::{ACTION_DIM, N_STREAMS, OBS_STEPS, STEP_DIM, Stream};
 type Result<T> = candle_core::Result<T>;
 
 const GN_EPS: f64 = 1e-5;
-const LN_EPS: f64 = 1e-6;
+pub(super) const LN_EPS: f64 = 1e-6;
 /// Width of the flow-time sinusoid.
 pub const TIME_FEATURES: usize = 256;
 
@@ -340,6 +340,17 @@ impl DitBlock {
     }
 }
 
+/// The DiT's layers, borrowed, for the plain-Rust sampler
+/// (`super::sampler`). Per block: adaln, qkv, attn_proj, cross_q,
+/// cross_proj, fc1, fc2.
+pub(super) struct DitParts<'a> {
+    pub action_in: &'a Linear,
+    pub action_pos: &'a Tensor,
+    pub blocks: Vec<[&'a Linear; 7]>,
+    pub final_adaln: &'a Linear,
+    pub final_linear: &'a Linear,
+}
+
 /// The whole network.
 #[derive(Debug)]
 pub struct Marc {
@@ -396,6 +407,30 @@ impl Marc {
             final_adaln: zero_linear(d, 2 * d, vb.pp("final.adaln"))?,
             final_linear: zero_linear(d, ACTION_DIM * p, vb.pp("final.linear"))?,
         })
+    }
+
+    pub(super) fn dit_parts(&self) -> DitParts<'_> {
+        DitParts {
+            action_in: &self.action_in,
+            action_pos: &self.action_pos,
+            blocks: self
+                .blocks
+                .iter()
+                .map(|b| {
+                    [
+                        &b.adaln,
+                        &b.qkv,
+                        &b.attn_proj,
+                        &b.cross_q,
+                        &b.cross_proj,
+                        &b.fc1,
+                        &b.fc2,
+                    ]
+                })
+                .collect(),
+            final_adaln: &self.final_adaln,
+            final_linear: &self.final_linear,
+        }
     }
 
     /// One stream's raw tokens (before masking and embeddings): images

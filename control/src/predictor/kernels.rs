@@ -9,7 +9,7 @@
 /// along contiguous rows and vectorises. `FMA` selects fused multiply-adds
 /// (only inside the AVX2+FMA build, where they are single instructions).
 #[inline(always)]
-pub(super) fn matmul_batch<const FMA: bool>(
+pub(crate) fn matmul_batch<const FMA: bool>(
     wt: &[f32],
     rows: usize,
     cols: usize,
@@ -134,7 +134,7 @@ pub(super) mod fma_kernel {
 }
 
 /// Row-major [rows × cols] → column-major (the transpose, row-major).
-pub(super) fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+pub(crate) fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut t = vec![0.0; rows * cols];
     for r in 0..rows {
         for c in 0..cols {

@@ -23,7 +23,7 @@
 
 mod bundle;
 mod groups;
-mod kernels;
+pub(crate) mod kernels;
 mod model;
 
 pub use bundle::{
