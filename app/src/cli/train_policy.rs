@@ -38,6 +38,10 @@ pub struct TrainPolicyArgs {
     /// Continue from `--out` (its weights and step count).
     #[arg(long)]
     pub resume: bool,
+    /// Start every stream's backbone from a torchvision ResNet-18 state dict
+    /// (safetensors, torchvision names; fits the `paper` widths).
+    #[arg(long)]
+    pub backbone: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// The share of episodes held out for the validation loss (at least one
@@ -107,6 +111,12 @@ pub fn run(args: &TrainPolicyArgs) -> Result<TrainReport> {
     let (n_train, n_val) = (train.len(), val.len());
     let ticks: usize = train.iter().map(Demo::len).sum();
     let data = PolicyDataset::new(train)?;
+    if args.resume && args.backbone.is_some() && args.out.exists() {
+        bail!(
+            "--backbone starts a new training; --resume continues {} with its own weights",
+            args.out.display()
+        );
+    }
     let mut trainer = if args.resume && args.out.exists() {
         let ckpt = Checkpoint::load(&args.out).context("reading the checkpoint to resume")?;
         check_resume(&ckpt, &cfg, variant, &hands, &args.out)?;
@@ -114,7 +124,19 @@ pub fn run(args: &TrainPolicyArgs) -> Result<TrainReport> {
         t.cfg.steps = cfg.steps;
         t
     } else {
-        Trainer::new(cfg.clone(), variant, data, val, args.seed)?
+        let mut t = Trainer::new(cfg.clone(), variant, data, val, args.seed)?;
+        if let Some(file) = &args.backbone {
+            let got = t
+                .load_backbone(file)
+                .with_context(|| format!("loading the backbone {}", file.display()))?;
+            println!(
+                "backbone {}: {} parameters into each of {} encoders",
+                file.display(),
+                got.per_stream,
+                got.streams
+            );
+        }
+        t
     };
     println!(
         "training {} ({} config) on {n_train} episodes ({ticks} ticks) of {}, {n_val} held out; {} steps of batch {}",

@@ -9,10 +9,12 @@
 //! over the action chunk, cross-attention to the visual tokens), [`flow`] the
 //! flow-matching loss and the Euler sampler, [`sampler`] the same sampler's
 //! DiT in plain Rust for one observation (what inference runs), [`train`] the trainer,
-//! [`checkpoint`] the safetensors file and its metadata, [`infer`] a loaded
+//! [`checkpoint`] the safetensors file and its metadata, [`backbone`]
+//! pretrained torchvision ResNet-18 weights for the encoders, [`infer`] a loaded
 //! policy answering one observation with one action chunk. The layout and
 //! every choice the paper leaves open are in `docs/policy.md`.
 
+pub mod backbone;
 pub mod checkpoint;
 pub mod config;
 pub mod conv;

@@ -7,6 +7,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use retarget::rng::Rng;
 
+use super::backbone::{BackboneLoad, load_backbone};
 use super::checkpoint::{Checkpoint, CheckpointMeta, ObservationSpec, Tensors};
 use super::config::{PolicyConfig, Variant};
 use super::data::{Demo, NO_FRAME, Normalization, PolicyDataset};
@@ -307,6 +308,30 @@ impl Trainer {
         t.rng = Rng::new(m.seed ^ (m.steps as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         t.opt.set_learning_rate(learning_rate(&t.cfg, t.step));
         Ok(t)
+    }
+
+    /// Sets every stream's backbone from a torchvision ResNet-18 state dict
+    /// ([`super::backbone`]); the weights' average restarts from them.
+    pub fn load_backbone(&mut self, path: &std::path::Path) -> Result<BackboneLoad> {
+        let loaded = {
+            let data = self
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| PolicyError::Dataset("poisoned parameters".into()))?;
+            load_backbone(&data, path)?
+        };
+        self.ema = ema_init(&self.varmap)?;
+        Ok(loaded)
+    }
+
+    /// Every parameter by name (the backbone tests and tools).
+    pub fn vars(&self) -> std::collections::HashMap<String, Var> {
+        self.varmap
+            .data()
+            .lock()
+            .map(|d| d.clone())
+            .unwrap_or_default()
     }
 
     pub fn norm(&self) -> &Normalization {
