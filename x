@@ -12,7 +12,8 @@ BUILD_PKGS=(pkg-config gcc libudev-dev)
 RUN_PKGS=(mesa-vulkan-drivers libvulkan1 libx11-6 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0 libgl1 libegl1)
 # Headless rendering for GUI snapshot tests; xvfb for real-window tests.
 # python3-venv: the third-party MCAP reader check (PyPI mcap + mcap-protobuf-support).
-TEST_PKGS=(mesa-vulkan-drivers libvulkan1 xvfb python3 python3-venv)
+# ffmpeg: the LeRobot export's video encoder (and the FFmpeg libraries torchcodec decodes with).
+TEST_PKGS=(mesa-vulkan-drivers libvulkan1 xvfb python3 python3-venv ffmpeg)
 
 # The Python packages the MCAP reader test uses, pinned.
 PY_PKGS=(mcap==1.6.0 mcap-protobuf-support==0.6.0 protobuf==7.37.0)
@@ -43,6 +44,27 @@ ensure_rust() {
             rustup component add "$c"
         fi
     done
+}
+
+# The LeRobot export check's venv (PyPI lerobot 0.4.4 + torch: ~8 GB with the CUDA wheels,
+# ~5 min cold): outside the clone, keyed by the pinned requirements and the Python version,
+# so every clone and CI run on the machine reuses it.
+LEROBOT_REQS=python/requirements-lerobot.txt
+
+ensure_lerobot_venv() {
+    local key
+    key=$( (cat "$LEROBOT_REQS"; python3 --version) | sha256sum | cut -c1-16)
+    local venv="${XDG_CACHE_HOME:-$HOME/.cache}/dexstudio/lerobot-venv-$key"
+    if [ ! -f "$venv/.dexstudio-complete" ]; then
+        echo "x: making the LeRobot venv ($venv; a multi-GB download the first time)"
+        rm -rf "$venv"
+        mkdir -p "$(dirname "$venv")"
+        python3 -m venv "$venv"
+        "$venv/bin/pip" install -q --disable-pip-version-check -r "$LEROBOT_REQS"
+        touch "$venv/.dexstudio-complete"
+    fi
+    export DEXSTUDIO_LEROBOT_PYTHON="$venv/bin/python"
+    export DEXSTUDIO_REQUIRE_LEROBOT=1
 }
 
 ensure_runtime_dir() {
@@ -84,6 +106,7 @@ case "$cmd" in
         ensure_rust
         ensure_runtime_dir
         ensure_python_venv
+        ensure_lerobot_venv
         require_xvfb
         start=$(date +%s)
         echo "x: cargo fmt --check"

@@ -614,6 +614,10 @@ fn load_episode(c: &Candidate, fps: u32, decoder: &mut LatentModel) -> Result<Lo
                         .unwrap_or_default(),
                 ),
             ),
+            (
+                "source_start_ns".into(),
+                Extra::I64(i64::try_from(t0).unwrap_or(i64::MAX)),
+            ),
             ("hand".into(), Extra::Str(hand.info.name.clone())),
             ("task_name".into(), Extra::Str(meta.task.clone())),
             ("object".into(), Extra::Str(meta.object.clone())),

@@ -94,6 +94,7 @@ pub struct DatasetSpec {
 /// One extra per-episode metadata value (a column of the episodes table).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Extra {
+    I64(i64),
     Str(String),
     OptF64(Option<f64>),
     StrList(Vec<String>),
@@ -336,6 +337,7 @@ impl LeRobotWriter {
         }
         for ((_, col), (_, value)) in self.extra.iter_mut().zip(ep.extra) {
             match (col, value) {
+                (Column::I64(c), Extra::I64(v)) => c.push(v),
                 (Column::Str(c), Extra::Str(v)) => c.push(v),
                 (Column::OptF64(c), Extra::OptF64(v)) => c.push(v),
                 (Column::StrList(c), Extra::StrList(v)) => c.push(v),
@@ -361,6 +363,7 @@ impl LeRobotWriter {
                 self.extra.push((
                     name.clone(),
                     match v {
+                        Extra::I64(_) => Column::I64(Vec::new()),
                         Extra::Str(_) => Column::Str(Vec::new()),
                         Extra::OptF64(_) => Column::OptF64(Vec::new()),
                         Extra::StrList(_) => Column::StrList(Vec::new()),
@@ -375,7 +378,8 @@ impl LeRobotWriter {
                 n == cn
                     && matches!(
                         (v, c),
-                        (Extra::Str(_), Column::Str(_))
+                        (Extra::I64(_), Column::I64(_))
+                            | (Extra::Str(_), Column::Str(_))
                             | (Extra::OptF64(_), Column::OptF64(_))
                             | (Extra::StrList(_), Column::StrList(_))
                             | (Extra::F64List(_), Column::F64List(_))
