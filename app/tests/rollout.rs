@@ -18,6 +18,7 @@ use control::policy::{Checkpoint, Demo, Image, PolicyConfig, PolicyDataset, Stre
 use devices::sim::{ObjectKind, SceneSpec};
 use dexstudio::cli::rollout::{Progress, RolloutArgs, rollouts, table};
 use nalgebra::{Isometry3, Vector3};
+use recorder::schema::{topic, v1};
 
 /// A synthetic demonstration near the scene's start: the end effector
 /// creeping down towards the object, the hand closing a little.
@@ -146,7 +147,41 @@ fn a_tiny_policy_rolls_out_through_the_cli_inside_the_joint_limits() {
     assert!(ep.chunk_latency_max_s > 0.0);
     // Every stream reached the network (the template cut from the scene).
     assert!(ep.stream_steps.iter().all(|n| *n > 0), "{ep:?}");
-    assert!(ep.recording.as_ref().unwrap().exists());
+    let recording = ep.recording.as_ref().unwrap();
+    assert!(recording.exists());
+    // The chunks on their own topic, each at the tick it was adopted: whole
+    // (H × 24), numbered, and the ψ the session ran at that tick is one of
+    // its rows.
+    let mut reader = recorder::EpisodeReader::open(recording).unwrap();
+    let chunks = reader
+        .read_topic::<v1::PolicyChunk>(topic::POLICY_CHUNK)
+        .unwrap();
+    assert!(
+        !chunks.is_empty() && chunks.len() as u64 <= ep.chunks,
+        "{} recorded, {} delivered",
+        chunks.len(),
+        ep.chunks
+    );
+    let latents = reader.read_topic::<v1::Latent>(topic::LATENT).unwrap();
+    for (k, (t, c)) in chunks.iter().enumerate() {
+        assert_eq!(c.actions.len(), (c.horizon * c.action_dim) as usize);
+        assert_eq!((c.horizon, c.action_dim, c.executed), (8, 24, 7));
+        assert!(k == 0 || c.index > chunks[k - 1].1.index, "{c:?}");
+        assert!(c.latency_ms > 0.0);
+        let psi = &latents
+            .iter()
+            .find(|(tl, _)| tl == t)
+            .expect("ψ at the chunk's tick")
+            .1
+            .psi;
+        let hit = c.actions.chunks_exact(24).any(|row| {
+            row[..15]
+                .iter()
+                .zip(psi)
+                .all(|(a, b)| (f64::from(*a) - f64::from(*b)).abs() < 1e-5)
+        });
+        assert!(hit, "chunk {k}: ψ {psi:?} is none of its rows");
+    }
     assert!(table(&report).contains("inspire"), "{}", table(&report));
     // Another hand is a cross-embodiment rollout, said before it runs; a
     // camera that is not there is refused.

@@ -190,6 +190,13 @@ pub enum Record {
     /// A camera frame: colour (PNG), depth (16UC1), calibration and the
     /// camera's pose on `/tf`.
     Camera(RgbdFrame),
+    /// A policy's action chunk, at the tick a rollout adopts it
+    /// (`/policy/chunk`). Shared, so that logging it copies nothing: the
+    /// inference thread allocates it.
+    PolicyChunk {
+        t_ns: u64,
+        chunk: std::sync::Arc<PolicyChunk>,
+    },
     /// A torque-calibration rig sample (`/calibration/sample`).
     Calibration {
         t_ns: u64,
@@ -209,6 +216,19 @@ pub enum Record {
         force_in_root_n: [f64; 3],
         tau_nm: Dofs,
     },
+}
+
+/// One action chunk of a policy (see `dexstudio.v1.PolicyChunk`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyChunk {
+    pub index: u32,
+    pub observation_tick: u64,
+    pub latency_ms: f64,
+    pub horizon: u32,
+    pub action_dim: u32,
+    pub executed: u32,
+    /// `horizon × action_dim`, row-major.
+    pub actions: Vec<f32>,
 }
 
 fn v3(v: &nalgebra::Vector3<f64>) -> [f64; 3] {
@@ -233,7 +253,8 @@ impl Record {
             | Self::Faults { t_ns, .. }
             | Self::LinkPoses { t_ns, .. }
             | Self::ObjectPose { t_ns, .. }
-            | Self::Calibration { t_ns, .. } => *t_ns,
+            | Self::Calibration { t_ns, .. }
+            | Self::PolicyChunk { t_ns, .. } => *t_ns,
             Self::Camera(f) => f.t_ns,
         }
     }
@@ -258,6 +279,7 @@ impl Record {
             Self::LinkPoses { .. } => topic::TF,
             Self::ObjectPose { .. } => topic::OBJECT_POSE,
             Self::Calibration { .. } => topic::CALIBRATION,
+            Self::PolicyChunk { .. } => topic::POLICY_CHUNK,
             Self::Camera(_) => return None,
         })
     }

@@ -41,6 +41,8 @@ pub mod topic {
     pub const OBJECT_POSE: &str = "/world/object";
     pub const ANNOTATIONS: &str = "/annotations";
     pub const CALIBRATION: &str = "/calibration/sample";
+    /// A policy's action chunks, as a rollout adopts them.
+    pub const POLICY_CHUNK: &str = "/policy/chunk";
 
     pub fn camera_color(camera: &str) -> String {
         format!("/camera/{camera}/color")
@@ -81,6 +83,7 @@ pub const CONTROLLER_STATE: SchemaDef = ours("dexstudio.v1.ControllerState");
 pub const TASK_PHASE: SchemaDef = ours("dexstudio.v1.TaskPhase");
 pub const INPUT_FAULTS: SchemaDef = ours("dexstudio.v1.InputFaults");
 pub const CALIBRATION_SAMPLE: SchemaDef = ours("dexstudio.v1.CalibrationSample");
+pub const POLICY_CHUNK: SchemaDef = ours("dexstudio.v1.PolicyChunk");
 
 /// A well-known Foxglove schema (name and FileDescriptorSet from the SDK).
 pub fn foxglove_schema<T: Encode>() -> (String, Vec<u8>) {

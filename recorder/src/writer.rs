@@ -292,7 +292,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             counts: WriterCounts::default(),
             last_t_ns: 0,
         };
-        let fixed: [(&str, SchemaDef); 14] = [
+        let fixed: [(&str, SchemaDef); 15] = [
             (topic::GLOVE, schema::GLOVE_KEYPOINTS),
             (topic::TRACKER, schema::TRACKER_POSE),
             (topic::LATENT, schema::LATENT),
@@ -307,6 +307,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             (topic::PHASE, schema::TASK_PHASE),
             (topic::FAULTS, schema::INPUT_FAULTS),
             (topic::CALIBRATION, schema::CALIBRATION_SAMPLE),
+            (topic::POLICY_CHUNK, schema::POLICY_CHUNK),
         ];
         for (t, s) in fixed {
             me.add_channel(t, s.name, s.data)?;
@@ -506,6 +507,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             Proto::Phase(m) => self.encode_emit(topic_name, t_ns, &m),
             Proto::Faults(m) => self.encode_emit(topic_name, t_ns, &m),
             Proto::Calibration(m) => self.encode_emit(topic_name, t_ns, &m),
+            Proto::PolicyChunk(m) => self.encode_emit(topic_name, t_ns, &m),
         }
     }
 
@@ -629,6 +631,16 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 force_target_n,
                 retreat_rad: retreat_rad.as_slice().to_vec(),
                 integrator: integrator.as_slice().to_vec(),
+            }),
+            Record::PolicyChunk { t_ns, ref chunk } => Proto::PolicyChunk(v1::PolicyChunk {
+                t_ns,
+                index: chunk.index,
+                observation_tick: chunk.observation_tick,
+                latency_ms: chunk.latency_ms,
+                horizon: chunk.horizon,
+                action_dim: chunk.action_dim,
+                executed: chunk.executed,
+                actions: chunk.actions.clone(),
             }),
             Record::Phase { t_ns, phase } => Proto::Phase(v1::TaskPhase {
                 t_ns,
@@ -866,6 +878,7 @@ enum Proto {
     Phase(v1::TaskPhase),
     Faults(v1::InputFaults),
     Calibration(v1::CalibrationSample),
+    PolicyChunk(v1::PolicyChunk),
 }
 
 fn hand_map(layout: &EpisodeLayout) -> BTreeMap<String, String> {

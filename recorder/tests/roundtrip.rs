@@ -75,7 +75,7 @@ fn every_channel_round_trips() {
         };
         assert_eq!(c.messages, expected, "{}", c.topic);
     }
-    assert_eq!(channels.len(), 14 + 1 + 1 + 3 + 1);
+    assert_eq!(channels.len(), 15 + 1 + 1 + 3 + 1);
 
     // Values decode to what was written.
     let joints: Vec<(u64, v1::HandJointState)> = r.read_topic(topic::HAND_JOINTS).unwrap();
@@ -93,6 +93,16 @@ fn every_channel_round_trips() {
     assert_eq!(j.q_rad, q_rad.as_slice());
     assert_eq!(j.q_cmd_rad, q_cmd_rad.as_slice());
     assert_eq!(j.effort_unit, "A");
+
+    let chunks: Vec<(u64, v1::PolicyChunk)> = r.read_topic(topic::POLICY_CHUNK).unwrap();
+    let (t, c) = &chunks[2];
+    assert_eq!(
+        (*t, c.t_ns, c.horizon, c.action_dim, c.executed),
+        (times[2], times[2], 3, 24, 2)
+    );
+    assert_eq!(c.actions.len(), 72);
+    assert_eq!(c.actions[71], 35.5);
+    assert_eq!(c.latency_ms, 12.5);
 
     let glove: Vec<(u64, v1::GloveKeypoints)> = r.read_topic(topic::GLOVE).unwrap();
     assert_eq!(glove[0].1.keypoints_m.len(), 63);

@@ -43,10 +43,11 @@
 //! failed request is retried on the schedule. Joint limits are the session's
 //! `JointLimitGuard`'s.
 //!
-//! Not done: the chunks are not recorded on a topic of their own (the
-//! recorder's schema has none; each executed step is recorded as the
-//! session's ψ on `/latent` and its end-effector target on
-//! `/arm/end_effector`).
+//! **Recording.** Each chunk goes to `/policy/chunk` at the tick it is
+//! adopted; the inference thread builds the shared record, the tick passes
+//! it to the recorder and hands the records it lets go of back to the
+//! thread to drop. The executed steps are also the session's ψ on
+//! `/latent` and end-effector target on `/arm/end_effector`.
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -61,13 +62,19 @@ use control::policy::spec::{
 use control::policy::{Chunk, Image, ObservationStep, Policy, PolicyError, Stream};
 use devices::RgbdFrame;
 use nalgebra::Vector3;
+use recorder::Record;
+use recorder::record::PolicyChunk;
 use retarget::latent::LatentModel;
 
 use super::dataset::TEMPLATE_CAMERAS;
 use crate::session::judge::{Criteria, Judge, Verdict};
 use crate::session::sim::SimSetup;
-use crate::session::source::{InputStatus, PollContext, SourceFault};
+use crate::session::source::{InputStatus, PollContext, RecordContext, SourceFault, latent_record};
 use crate::session::{ArmIntent, HandIntent, Intent, Session, Source};
+
+/// Recorded chunks the source may let go of between two deliveries (a
+/// pending one replaced, the current one replaced).
+const RETIRED_CAPACITY: usize = 4;
 
 /// Ticks of slack between the expected arrival of the next chunk and the
 /// end of the current one.
@@ -208,6 +215,8 @@ struct Delivered {
     obs_tick: u64,
     latency_s: f64,
     steps: Result<Vec<[f32; ACTION_DIM]>, String>,
+    /// The chunk as it is recorded (built here, on the thread).
+    record: Option<Arc<PolicyChunk>>,
 }
 
 #[derive(Default)]
@@ -215,6 +224,8 @@ struct Outbox {
     ready: Option<Delivered>,
     /// The chunk the tick last took, dropped by the thread (not the tick).
     used: Option<Delivered>,
+    /// Recorded chunks the source let go of, dropped by the thread.
+    retired: Vec<Arc<PolicyChunk>>,
     stats: RolloutStats,
 }
 
@@ -316,6 +327,13 @@ pub struct PolicySource {
     latency_ticks: u64,
     current: Buffered,
     pending: Buffered,
+    /// The recorded form of `pending` and `current`; `current_record` is
+    /// logged at the tick it is adopted (`adopted_now_ns`). Records let go
+    /// of wait in `retired` for the thread to drop them.
+    pending_record: Option<Arc<PolicyChunk>>,
+    current_record: Option<Arc<PolicyChunk>>,
+    adopted_now_ns: Option<u64>,
+    retired: Vec<Arc<PolicyChunk>>,
     last_psi: [f64; LATENT_DIM],
     /// An error delivered, to report as a fault on the next poll.
     failed: bool,
@@ -353,11 +371,15 @@ impl PolicySource {
             config.horizon
         );
         let shared = Arc::new(Shared::default());
+        // Room for the records let go of between two deliveries, so that
+        // moving them never allocates on the tick.
+        lock(&shared.outbox).retired.reserve(RETIRED_CAPACITY);
         let cameras_off = config.cameras_off.clone();
+        let executed = config.executed;
         let thread_shared = shared.clone();
         let thread = std::thread::Builder::new()
             .name("policy".into())
-            .spawn(move || serve(&model, &thread_shared, &cameras_off))
+            .spawn(move || serve(&model, &thread_shared, &cameras_off, executed))
             .context("starting the policy's inference thread")?;
         let latency_ticks = ticks_of(config.latency_guess_s, config.rate_hz);
         Ok(Self {
@@ -372,6 +394,10 @@ impl PolicySource {
             latency_ticks,
             current: Buffered::new(config.horizon),
             pending: Buffered::new(config.horizon),
+            pending_record: None,
+            current_record: None,
+            adopted_now_ns: None,
+            retired: Vec::with_capacity(RETIRED_CAPACITY),
             last_psi: config.initial_psi,
             failed: false,
             config,
@@ -463,6 +489,7 @@ impl PolicySource {
         let Some(d) = out.ready.take() else {
             return;
         };
+        out.retired.append(&mut self.retired);
         match &d.steps {
             Ok(steps) => {
                 let lat = ticks_of(d.latency_s, self.config.rate_hz);
@@ -477,6 +504,9 @@ impl PolicySource {
                 self.pending.steps.extend_from_slice(&steps[..n]);
                 self.pending.obs_tick = d.obs_tick;
                 self.pending.from_tick = from;
+                if let Some(old) = std::mem::replace(&mut self.pending_record, d.record.clone()) {
+                    self.retired.push(old);
+                }
             }
             Err(_) => self.failed = true,
         }
@@ -492,10 +522,16 @@ impl PolicySource {
     }
 
     /// The action step due this tick, if any.
-    fn due_step(&mut self, tick: u64) -> Option<[f32; ACTION_DIM]> {
+    fn due_step(&mut self, tick: u64, now_ns: u64) -> Option<[f32; ACTION_DIM]> {
+        self.adopted_now_ns = None;
         if self.pending.from_tick <= tick {
             std::mem::swap(&mut self.current, &mut self.pending);
             self.pending.from_tick = u64::MAX;
+            let adopted = self.pending_record.take();
+            if let Some(old) = std::mem::replace(&mut self.current_record, adopted) {
+                self.retired.push(old);
+            }
+            self.adopted_now_ns = self.current_record.as_ref().map(|_| now_ns);
         }
         if self.current.from_tick > tick {
             return None;
@@ -568,7 +604,7 @@ impl Source for PolicySource {
         if std::mem::take(&mut self.failed) {
             return Err(SourceFault("policy inference failed"));
         }
-        match self.due_step(tick) {
+        match self.due_step(tick, cx.now_ns) {
             Some(a) if a.iter().all(|v| v.is_finite()) => {
                 let (psi, target) = split_action(&a);
                 self.last_psi = psi;
@@ -590,6 +626,18 @@ impl Source for PolicySource {
         }
     }
 
+    fn record(&self, cx: &RecordContext<'_>, log: &mut dyn FnMut(Record)) {
+        if let Some(psi) = cx.psi {
+            log(latent_record(cx.now_ns, psi));
+        }
+        if let (Some(t_ns), Some(chunk)) = (self.adopted_now_ns, &self.current_record) {
+            log(Record::PolicyChunk {
+                t_ns,
+                chunk: chunk.clone(),
+            });
+        }
+    }
+
     fn device_names(&self, out: &mut Vec<(&'static str, String)>) {
         out.push(("policy", self.name.clone()));
     }
@@ -602,7 +650,7 @@ fn ticks_of(s: f64, rate_hz: f64) -> u64 {
 
 /// The inference thread: takes steps in order, encodes each once, samples a
 /// chunk from the kept previous step and this one when asked.
-fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera]) {
+fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera], executed: usize) {
     /// However the thread ends, nobody waits for it any more.
     struct Ended<'a>(&'a Shared);
     impl Drop for Ended<'_> {
@@ -661,8 +709,26 @@ fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera]) {
         let latency_s = msg.sent.elapsed().as_secs_f64();
         let obs_tick = msg.tick;
         drop(msg);
+        let record = steps.as_ref().ok().map(|steps| {
+            Arc::new(PolicyChunk {
+                index: 0,
+                observation_tick: obs_tick,
+                latency_ms: latency_s * 1e3,
+                horizon: steps.len() as u32,
+                action_dim: ACTION_DIM as u32,
+                executed: executed as u32,
+                actions: steps.iter().flatten().copied().collect(),
+            })
+        });
         let mut out = lock(&shared.outbox);
         out.used = None;
+        out.retired.clear();
+        let record = record.map(|mut r| {
+            if let Some(c) = Arc::get_mut(&mut r) {
+                c.index = out.stats.chunks as u32;
+            }
+            r
+        });
         match &steps {
             Ok(_) => {
                 out.stats.chunks += 1;
@@ -677,6 +743,7 @@ fn serve<M: ChunkModel>(model: &M, shared: &Shared, cameras_off: &[Camera]) {
             obs_tick,
             latency_s,
             steps: steps.map_err(|e| e.to_string()),
+            record,
         });
         shared.in_flight.store(false, Ordering::Release);
         drop(out);

@@ -177,7 +177,7 @@ pub trait Source: Send {
     fn device_names(&self, out: &mut Vec<(&'static str, String)>);
 }
 
-fn latent_record(t_ns: u64, psi: &[f64]) -> Record {
+pub(crate) fn latent_record(t_ns: u64, psi: &[f64]) -> Record {
     let mut v = [0f32; recorder::record::LATENT_DIM];
     for (d, s) in v.iter_mut().zip(psi) {
         *d = *s as f32;

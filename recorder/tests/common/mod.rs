@@ -191,5 +191,17 @@ pub fn all_records(t_ns: u64, n_dof: usize, n_links: usize) -> Vec<Record> {
                 lateral_rad: -0.3,
             },
         }),
+        Record::PolicyChunk {
+            t_ns,
+            chunk: std::sync::Arc::new(recorder::record::PolicyChunk {
+                index: (t_ns / 10_000_000) as u32,
+                observation_tick: t_ns / 50_000_000,
+                latency_ms: 12.5,
+                horizon: 3,
+                action_dim: 24,
+                executed: 2,
+                actions: (0..72).map(|i| i as f32 * 0.5).collect(),
+            }),
+        },
     ]
 }
