@@ -4,9 +4,11 @@ observation steps through every stream encoder, 16 Euler steps) for the
 `paper` and `cpu` configs, and one `cpu`-config training step (batch 16,
 forward, backward, AdamW). Two threads, like the 2-core machine.
 
-    /tmp/torch-venv/bin/python python/bench_marc.py
+    /tmp/torch-venv/bin/python python/bench_marc.py          # all
+    /tmp/torch-venv/bin/python python/bench_marc.py train    # the training step only
 """
 
+import sys
 import time
 
 import torch
@@ -26,11 +28,16 @@ def images(cfg, b):
 
 
 def timeit(f, n):
+    """Mean seconds per call over n calls after one warm-up (the fastest
+    call is printed too: on a loaded machine it is the better estimate)."""
     f()
-    t = time.perf_counter()
+    times = []
     for _ in range(n):
+        t = time.perf_counter()
         f()
-    return (time.perf_counter() - t) / n
+        times.append(time.perf_counter() - t)
+    timeit.fastest = min(times)
+    return sum(times) / n
 
 
 def chunk(net, cfg, steps=16):
@@ -48,7 +55,7 @@ def chunk(net, cfg, steps=16):
         return a
 
 
-for name, cfg, n in [("paper", PAPER, 3), ("cpu", CPU, 10)]:
+for name, cfg, n in [] if sys.argv[1:] == ["train"] else [("paper", PAPER, 3), ("cpu", CPU, 10)]:
     net = Marc(cfg).eval()
     print(f"chunk/{name}/both_steps: {timeit(lambda: chunk(net, cfg), n) * 1e3:.1f} ms")
 
@@ -72,4 +79,4 @@ def step():
     opt.step()
 
 
-print(f"train_step/cpu_b{b}: {timeit(step, 10) * 1e3:.1f} ms")
+print(f"train_step/cpu_b{b}: {timeit(step, 10) * 1e3:.1f} ms (fastest {timeit.fastest * 1e3:.1f} ms)")

@@ -201,6 +201,19 @@ def write_input(frames: np.ndarray, depth: bool, depth_max_m: float) -> np.ndarr
     return np.moveaxis(x, -1, -3).astype(np.float32)
 
 
+def write_input_torch(pixels, depth: bool, depth_max_m: float):
+    """write_input on a torch tensor of pixels (on any device), the same
+    float32 operations in the same order."""
+    import torch
+    if depth:
+        d_m = pixels.to(torch.float32) / 1000.0
+        return (2.0 * (torch.clamp(d_m, max=depth_max_m) / depth_max_m) - 1.0).unsqueeze(-3)
+    mean = torch.tensor(IMAGENET_MEAN, device=pixels.device)
+    std = torch.tensor(IMAGENET_STD, device=pixels.device)
+    x = (pixels.to(torch.float32) / 255.0 - mean) / std
+    return x.movedim(-1, -3).contiguous()
+
+
 # --- the export -------------------------------------------------------------
 
 @dataclass
@@ -401,10 +414,12 @@ def normalized_state(cfg, norm_state: MinMax, raw: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_batch(cfg, norm, demos, frames, picks, rng: np.random.Generator | None):
+def make_batch(cfg, norm, demos, frames, picks, rng: np.random.Generator | None, pixels: bool = False):
     """One minibatch of (demo, tick) picks as numpy arrays: images per stream
     [B, 2, c, h, w] float32, state [B, 148], actions [B, H, 24], mask bool
-    [B, 2, S, K]. `rng` None is evaluation (centre crop, no masks)."""
+    [B, 2, S, K]. `rng` None is evaluation (centre crop, no masks).
+    `pixels`: the images as their cropped u8 / u16 pixels instead
+    ([B, 2, h, w(, 3)]), for `write_input_torch` on the GPU."""
     b, k, hor = len(picks), cfg["keypoints"], cfg["horizon"]
     state = np.zeros((b, OBS_STEPS, STEP_DIM), np.float32)
     actions = np.zeros((b, hor, ACTION_DIM), np.float32)
@@ -442,6 +457,8 @@ def make_batch(cfg, norm, demos, frames, picks, rng: np.random.Generator | None)
                 raw[s][i, j] = img[y0:y0 + h, x0:x0 + w]
                 if rng is not None:
                     mask[i, j, si, :] = rng.random(k) < cfg["patch_mask_p"]
+    if pixels:
+        return raw, state.reshape(b, OBS_STEPS * STEP_DIM), actions, mask
     images = {s: write_input(raw[s], STREAM_DEPTH[s], cfg["depth_max_m"]) for s in STREAMS}
     return images, state.reshape(b, OBS_STEPS * STEP_DIM), actions, mask
 

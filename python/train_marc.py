@@ -172,10 +172,15 @@ def sample_u(rng: np.random.Generator, n: int) -> np.ndarray:
     return (0.999 * (1.0 - (1.0 - rng.random(n)) ** (1.0 / 1.5))).astype(np.float32)
 
 
-def to_device(batch, device):
-    images, state, actions, mask = batch
-    return ({s: torch.from_numpy(v).to(device, non_blocking=True) for s, v in images.items()},
-            torch.from_numpy(state).to(device), torch.from_numpy(actions).to(device),
+def to_device(batch, cfg, device):
+    """make_batch(pixels=True)'s arrays on `device`, the pixels turned into
+    network inputs there (write_input's arithmetic, done by the GPU)."""
+    pixels, state, actions, mask = batch
+    images = {}
+    for s, v in pixels.items():
+        t = torch.from_numpy(v.astype(np.int32) if md.STREAM_DEPTH[s] else v).to(device, non_blocking=True)
+        images[s] = md.write_input_torch(t, md.STREAM_DEPTH[s], cfg["depth_max_m"])
+    return (images, torch.from_numpy(state).to(device), torch.from_numpy(actions).to(device),
             torch.from_numpy(mask).to(device))
 
 
@@ -203,7 +208,7 @@ def validate(net, cfg, norm, val, frames, device, autocast):
     with torch.no_grad():
         for _ in range(4):
             picks = md.draw_picks(val, min(cfg["batch"], 32), rng)
-            batch = to_device(md.make_batch(cfg, norm, val, frames, picks, None), device)
+            batch = to_device(md.make_batch(cfg, norm, val, frames, picks, None, pixels=True), cfg, device)
             total += float(flow_loss(net, batch, rng, device, autocast))
     return total / 4
 
@@ -313,7 +318,18 @@ def main(argv=None):
     opt = torch.optim.AdamW(net.parameters(), lr=learning_rate(cfg, 0), betas=(0.9, 0.999),
                             eps=1e-8, weight_decay=cfg["weight_decay"])
     ema = {k: v.detach().clone() for k, v in net.state_dict().items()} if rank == 0 else None
-    rng = np.random.default_rng([args.seed, rank])
+    # Two generators per rank: the data's (picks, crops, masks), drawn one
+    # batch ahead on a thread of its own, and the flow's (noise, flow times).
+    data_rng = np.random.default_rng([args.seed, rank, 0])
+    rng = np.random.default_rng([args.seed, rank, 1])
+    from concurrent.futures import ThreadPoolExecutor
+    loader = ThreadPoolExecutor(max_workers=1)
+
+    def next_batch():
+        picks = md.draw_picks(train, per_rank, data_rng)
+        return md.make_batch(cfg, norm, train, frames, picks, data_rng, pixels=True)
+
+    pending = loader.submit(next_batch)
     if args.precision == "bf16":
         autocast = lambda: torch.autocast(device.type, dtype=torch.bfloat16)  # noqa: E731
     else:
@@ -322,8 +338,9 @@ def main(argv=None):
 
     smooth, last_val, start, step = None, None, time.perf_counter(), 0
     while step < cfg["steps"]:
-        picks = md.draw_picks(train, per_rank, rng)
-        batch = to_device(md.make_batch(cfg, norm, train, frames, picks, rng), device)
+        batch = to_device(pending.result(), cfg, device)
+        if step + 1 < cfg["steps"]:
+            pending = loader.submit(next_batch)
         for g in opt.param_groups:
             g["lr"] = learning_rate(cfg, step)
         loss = flow_loss(model, batch, rng, device, autocast)

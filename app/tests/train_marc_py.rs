@@ -133,7 +133,8 @@ fn pytorch_trains_from_the_lerobot_export_and_rust_loads_the_checkpoint() {
     // check_marc_data.py compares with).
     let tiny = PolicyConfig::tiny();
     let loaded =
-        dexstudio::policy::dataset::load_demos(&[rec.clone()], &tiny, &mut |_, _| {}).unwrap();
+        dexstudio::policy::dataset::load_demos(std::slice::from_ref(&rec), &tiny, &mut |_, _| {})
+            .unwrap();
     assert_eq!(loaded.demos.len(), 1, "skipped: {:?}", loaded.skipped);
     let rust_norm = PolicyDataset::new(loaded.demos).unwrap().norm;
 
