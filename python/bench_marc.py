@@ -2,12 +2,14 @@
 --bench policy` measures on the Rust side: one action chunk (both
 observation steps through every stream encoder, 16 Euler steps) for the
 `paper` and `cpu` configs, and one `cpu`-config training step (batch 16,
-forward, backward, AdamW). Two threads, like the 2-core machine.
+forward, backward, AdamW). Two threads, like the 2-core machine
+(`BENCH_THREADS=N` for another count).
 
     /tmp/torch-venv/bin/python python/bench_marc.py          # all
     /tmp/torch-venv/bin/python python/bench_marc.py train    # the training step only
 """
 
+import os
 import sys
 import time
 
@@ -15,7 +17,7 @@ import torch
 
 from marc_reference import CPU, CPU_TRAIN, PAPER, STREAMS, STREAM_CHANNELS, Marc
 
-torch.set_num_threads(2)
+torch.set_num_threads(int(os.environ.get("BENCH_THREADS", "2")))
 torch.manual_seed(0)
 
 

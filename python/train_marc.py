@@ -99,6 +99,16 @@ def with_variant(cfg: dict, variant: str) -> dict:
     return cfg
 
 
+def f32_text(x) -> str:
+    """The shortest decimal that reads back as the same float32 (what Rust
+    writes for an f32), e.g. 0.275 rather than 0.2750000059604645."""
+    return str(np.float32(x))
+
+
+def f32_list_json(v) -> str:
+    return "[" + ",".join(f32_text(x) for x in v) + "]"
+
+
 def to_toml(cfg: dict) -> str:
     """The config as `PolicyConfig::from_toml` reads it (every field; floats
     written as floats, so serde's f64 fields parse)."""
@@ -106,8 +116,8 @@ def to_toml(cfg: dict) -> str:
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, (list, tuple)):
-            if k == "scene_roi":
-                return "[" + ", ".join(repr(float(np.float32(x))) for x in v) + "]"
+            if k == "scene_roi":  # f32 in Rust: its shortest form, as Rust writes it
+                return "[" + ", ".join(f32_text(x) for x in v) + "]"
             return "[" + ", ".join(str(int(x)) for x in v) + "]"
         if k in FLOAT_FIELDS:
             return repr(float(v))
@@ -222,17 +232,19 @@ def save_checkpoint(path, ema: dict, cfg, variant, norm, hands, episodes, steps,
         "format_version": str(FORMAT_VERSION),
         "config": to_toml(cfg),
         "variant": variant,
-        "normalization": json.dumps({"state": norm["state"].to_json(), "action": norm["action"].to_json()}),
+        "normalization": "{" + ",".join(
+            f'"{part}":{{"min":{f32_list_json(norm[part].min)},"max":{f32_list_json(norm[part].max)}}}'
+            for part in ("state", "action")) + "}",
         "observation_spec": json.dumps(OBSERVATION_SPEC),
         "hands": json.dumps(hands),
         "episodes": json.dumps(episodes),
         "software_version": VERSION,
         "steps": str(steps),
         "seed": str(seed),
-        "train_loss": repr(float(np.float32(train_loss))),
+        "train_loss": f32_text(train_loss),
     }
     if val_loss is not None:
-        meta["val_loss"] = repr(float(np.float32(val_loss)))
+        meta["val_loss"] = f32_text(val_loss)
     tensors = {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in ema.items()}
     tmp = str(path) + ".partial"
     save_file(tensors, tmp, metadata=meta)
