@@ -253,10 +253,12 @@ def save_checkpoint(path, ema: dict, cfg, variant, norm, hands, episodes, steps,
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--dataset", required=True, help="a LeRobot v3 dataset from `dexstudio export lerobot`")
+    ap.add_argument("--dataset", help="a LeRobot v3 dataset from `dexstudio export lerobot`")
     ap.add_argument("--config", default="cpu", help="paper, cpu, tiny or a TOML file with every PolicyConfig field")
     ap.add_argument("--variant", default="marc", choices=VARIANTS)
-    ap.add_argument("--out", required=True, help="the checkpoint (safetensors)")
+    ap.add_argument("--out", help="the checkpoint (safetensors)")
+    ap.add_argument("--print-config", action="store_true",
+                    help="print the config (with the variant and --steps) as the checkpoint's TOML and stop")
     ap.add_argument("--steps", type=int, help="optimisation steps (default: the config's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--val-fraction", type=float, default=0.1)
@@ -271,6 +273,15 @@ def main(argv=None):
     # DDP notes that a 1x1 conv's weight gradient has other (equivalent)
     # strides than its bucket: harmless, and said once per process per run.
     warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
+
+    if args.print_config:
+        cfg = with_variant(load_config(args.config), args.variant)
+        if args.steps is not None:
+            cfg["steps"] = args.steps
+        print(to_toml(cfg), end="")
+        return
+    if not (args.dataset and args.out):
+        ap.error("--dataset and --out are required")
 
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))

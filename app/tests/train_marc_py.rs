@@ -147,6 +147,35 @@ fn pytorch_trains_from_the_lerobot_export_and_rust_loads_the_checkpoint() {
             return;
         }
     };
+    // The presets are PolicyConfig's, field for field (a change to
+    // control::policy::config must be mirrored in python/train_marc.py).
+    let mut differ = Vec::new();
+    for (name, cfg) in [
+        ("paper", PolicyConfig::paper()),
+        ("cpu", PolicyConfig::cpu()),
+        ("tiny", PolicyConfig::tiny()),
+    ] {
+        let toml = run_python(
+            &py,
+            &[
+                &python_script("train_marc.py"),
+                "--config",
+                name,
+                "--print-config",
+            ],
+        );
+        let theirs =
+            PolicyConfig::from_toml(&toml).unwrap_or_else(|e| panic!("{name}: {e}\n{toml}"));
+        if theirs != cfg {
+            differ.push(format!("`{name}`:\n  python {theirs:?}\n  rust   {cfg:?}"));
+        }
+    }
+    assert!(
+        differ.is_empty(),
+        "python/train_marc.py's presets are not PolicyConfig's: {}",
+        differ.join("\n")
+    );
+
     let (out_s, rec_s) = (out.to_str().unwrap(), rec.to_str().unwrap());
     let check = run_python(
         &py,
