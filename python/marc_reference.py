@@ -80,7 +80,7 @@ PAPER_TRAIN = TrainConfig(executed=149, batch=64, lr=1.4e-4, steps=60_000)
 
 CPU = MarcConfig(
     resize_h=48, resize_w=48, crop_h=44, crop_w=44, template_size=24,
-    widths=[16, 32, 64, 128], blocks=[2, 2, 2, 2], gn_groups=8, keypoints=8,
+    widths=[16, 32, 64, 128], blocks=[2, 2, 0, 0], gn_groups=8, keypoints=8,
     d_model=128, heads=4, depth=4, horizon=150, action_patch=5,
 )
 CPU_TRAIN = TrainConfig(executed=149, batch=16, lr=3e-4, steps=2_000)

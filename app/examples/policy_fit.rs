@@ -76,5 +76,44 @@ fn main() -> Result<()> {
             }
         }
     }
+    // Timing-free: where the chunk from tick 1 bottoms out (its lowest
+    // end-effector target, the grasp) against where the demonstration does.
+    // The scripted operator varies every segment's duration by ±20 %, so a
+    // sample can be a right trajectory at another pace; its grasp point
+    // cannot be elsewhere.
+    let lowest = |steps: &[[f32; control::policy::ACTION_DIM]]| {
+        steps
+            .iter()
+            .min_by(|a, b| a[17].total_cmp(&b[17]))
+            .map(|a| [a[15], a[16], a[17]])
+            .unwrap_or_default()
+    };
+    let demo_low = lowest(&d.actions);
+    let step = |k: usize| ObservationStep {
+        state: d.states[k],
+        images: std::array::from_fn(|s| {
+            let f = d.frame_at[s][k];
+            (f != NO_FRAME).then(|| d.frames[s][f as usize].clone())
+        }),
+    };
+    for seed in 1u64..=4 {
+        let c = policy.infer(
+            &Observation {
+                steps: [step(0), step(1)],
+            },
+            &[],
+            seed,
+        )?;
+        let p = lowest(&c.steps);
+        let dxy = ((p[0] - demo_low[0]).powi(2) + (p[1] - demo_low[1]).powi(2)).sqrt();
+        println!(
+            "grasp point seed {seed}: |Δxy| {:.0} mm, Δz {:+.0} mm (demo at {:+.3} {:+.3} {:+.3})",
+            1000.0 * dxy,
+            1000.0 * (p[2] - demo_low[2]),
+            demo_low[0],
+            demo_low[1],
+            demo_low[2]
+        );
+    }
     Ok(())
 }

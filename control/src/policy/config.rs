@@ -147,6 +147,9 @@ impl PolicyConfig {
             scene_roi: [0.275, 0.2333, 0.4, 0.5333],
             template_size: 24,
             widths: [16, 32, 64, 128],
+            // Stages 3 and 4 left out: at 44 px they would leave the
+            // SpatialSoftmax a 2 × 2 map; after stage 2 it reads 6 × 6.
+            blocks: [2, 2, 0, 0],
             gn_groups: 8,
             keypoints: 8,
             d_model: 128,
@@ -266,8 +269,12 @@ impl PolicyConfig {
                 self.template_size
             ));
         }
-        if self.widths.contains(&0) || self.blocks.contains(&0) || self.gn_groups == 0 {
-            return bad("widths, blocks and gn_groups must be positive".into());
+        // A stage with no blocks is left out (the SpatialSoftmax then reads
+        // the last stage that has blocks).
+        if self.widths.contains(&0) || self.blocks.iter().all(|b| *b == 0) || self.gn_groups == 0 {
+            return bad(
+                "widths and gn_groups must be positive, and some stage must have blocks".into(),
+            );
         }
         for w in self.widths {
             if w % self.gn_groups.min(w) != 0 {
