@@ -62,23 +62,6 @@ pub fn decode_png_rgb8(data: &[u8]) -> Result<(u32, u32, Vec<u8>)> {
     Ok((w, h, rgb))
 }
 
-#[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used, clippy::expect_used)]
-    use super::*;
-
-    #[test]
-    fn png_round_trip_is_lossless() {
-        let (w, h) = (37u32, 23u32);
-        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
-        let mut out = Vec::new();
-        encode_png_rgb8(&rgb, w, h, &mut out).unwrap();
-        assert_eq!(decode_png_rgb8(&out).unwrap(), (w, h, rgb));
-        assert!(encode_png_rgb8(&[0; 5], 2, 2, &mut out).is_err());
-        assert!(decode_png_rgb8(b"not a png").is_err());
-    }
-}
-
 /// Decode a depth message as the recorder writes it (`foxglove.RawImage`,
 /// encoding `16UC1`, little-endian millimetres, 0 = no return); returns
 /// (width, height, millimetres row-major).
@@ -118,4 +101,21 @@ pub fn compressed_image_data(message: &[u8]) -> Result<Vec<u8>> {
     foxglove::messages::CompressedImage::decode(message)
         .map(|m| m.data.to_vec())
         .map_err(|e| RecorderError::Image(format!("colour message: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn png_round_trip_is_lossless() {
+        let (w, h) = (37u32, 23u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let mut out = Vec::new();
+        encode_png_rgb8(&rgb, w, h, &mut out).unwrap();
+        assert_eq!(decode_png_rgb8(&out).unwrap(), (w, h, rgb));
+        assert!(encode_png_rgb8(&[0; 5], 2, 2, &mut out).is_err());
+        assert!(decode_png_rgb8(b"not a png").is_err());
+    }
 }

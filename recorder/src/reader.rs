@@ -258,6 +258,9 @@ pub struct ChannelInfo {
     pub messages: u64,
 }
 
+/// Raw messages by topic: (log time ns, bytes), in log-time order.
+pub type RawByTopic = BTreeMap<String, Vec<(u64, Vec<u8>)>>;
+
 /// One message as stored.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RawMessage {
@@ -698,6 +701,51 @@ impl EpisodeReader {
             .into_iter()
             .map(|(t, m)| (t, m.data.to_vec()))
             .collect())
+    }
+
+    /// Every message of `topics`, grouped by topic (each in log-time
+    /// order), in one pass over the chunks: an export that wants a dozen
+    /// topics decompresses each chunk once, not once per topic.
+    pub fn messages_by_topic(&mut self, topics: &[&str]) -> Result<RawByTopic> {
+        let mut out: RawByTopic = topics.iter().map(|t| (t.to_string(), Vec::new())).collect();
+        if topics.is_empty() {
+            return Ok(out);
+        }
+        for m in self.messages(topics)? {
+            let m = m?;
+            if let Some(v) = out.get_mut(&*m.topic) {
+                v.push((m.log_time_ns, m.data));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Decodes messages of `topic` (as [`Self::messages_by_topic`] gives
+    /// them) as `M`; an error names the file, topic and time.
+    pub fn decode_topic<M: prost::Message + Default>(
+        &self,
+        topic: &str,
+        raw: &[(u64, Vec<u8>)],
+    ) -> Result<Vec<(u64, M)>> {
+        let schema = self
+            .channels()
+            .into_iter()
+            .find(|c| c.topic == topic)
+            .map(|c| c.schema)
+            .unwrap_or_default();
+        raw.iter()
+            .map(|(t, data)| {
+                M::decode(data.as_slice())
+                    .map(|m| (*t, m))
+                    .map_err(|source| RecorderError::Decode {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        schema: schema.clone(),
+                        log_time_ns: *t,
+                        source,
+                    })
+            })
+            .collect()
     }
 
     /// Decodes every message of one topic as `M`.

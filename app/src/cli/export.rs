@@ -247,7 +247,8 @@ fn select(files: &[PathBuf], selector: &str) -> Result<Vec<PathBuf>> {
     Ok(files
         .iter()
         .zip(keep)
-        .filter_map(|(f, k)| k.then(|| f.clone()))
+        .filter(|(_, k)| *k)
+        .map(|(f, _)| f.clone())
         .collect())
 }
 
@@ -323,13 +324,18 @@ fn first_look(
         }
     }
     cameras.sort();
-    let latents = reader
-        .read_topic::<v1::Latent>(topic::LATENT)
+    // The tick rate from the first ticks (the first chunks only).
+    let tick_ns: Vec<u64> = reader
+        .messages(&[topic::LATENT])
+        .map_err(|e| fail(&e))?
+        .take(64)
+        .map(|m| m.map(|m| m.log_time_ns))
+        .collect::<recorder::Result<_>>()
         .map_err(|e| fail(&e))?;
-    let mut gaps: Vec<u64> = latents.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    let mut gaps: Vec<u64> = tick_ns.windows(2).map(|w| w[1] - w[0]).collect();
     gaps.sort_unstable();
     let Some(&median) = gaps.get(gaps.len() / 2).filter(|g| **g > 0) else {
-        return Ok(Err(format!("{} ticks: no tick rate", latents.len())));
+        return Ok(Err(format!("{} ticks: no tick rate", tick_ns.len())));
     };
     Ok(Ok(Candidate {
         path: path.to_path_buf(),
@@ -469,7 +475,7 @@ fn dataset_spec(c: &Candidate, fps: u32) -> DatasetSpec {
 /// One stream's recorded frames and, per row, which of them.
 struct StreamFrames {
     kind: StreamKind,
-    /// Colour: PNG bytes; depth: `foxglove.RawImage` messages.
+    /// `foxglove.CompressedImage` (PNG) or `foxglove.RawImage` messages.
     frames: Vec<Vec<u8>>,
     at: Vec<usize>,
 }
@@ -490,42 +496,60 @@ fn load_episode(c: &Candidate, fps: u32, decoder: &mut LatentModel) -> Result<Lo
     let meta = reader.meta()?;
     let annotations = reader.annotations()?.unwrap_or_default();
     let hand = reader.hand()?;
-    let latents = reader.read_topic::<v1::Latent>(topic::LATENT)?;
-    let ee = reader.read_topic::<v1::EndEffector>(topic::END_EFFECTOR)?;
-    let contact = reader.read_topic::<v1::Contact>(topic::CONTACT)?;
-    let torque = reader.read_topic::<v1::JointTorque>(topic::TORQUE)?;
-    let phases = reader.read_topic::<v1::TaskPhase>(topic::PHASE)?;
 
     // Frames: colour in `videos` order, then depth in `depths` order, as
-    // the dataset spec lists them.
+    // the dataset spec lists them. Every topic in one pass over the chunks.
+    let mut stream_topics = Vec::new();
+    for kind in [StreamKind::Color, StreamKind::Depth] {
+        for cam in &c.cameras {
+            match kind {
+                StreamKind::Color if cam.color.is_some() => {
+                    stream_topics.push((kind, topic::camera_color(&cam.name)));
+                }
+                StreamKind::Depth if cam.depth.is_some() => {
+                    stream_topics.push((kind, topic::camera_depth(&cam.name)));
+                }
+                _ => {}
+            }
+        }
+    }
+    let mut wanted = vec![
+        topic::LATENT,
+        topic::END_EFFECTOR,
+        topic::CONTACT,
+        topic::TORQUE,
+        topic::PHASE,
+    ];
+    wanted.extend(stream_topics.iter().map(|(_, t)| t.as_str()));
+    let mut raw = reader.messages_by_topic(&wanted)?;
+    let mut take = |t: &str| raw.remove(t).unwrap_or_default();
+    let latents = reader.decode_topic::<v1::Latent>(topic::LATENT, &take(topic::LATENT))?;
+    let ee =
+        reader.decode_topic::<v1::EndEffector>(topic::END_EFFECTOR, &take(topic::END_EFFECTOR))?;
+    let contact = reader.decode_topic::<v1::Contact>(topic::CONTACT, &take(topic::CONTACT))?;
+    let torque = reader.decode_topic::<v1::JointTorque>(topic::TORQUE, &take(topic::TORQUE))?;
+    let phases = reader.decode_topic::<v1::TaskPhase>(topic::PHASE, &take(topic::PHASE))?;
+    for (t, n) in [
+        (topic::LATENT, latents.len()),
+        (topic::END_EFFECTOR, ee.len()),
+        (topic::CONTACT, contact.len()),
+        (topic::TORQUE, torque.len()),
+    ] {
+        ensure!(n > 0, "no {t} messages");
+    }
     let mut streams = Vec::new();
     let mut starts = vec![ee[0].0, contact[0].0, torque[0].0];
     let mut times = Vec::new();
-    for kind in [StreamKind::Color, StreamKind::Depth] {
-        for cam in &c.cameras {
-            let has = match kind {
-                StreamKind::Color => cam.color.is_some(),
-                StreamKind::Depth => cam.depth.is_some(),
-            };
-            if !has {
-                continue;
-            }
-            let raw: Vec<(u64, Vec<u8>)> = match kind {
-                StreamKind::Color => reader.camera_color_png(&cam.name)?,
-                StreamKind::Depth => reader
-                    .messages(&[topic::camera_depth(&cam.name).as_str()])?
-                    .map(|m| m.map(|m| (m.log_time_ns, m.data)))
-                    .collect::<recorder::Result<_>>()?,
-            };
-            ensure!(!raw.is_empty(), "camera {} has no frames", cam.name);
-            starts.push(raw[0].0);
-            times.push(raw.iter().map(|(t, _)| *t).collect::<Vec<u64>>());
-            streams.push(StreamFrames {
-                kind,
-                frames: raw.into_iter().map(|(_, b)| b).collect(),
-                at: Vec::new(),
-            });
-        }
+    for (kind, t) in &stream_topics {
+        let frames = take(t);
+        ensure!(!frames.is_empty(), "no {t} frames");
+        starts.push(frames[0].0);
+        times.push(frames.iter().map(|(t, _)| *t).collect::<Vec<u64>>());
+        streams.push(StreamFrames {
+            kind: *kind,
+            frames: frames.into_iter().map(|(_, b)| b).collect(),
+            at: Vec::new(),
+        });
     }
     let start_ns = starts.into_iter().max().unwrap_or(0);
     let ticks: Vec<&(u64, v1::Latent)> = latents.iter().filter(|(t, _)| *t >= start_ns).collect();
@@ -722,7 +746,8 @@ fn fill_stream(sink: &mut StreamSink, s: &StreamFrames) -> recorder::Result<()> 
         if last != Some(i) {
             let (fw, fh) = match s.kind {
                 StreamKind::Color => {
-                    let (fw, fh, px) = recorder::image::decode_png_rgb8(&s.frames[i])?;
+                    let png = recorder::image::compressed_image_data(&s.frames[i])?;
+                    let (fw, fh, px) = recorder::image::decode_png_rgb8(&png)?;
                     rgb = px;
                     (fw, fh)
                 }

@@ -252,6 +252,9 @@ fn load_episode(path: &Path, cfg: &PolicyConfig, decoder: &mut LatentModel) -> R
     Ok(Loaded::Demo(Box::new(demo)))
 }
 
+/// Per tick, the policy's state and its action.
+pub type PolicySteps = (Vec<[f32; STEP_DIM]>, Vec<[f32; ACTION_DIM]>);
+
 /// The policy's state and action at each of `ticks` (`/latent` messages in
 /// time order, none before the first `ee` and `contact` message), as the
 /// module documentation says: the one builder of both, for the
@@ -262,7 +265,7 @@ pub fn policy_steps(
     ee: &[(u64, v1::EndEffector)],
     contact: &[(u64, v1::Contact)],
     decoder: &mut LatentModel,
-) -> Result<(Vec<[f32; STEP_DIM]>, Vec<[f32; ACTION_DIM]>)> {
+) -> Result<PolicySteps> {
     let mut hand_has = [false; N_FINGERS];
     for f in &hand.fingers {
         if let Some(i) = finger_slot(f) {

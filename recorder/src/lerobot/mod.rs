@@ -9,7 +9,7 @@
 //!   meta/episodes/chunk-000/file-000.parquet   one row per episode (+ extra columns)
 //!   data/chunk-000/file-000.parquet      one row per frame
 //!   videos/<key>/chunk-000/file-000.mp4  colour, H.264 yuv420p, episodes back to back
-//!   depth/<key>/chunk-000/file-000.mkv   depth, FFV1 gray16le (lossless), same frames
+//!   depth/<key>/chunk-000/file-000.mkv   depth, ffvhuff gray16le (lossless), same frames
 //! ```
 //!
 //! The writer knows nothing of episodes' contents: the caller gives the

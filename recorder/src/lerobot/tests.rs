@@ -177,7 +177,7 @@ fn info_and_stats_have_lerobots_shape() {
     );
     assert_eq!(
         info["dexstudio"]["depth"]["observation.depth.scene"]["codec"],
-        "ffv1"
+        "ffvhuff"
     );
     assert!(
         out.join(stream_file(StreamKind::Color, "observation.images.scene"))

@@ -1,11 +1,14 @@
 //! Video streams through Debian's `ffmpeg` as a subprocess: raw frames on
 //! its stdin, one file per stream.
 //!
-//! - Colour: `rgb24` in, H.264 (libx264, `yuv420p`, a keyframe every 2
-//!   frames as LeRobot encodes, CRF 20) in `.mp4` — what LeRobot's decoders
-//!   (torchcodec, PyAV) read.
-//! - Depth: `gray16le` millimetres in, FFV1 (lossless) `gray16le` in
-//!   `.mkv`: every value comes back exactly.
+//! - Colour: `rgb24` in, H.264 (libx264 `ultrafast`, `yuv420p`, a keyframe
+//!   every 2 frames as LeRobot encodes, CRF 20) in `.mp4` — what LeRobot's
+//!   decoders (torchcodec, PyAV) read.
+//! - Depth: `gray16le` millimetres in, FFV-Huffyuv (`ffvhuff`, lossless,
+//!   intra-only) `gray16le` in `.mkv`: every value comes back exactly. FFV1
+//!   would be half the size but encodes 5× slower (320 × 240 depth: 2 ms a
+//!   frame against 0.4 ms), and the export's target is 10× real time with
+//!   two RGB-D cameras; docs/lerobot.md has the figures.
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -33,7 +36,7 @@ impl StreamKind {
     pub fn codec(self) -> &'static str {
         match self {
             StreamKind::Color => "h264",
-            StreamKind::Depth => "ffv1",
+            StreamKind::Depth => "ffvhuff",
         }
     }
 
@@ -69,7 +72,7 @@ pub fn check_ffmpeg(ffmpeg: &Path) -> Result<()> {
             ))
         })?;
     let list = String::from_utf8_lossy(&out.stdout);
-    for enc in ["libx264", "ffv1"] {
+    for enc in ["libx264", "ffvhuff"] {
         if !list.split_whitespace().any(|w| w == enc) {
             return Err(missing(format!(
                 "it has no {enc} encoder (Debian's ffmpeg has both)"
@@ -103,7 +106,7 @@ impl Encoder {
         fps: u32,
         path: &Path,
     ) -> Result<Self> {
-        if kind == StreamKind::Color && (width % 2 != 0 || height % 2 != 0) {
+        if kind == StreamKind::Color && (!width.is_multiple_of(2) || !height.is_multiple_of(2)) {
             return Err(RecorderError::Invalid {
                 what: path.display().to_string(),
                 reason: format!("{width} × {height}: yuv420p video needs an even width and height"),
@@ -116,13 +119,22 @@ impl Encoder {
             .args(["-f", "rawvideo", "-s", &size, "-r", &rate]);
         match kind {
             StreamKind::Color => cmd.args(["-pix_fmt", "rgb24", "-i", "-"]).args([
-                "-c:v", "libx264", "-pix_fmt", "yuv420p", "-g", "2", "-crf", "20", "-preset",
-                "veryfast", "-bf", "0",
+                "-c:v",
+                "libx264",
+                "-pix_fmt",
+                "yuv420p",
+                "-g",
+                "2",
+                "-crf",
+                "20",
+                "-preset",
+                "ultrafast",
+                "-bf",
+                "0",
             ]),
-            StreamKind::Depth => cmd.args(["-pix_fmt", "gray16le", "-i", "-"]).args([
-                "-c:v", "ffv1", "-level", "3", "-pix_fmt", "gray16le", "-g", "1", "-slices", "4",
-                "-threads", "2",
-            ]),
+            StreamKind::Depth => cmd
+                .args(["-pix_fmt", "gray16le", "-i", "-"])
+                .args(["-c:v", "ffvhuff", "-pix_fmt", "gray16le"]),
         };
         cmd.arg(path)
             .stdin(Stdio::piped())
