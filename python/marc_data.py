@@ -24,7 +24,7 @@ What is a port of which Rust function (the same rules, the same numbers):
                       at evaluation; MARC's camera and patch masks.
 
 Frames are read with PyAV (colour: H.264 `.mp4` under `videos/`, LeRobot's
-features; depth: FFV1 gray16le `.mkv` under `depth/`, which LeRobot has no
+features; depth: lossless gray16le `.mkv` under `depth/`, which LeRobot has no
 feature type for), decoded once and kept in memory at the prepared size.
 """
 

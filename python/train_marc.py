@@ -7,7 +7,7 @@ names and the metadata `control::policy::checkpoint::CheckpointMeta` reads.
     python python/train_marc.py --dataset LEROBOT_DIR --config paper --out P.safetensors
     # N GPUs on one machine (nccl), or N CPU processes (gloo)
     torchrun --nproc_per_node N python/train_marc.py --dataset LEROBOT_DIR --config paper --out P.safetensors
-    # through Hugging Face accelerate (it sets the same variables; not run yet)
+    # through Hugging Face accelerate (torchrun underneath; on CPUs too, with --device cpu)
     accelerate launch --multi_gpu --num_processes N python/train_marc.py ...
 
 The recipe is the Rust trainer's (control::policy::train, flow; docs/policy.md
@@ -51,8 +51,8 @@ PAPER = dict(
 )
 CPU = dict(
     PAPER, resize_h=48, resize_w=48, crop_h=44, crop_w=44, scene_roi=[0.275, 0.2333, 0.4, 0.5333],
-    template_size=24, widths=[16, 32, 64, 128], gn_groups=8, keypoints=8, d_model=128, heads=4,
-    depth=4, action_patch=5, batch=16, lr=3e-4, steps=2_000, checkpoint_every=250,
+    template_size=24, widths=[16, 32, 64, 128], blocks=[2, 2, 0, 0], gn_groups=8, keypoints=8, d_model=128,
+    heads=4, depth=4, action_patch=5, batch=16, lr=3e-4, steps=2_000, checkpoint_every=250,
 )
 # PolicyConfig::tiny() (not marc_reference.TINY, the fixture's network).
 TINY = dict(
@@ -251,6 +251,42 @@ def save_checkpoint(path, ema: dict, cfg, variant, norm, hands, episodes, steps,
     os.replace(tmp, path)
 
 
+def read_resume(path: str, cfg: dict, variant: str, hands: list):
+    """A checkpoint to continue from, refused as `dexstudio train policy
+    --resume` refuses it (another config but for `steps`, another variant,
+    other hands), saying what differs. Returns its tensors, normalisation
+    and step count."""
+    import tomllib
+    from safetensors import safe_open
+    with safe_open(path, "pt") as f:
+        meta = f.metadata() or {}
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    if meta.get("format") != FORMAT or meta.get("format_version") != str(FORMAT_VERSION):
+        raise SystemExit(f"{path}: not a {FORMAT} v{FORMAT_VERSION} checkpoint")
+    theirs = tomllib.loads(meta["config"])
+    theirs.setdefault("scene_roi", [0.0, 0.0, 1.0, 1.0])
+    ours = dict(cfg)
+
+    def same(k):
+        a, b = theirs.get(k), ours[k]
+        if k == "scene_roi" or k in FLOAT_FIELDS:  # f32 / f64 in Rust
+            return np.allclose(np.float32(a), np.float32(b), rtol=0, atol=0)
+        return a == b
+    differ = [f"{k}: {theirs.get(k)} in the checkpoint, {ours[k]} here" for k in PAPER if k != "steps" and not same(k)]
+    if differ:
+        raise SystemExit(f"{path}: the checkpoint's config differs from this run's (resume with the same "
+                         f"--config and --variant):\n  " + "\n  ".join(differ))
+    if meta["variant"] != variant:
+        raise SystemExit(f"{path}: the checkpoint is {meta['variant']}, this run asks for {variant}")
+    if json.loads(meta["hands"]) != hands:
+        raise SystemExit(f"{path}: the checkpoint was trained on {', '.join(json.loads(meta['hands']))}, "
+                         f"this dataset has {', '.join(hands)}")
+    n = json.loads(meta["normalization"])
+    norm = {part: md.MinMax(np.array(n[part]["min"], np.float32), np.array(n[part]["max"], np.float32))
+            for part in ("state", "action")}
+    return tensors, norm, int(meta["steps"])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dataset", help="a LeRobot v3 dataset from `dexstudio export lerobot`")
@@ -260,6 +296,9 @@ def main(argv=None):
     ap.add_argument("--print-config", action="store_true",
                     help="print the config (with the variant and --steps) as the checkpoint's TOML and stop")
     ap.add_argument("--steps", type=int, help="optimisation steps (default: the config's)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue from --out (its averaged weights, its step count and normalisation; AdamW's "
+                    "moments restart), as `dexstudio train policy --resume`; refused if the config, variant or hands differ")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--val-fraction", type=float, default=0.1)
     ap.add_argument("--backbone", help="start every stream's backbone from a torchvision ResNet-18 "
@@ -330,7 +369,14 @@ def main(argv=None):
 
     torch.manual_seed(args.seed)  # the same initial weights on every rank
     net = Marc(net_config(cfg))
-    if args.backbone:
+    start_step = 0
+    if args.resume and args.backbone and os.path.exists(args.out):
+        raise SystemExit(f"--backbone starts a new training; --resume continues {args.out} with its own weights")
+    if args.resume and os.path.exists(args.out):
+        tensors, norm, start_step = read_resume(args.out, cfg, args.variant, hands)
+        net.load_state_dict(tensors, strict=True)
+        say(f"resuming {args.out} at step {start_step}")
+    elif args.backbone:
         n = load_backbone(net, args.backbone)
         say(f"backbone {args.backbone}: {n} parameters into each of {len(md.STREAMS)} encoders")
     net = net.to(device)
@@ -343,8 +389,8 @@ def main(argv=None):
     ema = {k: v.detach().clone() for k, v in net.state_dict().items()} if rank == 0 else None
     # Two generators per rank: the data's (picks, crops, masks), drawn one
     # batch ahead on a thread of its own, and the flow's (noise, flow times).
-    data_rng = np.random.default_rng([args.seed, rank, 0])
-    rng = np.random.default_rng([args.seed, rank, 1])
+    data_rng = np.random.default_rng([args.seed, rank, 0, start_step])
+    rng = np.random.default_rng([args.seed, rank, 1, start_step])
     from concurrent.futures import ThreadPoolExecutor
     loader = ThreadPoolExecutor(max_workers=1)
 
@@ -359,7 +405,9 @@ def main(argv=None):
         import contextlib
         autocast = contextlib.nullcontext
 
-    smooth, last_val, start, step = None, None, time.perf_counter(), 0
+    smooth, last_val, start, step = None, None, time.perf_counter(), start_step
+    if step >= cfg["steps"]:
+        say(f"{args.out} is at step {step} already (--steps {cfg['steps']})")
     while step < cfg["steps"]:
         batch = to_device(pending.result(), cfg, device)
         if step + 1 < cfg["steps"]:
@@ -384,7 +432,7 @@ def main(argv=None):
                     ema[k].mul_(d).add_(v.detach(), alpha=1.0 - d)
         step += 1
         smooth = value if smooth is None else 0.95 * smooth + 0.05 * value
-        rate = step / (time.perf_counter() - start)
+        rate = (step - start_step) / (time.perf_counter() - start)
         at_ckpt = step % cfg["checkpoint_every"] == 0 or step == cfg["steps"]
         if rank == 0 and at_ckpt:
             net.eval()
@@ -396,9 +444,9 @@ def main(argv=None):
             v = f" · val {last_val:.4f}" if last_val is not None else ""
             say(f"step {step}/{cfg['steps']} · loss {smooth:.4f}{v} · {rate:.2f} steps/s"
                 + (f" · checkpoint {args.out}" if at_ckpt else ""), flush=True)
-    say(f"{args.out}: {step} steps, loss {smooth:.4f}"
+    say(f"{args.out}: {step} steps, loss {smooth if smooth is not None else float('nan'):.4f}"
         + (f", validation {last_val:.4f}" if last_val is not None else "")
-        + f", {step / (time.perf_counter() - start):.2f} steps/s ({world} process{'es' if world > 1 else ''})")
+        + f", {(step - start_step) / (time.perf_counter() - start):.2f} steps/s ({world} process{'es' if world > 1 else ''})")
     if world > 1:
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()

@@ -4,8 +4,9 @@
 //! loader; `python/check_marc_data.py` checks the PyTorch trainer's reader
 //! against it (kept ticks, states, actions, every prepared depth frame
 //! equal, colour within the H.264 error); `python/train_marc.py` trains the
-//! `tiny` config for 3 steps on one process and for 2 steps on two (torchrun,
-//! gloo: the DDP path); each checkpoint is loaded with `Policy::load`, its
+//! `tiny` config for 3 steps on one process, resumes it to 5, and trains 2
+//! steps on two processes (torchrun, gloo: the DDP path); its presets are
+//! checked against `PolicyConfig`'s; each checkpoint is loaded with `Policy::load`, its
 //! metadata checked (the config is `PolicyConfig::tiny()`, the normalisation
 //! the Rust loader's) and one chunk inferred.
 //!
@@ -226,6 +227,28 @@ fn pytorch_trains_from_the_lerobot_export_and_rust_loads_the_checkpoint() {
     );
     assert!(log.contains("3 steps"), "{log}");
     expect(&one, 3);
+    // --resume continues the file: its weights, its step count.
+    let log = run_python(
+        &py,
+        &[
+            &python_script("train_marc.py"),
+            "--dataset",
+            out_s,
+            "--config",
+            "tiny",
+            "--steps",
+            "5",
+            "--resume",
+            "--threads",
+            "1",
+            "--device",
+            "cpu",
+            "--out",
+            one.to_str().unwrap(),
+        ],
+    );
+    assert!(log.contains("resuming") && log.contains("5 steps"), "{log}");
+    expect(&one, 5);
 
     // Two processes (gloo): each takes half the batch, DDP averages.
     let two = base.join("two.safetensors");
