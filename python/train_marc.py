@@ -447,6 +447,7 @@ def main(argv=None):
     say(f"{args.out}: {step} steps, loss {smooth if smooth is not None else float('nan'):.4f}"
         + (f", validation {last_val:.4f}" if last_val is not None else "")
         + f", {(step - start_step) / (time.perf_counter() - start):.2f} steps/s ({world} process{'es' if world > 1 else ''})")
+    loader.shutdown(wait=False, cancel_futures=True)
     if world > 1:
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
