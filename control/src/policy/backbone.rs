@@ -25,7 +25,7 @@ pub struct BackboneLoad {
 
 /// The torchvision name of one of our parameters: `encoders.<stream>.<name>`
 /// for a backbone parameter, None for the keypoint and projection layers.
-fn torchvision_name<'a>(ours: &'a str, stream: Stream) -> Option<&'a str> {
+fn torchvision_name(ours: &str, stream: Stream) -> Option<&str> {
     let rest = ours
         .strip_prefix("encoders.")?
         .strip_prefix(stream.name())?;
