@@ -1,7 +1,7 @@
 //! Video streams through Debian's `ffmpeg` as a subprocess: raw frames on
 //! its stdin, one file per stream.
 //!
-//! - Colour: `rgb24` in, H.264 (libx264 `ultrafast`, `yuv420p`, a keyframe
+//! - Colour: converted to `yuv420p` here, H.264 (libx264 `ultrafast`, a keyframe
 //!   every 2 frames as LeRobot encodes, CRF 20) in `.mp4` — what LeRobot's
 //!   decoders (torchcodec, PyAV) read.
 //! - Depth: `gray16le` millimetres in, FFV-Huffyuv (`ffvhuff`, lossless,
@@ -95,6 +95,8 @@ pub struct Encoder {
     ffmpeg: PathBuf,
     /// Frames written so far.
     pub frames: u64,
+    /// The frame being written (yuv420p, or little-endian depth), reused.
+    yuv: Vec<u8>,
 }
 
 impl Encoder {
@@ -118,7 +120,7 @@ impl Encoder {
         cmd.args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y"])
             .args(["-f", "rawvideo", "-s", &size, "-r", &rate]);
         match kind {
-            StreamKind::Color => cmd.args(["-pix_fmt", "rgb24", "-i", "-"]).args([
+            StreamKind::Color => cmd.args(["-pix_fmt", "yuv420p", "-i", "-"]).args([
                 "-c:v",
                 "libx264",
                 "-pix_fmt",
@@ -162,6 +164,7 @@ impl Encoder {
             stderr,
             ffmpeg: ffmpeg.to_path_buf(),
             frames: 0,
+            yuv: Vec::new(),
         })
     }
 
@@ -184,17 +187,28 @@ impl Encoder {
         Ok(())
     }
 
-    /// Writes one RGB8 frame (colour streams).
+    /// Writes one RGB8 frame (colour streams), converted here to the
+    /// stream's yuv420p: ffmpeg's own rgb24 → yuv420p path (swscale's C
+    /// fallback) took an eighth of the export's CPU, and the pipe carries
+    /// half the bytes.
     pub fn push_rgb8(&mut self, rgb: &[u8]) -> Result<()> {
         self.check_len(rgb.len())?;
-        self.write(rgb)
+        let mut yuv = std::mem::take(&mut self.yuv);
+        rgb_to_yuv420p(rgb, self.width as usize, self.height as usize, &mut yuv);
+        let r = self.write(&yuv);
+        self.yuv = yuv;
+        r
     }
 
     /// Writes one frame of millimetres (depth streams).
     pub fn push_depth_mm(&mut self, mm: &[u16]) -> Result<()> {
         self.check_len(mm.len() * 2)?;
-        let bytes: Vec<u8> = mm.iter().flat_map(|v| v.to_le_bytes()).collect();
-        self.write(&bytes)
+        let mut bytes = std::mem::take(&mut self.yuv);
+        bytes.clear();
+        bytes.extend(mm.iter().flat_map(|v| v.to_le_bytes()));
+        let r = self.write(&bytes);
+        self.yuv = bytes;
+        r
     }
 
     fn write(&mut self, bytes: &[u8]) -> Result<()> {
@@ -253,5 +267,64 @@ impl Drop for Encoder {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+    }
+}
+
+/// RGB8 → planar yuv420p, BT.601 limited range (what ffmpeg's rgb24 →
+/// yuv420p conversion writes and what decoders assume of an untagged
+/// stream), chroma from each 2 × 2 block's mean; `width`, `height` even.
+fn rgb_to_yuv420p(rgb: &[u8], width: usize, height: usize, out: &mut Vec<u8>) {
+    let (cw, ch) = (width / 2, height / 2);
+    out.clear();
+    out.resize(width * height + 2 * cw * ch, 0);
+    let (y_plane, chroma) = out.split_at_mut(width * height);
+    let (u_plane, v_plane) = chroma.split_at_mut(cw * ch);
+    for (y, px) in y_plane.iter_mut().zip(rgb.chunks_exact(3)) {
+        let (r, g, b) = (i32::from(px[0]), i32::from(px[1]), i32::from(px[2]));
+        *y = (((66 * r + 129 * g + 25 * b + 128) >> 8) + 16) as u8;
+    }
+    for j in 0..ch {
+        for i in 0..cw {
+            let (mut r, mut g, mut b) = (0i32, 0i32, 0i32);
+            for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                let p = ((2 * j + dy) * width + 2 * i + dx) * 3;
+                r += i32::from(rgb[p]);
+                g += i32::from(rgb[p + 1]);
+                b += i32::from(rgb[p + 2]);
+            }
+            // Sums of four: the shift by 10 divides by 4 · 256.
+            u_plane[j * cw + i] = (((-38 * r - 74 * g + 112 * b + 512) >> 10) + 128) as u8;
+            v_plane[j * cw + i] = (((112 * r - 94 * g - 18 * b + 512) >> 10) + 128) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bt601_limited_range_extremes_and_greys() {
+        let mut out = Vec::new();
+        for (rgb, y) in [
+            ([0u8, 0, 0], 16u8),
+            ([255, 255, 255], 235),
+            ([128, 128, 128], 126),
+        ] {
+            let frame: Vec<u8> = rgb.iter().copied().cycle().take(4 * 2 * 3).collect();
+            rgb_to_yuv420p(&frame, 4, 2, &mut out);
+            assert_eq!(out.len(), 8 + 2 + 2);
+            assert!(out[..8].iter().all(|v| *v == y), "{rgb:?}: {out:?}");
+            assert!(out[8..].iter().all(|v| *v == 128), "{rgb:?}: {out:?}");
+        }
+        // Pure red: Y 82, U 90, V 240 (BT.601 limited).
+        let red: Vec<u8> = [255u8, 0, 0]
+            .iter()
+            .copied()
+            .cycle()
+            .take(2 * 2 * 3)
+            .collect();
+        rgb_to_yuv420p(&red, 2, 2, &mut out);
+        assert_eq!(out, [82, 82, 82, 82, 90, 240]);
     }
 }
