@@ -12,7 +12,7 @@ oracle shares no code with the exporter):
 - the task string of every item, through tasks.parquet's pandas index;
 - decoded colour frames (LeRobot's own video decoder) against the MCAP
   frame at the row's tick: mean absolute error < 8/255;
-- depth (FFV1 in .mkv, decoded with PyAV): equal to the MCAP's 16-bit
+- depth (ffvhuff in .mkv, decoded with PyAV): equal to the MCAP's 16-bit
   millimetres at every row;
 - stats.json against numpy over the data (vectors exact to float32
   rounding; colour means and stds within codec tolerance of the decoded
