@@ -40,7 +40,7 @@ import numpy as np
 STREAMS = ["scene_rgb", "scene_depth", "wrist_rgb", "wrist_depth", "template"]
 STREAM_CAMERA = {"scene_rgb": 0, "scene_depth": 0, "template": 0, "wrist_rgb": 1, "wrist_depth": 1}
 STREAM_DEPTH = {"scene_rgb": False, "scene_depth": True, "wrist_rgb": False, "wrist_depth": True, "template": False}
-# Where each stream is in the export (app/src/cli/export.rs; the template
+# Where each stream is in the export (app/src/cli/export/episode.rs; the template
 # camera is `scene_template`, app::policy::dataset::TEMPLATE_CAMERAS).
 STREAM_FEATURE = {
     "scene_rgb": "observation.images.scene",
