@@ -49,6 +49,9 @@ enum Command {
     /// Recorded episodes as a dataset other tools read (LeRobot v3.0).
     #[command(subcommand)]
     Export(cli::export::ExportCommand),
+    /// A dataset dexstudio exported back into MCAP episodes (LeRobot v3.0).
+    #[command(subcommand)]
+    Import(cli::import::ImportCommand),
     /// Recover an interrupted recording up to its last complete chunk.
     Repair(cli::dataset::RepairArgs),
     /// Run the torque-calibration rig (simulated) and log it into MCAP.
@@ -103,6 +106,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             cli::dataset::run_dataset(&args, &mut std::io::stdout().lock())
         }
         Some(Command::Export(cmd)) => cli::export::run(&cmd),
+        Some(Command::Import(cmd)) => cli::import::run(&cmd),
         Some(Command::Repair(args)) => {
             cli::dataset::run_repair(&args, &mut std::io::stdout().lock())
         }

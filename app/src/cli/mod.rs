@@ -7,6 +7,7 @@ pub mod demo_check;
 pub mod export;
 pub mod grasp_check;
 pub mod hands;
+pub mod import;
 pub mod keypoints_csv;
 pub mod latent;
 pub mod motion;

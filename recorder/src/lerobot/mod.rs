@@ -1,5 +1,5 @@
 //! A LeRobot v3.0 dataset writer (the layout PyPI `lerobot` 0.4.4 reads;
-//! docs/lerobot.md).
+//! docs/lerobot.md), and its reader for datasets it wrote ([`read`]).
 //!
 //! ```text
 //! OUT/
@@ -28,6 +28,7 @@
 //! LeRobot's 100 / 200 MB file sizes; its reader does not need it); no
 //! per-episode `stats/…` columns (LeRobot's loader drops them anyway).
 
+pub mod read;
 mod stats;
 pub mod table;
 mod video;
@@ -37,6 +38,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{Value, json};
 
+pub use read::{FrameReader, LeRobotDataset};
 pub use stats::{ColorHistogram, QUANTILES, vector_stats};
 pub use table::{Column, Table};
 pub use video::{StreamKind, check_ffmpeg};
