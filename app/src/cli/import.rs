@@ -51,7 +51,8 @@ pub struct ImportLerobotArgs {
     /// --overwrite).
     #[arg(long)]
     pub out: PathBuf,
-    /// Replace --out (only once the import is complete).
+    /// Replace --out if it holds only episode files (.mcap), once the
+    /// import is complete.
     #[arg(long)]
     pub overwrite: bool,
     /// The ffmpeg to decode the videos with.
