@@ -9,6 +9,9 @@ oracle shares no code with the exporter):
 
 - the layout: codebase_version v3.0, fps, features with shapes and names,
   frame and episode counts, timestamps = frame_index / fps;
+- each row's `source_time_ns` (dexstudio's int64 feature): a `/latent` log
+  time of the episode, non-decreasing, the first `source_start_ns`, each
+  within half a step of `source_start_ns + frame_index / fps`;
 - the task string of every item, through tasks.parquet's pandas index;
 - decoded colour frames (LeRobot's own video decoder) against the MCAP
   frame at the row's tick: mean absolute error < 8/255;
@@ -133,6 +136,8 @@ def main(root: Path, mcap_dir: Path) -> None:
     assert feats["observation.state"]["names"][0] == "ee.x"
     assert feats["observation.state"]["names"][-1] == "present.little"
     assert feats["observation.torque"]["shape"][0] == len(feats["observation.torque"]["names"])
+    assert feats["source_time_ns"]["dtype"] == "int64", feats["source_time_ns"]
+    assert tuple(feats["source_time_ns"]["shape"]) == (1,), feats["source_time_ns"]
     video_keys = meta.video_keys
     assert {"observation.images.scene", "observation.images.wrist"} <= set(video_keys), video_keys
     assert "observation.images.scene_template" in video_keys, video_keys
@@ -145,6 +150,9 @@ def main(root: Path, mcap_dir: Path) -> None:
     frame_index = np.array(hf["frame_index"])
     ts = np.array(hf["timestamp"], dtype=np.float64)
     close(ts, frame_index / fps, "timestamps = frame_index / fps", atol=1e-5)
+    source_ns = np.array(hf["source_time_ns"], dtype=np.int64).reshape(-1)
+    item = ds[len(ds) - 1]
+    assert int(item["source_time_ns"]) == int(source_ns[-1]), (item["source_time_ns"], source_ns[-1])
 
     # Tasks, through the pandas index.
     tasks = pd.read_parquet(root / "meta/tasks.parquet")
@@ -165,13 +173,14 @@ def main(root: Path, mcap_dir: Path) -> None:
         start = int(e.source_start_ns)
         n = int(e.length)
         first = int(e.dataset_from_index)
-        # The row's tick: the latest tick at or before start + k/fps (the
-        # exporter's rule, with its tenth of a step of slack).
+        # The row's tick: its source_time_ns, a recorded tick near its step.
         step_ns = 1e9 / fps
-        ticks = [
-            int(latents[latest(latents, start + round(k * step_ns) + int(step_ns / 10))])
-            for k in range(n)
-        ]
+        ticks = [int(t) for t in source_ns[first : first + n]]
+        assert ticks[0] == start, (e.source_file, ticks[0], start)
+        assert all(a <= b for a, b in zip(ticks, ticks[1:])), f"{e.source_file}: source_time_ns decreases"
+        for k, t in enumerate(ticks):
+            assert int(latents[latest(latents, t)]) == t, f"{e.source_file} row {k}: {t} is no /latent log time"
+            assert abs(t - (start + k * step_ns)) <= step_ns / 2, f"{e.source_file} row {k}: {t} off its step"
         rows = sorted({0, n // 2, n - 1})
         for key in video_keys:
             cam = key.removeprefix("observation.images.")

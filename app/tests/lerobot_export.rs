@@ -47,6 +47,34 @@ fn lerobot_python() -> Result<PathBuf, String> {
     })
 }
 
+/// The `/latent` log times from the first at which every exported stream
+/// (end effector, contact, torque, each camera's colour and depth) has a
+/// message, to the last: the ticks the export must make rows of.
+fn exported_ticks(mcap: &Path, ds: &recorder::lerobot::LeRobotDataset) -> Vec<i64> {
+    use recorder::schema::topic;
+    let mut topics = vec![
+        topic::END_EFFECTOR.to_string(),
+        topic::CONTACT.into(),
+        topic::TORQUE.into(),
+    ];
+    for v in &ds.videos {
+        let cam = v.key.strip_prefix("observation.images.").unwrap();
+        topics.push(topic::camera_color(cam));
+        topics.push(topic::camera_depth(cam));
+    }
+    let mut wanted: Vec<&str> = topics.iter().map(String::as_str).collect();
+    wanted.push(topic::LATENT);
+    let mut reader = recorder::EpisodeReader::open(mcap).unwrap();
+    let raw = reader.messages_by_topic(&wanted).unwrap();
+    let first = topics.iter().map(|t| raw[t.as_str()][0].0).max().unwrap();
+    raw[topic::LATENT]
+        .iter()
+        .map(|(t, _)| *t)
+        .filter(|t| *t >= first)
+        .map(|t| i64::try_from(t).unwrap())
+        .collect()
+}
+
 fn args(paths: Vec<PathBuf>, out: &Path) -> LerobotArgs {
     LerobotArgs {
         paths,
@@ -87,6 +115,28 @@ fn two_episodes_export_and_load_in_lerobot() {
     );
     assert!(out.join("meta/info.json").is_file());
     assert!(!recorder::lerobot::partial_path(&out).exists());
+    // Every tick from the first at which every stream has a message to the
+    // last is a row, in order, its `source_time_ns` the tick's log time.
+    let ds = recorder::lerobot::LeRobotDataset::open(&out).unwrap();
+    let (sources, lengths) = (ds.strs("source_file").unwrap(), ds.i64s("length").unwrap());
+    let (from, starts) = (
+        ds.i64s("dataset_from_index").unwrap(),
+        ds.i64s("source_start_ns").unwrap(),
+    );
+    let row_ns = ds.data_i64s("source_time_ns").unwrap();
+    assert_eq!(row_ns.len(), r.summary.frames);
+    for e in 0..ds.episode_count() {
+        let ticks = exported_ticks(&rec.join(&sources[e]), &ds);
+        assert_eq!(lengths[e] as usize, ticks.len(), "{}: rows", sources[e]);
+        assert_eq!(starts[e], ticks[0], "{}: source_start_ns", sources[e]);
+        let f = from[e] as usize;
+        assert_eq!(
+            row_ns[f..f + ticks.len()],
+            ticks[..],
+            "{}: source_time_ns",
+            sources[e]
+        );
+    }
 
     // The real reader.
     let require = std::env::var("DEXSTUDIO_REQUIRE_LEROBOT").map_or(true, |v| v != "0");

@@ -174,17 +174,22 @@ fn compare(orig: &Path, imported: &Path, cameras: &[&str], fps: f64) {
         "{what}: annotations"
     );
 
-    // The rows are the export's output steps, `1/fps` apart from the first
-    // exported tick, each the latest tick at or before it (a tenth of a step
-    // of slack): as many as fit before the last tick.
-    let t0 = i.latent[0].0;
-    let step_ns = 1e9 / fps;
-    let slack = (step_ns / 10.0) as u64;
-    let t_end = o.latent.last().unwrap().0;
-    let rows = (0u64..)
-        .take_while(|k| t0 + (*k as f64 * step_ns).round() as u64 <= t_end + slack)
-        .count();
-    assert_eq!(i.latent.len(), rows, "{what}: /latent messages");
+    // At the default fps (the session's tick rate) every tick from the
+    // first at which every exported stream has a message to the last is a
+    // row, and comes back at exactly its recorded log time.
+    assert_eq!(fps, 20.0, "{what}: the session's tick rate");
+    let mut first = vec![o.ee[0].0, o.contact[0].0, o.torque[0].0];
+    first.extend(o.color.iter().chain(&o.depth).map(|(_, m)| m[0].0));
+    let first = first.into_iter().max().unwrap();
+    let ticks: Vec<u64> = o
+        .latent
+        .iter()
+        .map(|(t, _)| *t)
+        .filter(|t| *t >= first)
+        .collect();
+    let rows = ticks.len();
+    let times: Vec<u64> = i.latent.iter().map(|(t, _)| *t).collect();
+    assert_eq!(times, ticks, "{what}: the rows' log times");
     for (name, n) in [
         (topic::END_EFFECTOR, i.ee.len()),
         (topic::CONTACT, i.contact.len()),
@@ -194,12 +199,15 @@ fn compare(orig: &Path, imported: &Path, cameras: &[&str], fps: f64) {
     }
     let mut colour_err = 0.0f64;
     for (k, (t, lat)) in i.latent.iter().enumerate() {
-        assert_eq!(
-            *t,
-            t0 + (k as f64 * step_ns).round() as u64,
-            "{what}: row {k}'s time"
-        );
-        let (tick, olat) = latest(&o.latent, t + slack);
+        for (name, at) in [
+            (topic::END_EFFECTOR, i.ee[k].0),
+            (topic::CONTACT, i.contact[k].0),
+            (topic::TORQUE, i.torque[k].0),
+        ] {
+            assert_eq!(at, *t, "{what}: {name} at row {k}");
+        }
+        let (tick, olat) = latest(&o.latent, *t);
+        assert_eq!(tick, t, "{what}: row {k} is a recorded tick");
         assert_eq!(lat.psi, olat.psi, "{what}: ψ at row {k}");
         let (_, oee) = latest(&o.ee, *tick);
         let iee = &i.ee[k].1;
@@ -244,6 +252,7 @@ fn compare(orig: &Path, imported: &Path, cameras: &[&str], fps: f64) {
                 recorder::image::decode_png_rgb8(&data).unwrap()
             };
             let (w0, h0, a) = png(&latest(oc, *tick).1);
+            assert_eq!(ic[k].0, *t, "{what}: {name} colour at row {k}");
             let (w1, h1, b) = png(&ic[k].1);
             assert_eq!((w0, h0), (w1, h1), "{what}: {name} size");
             let mae = a
@@ -258,6 +267,7 @@ fn compare(orig: &Path, imported: &Path, cameras: &[&str], fps: f64) {
         for ((name, od), (_, id)) in o.depth.iter().zip(&i.depth) {
             assert_eq!(id.len(), rows, "{what}: {name} depth frames");
             let a = recorder::image::decode_depth_mm(&latest(od, *tick).1).unwrap();
+            assert_eq!(id[k].0, *t, "{what}: {name} depth at row {k}");
             let b = recorder::image::decode_depth_mm(&id[k].1).unwrap();
             assert!(a == b, "{what}: {name} depth at row {k} differs");
         }

@@ -4,7 +4,9 @@
 //! [`recorder::EpisodeWriter`].
 //!
 //! What comes back is what the export carried, one message per row at the
-//! row's session-clock time (`source_start_ns + frame_index / fps`): the
+//! row's tick, its `source_time_ns` (the recorded tick's log time; a
+//! dataset exported before that column: `source_start_ns + frame_index /
+//! fps`): the
 //! end effector and its target (`/arm/end_effector`, no velocities),
 //! the contact (`/hand/contact`: each finger's force and descriptors; no
 //! rank-deficiency flag), the torque (`/hand/torque`, no desired torque),
@@ -231,6 +233,16 @@ pub fn run_lerobot(args: &ImportLerobotArgs) -> Result<ImportReport> {
         col_s("note")?,
     );
     let start_ns = ds.i64s("source_start_ns")?;
+    // Each row's recorded tick (absent from older exports).
+    let source_ns = ds.data_i64s("source_time_ns").ok();
+    if let Some(v) = source_ns {
+        ensure!(
+            v.len() == state.len() / STEP_DIM,
+            "source_time_ns has {} rows, the data table {}",
+            v.len(),
+            state.len() / STEP_DIM
+        );
+    }
     let (from, length) = (ds.i64s("dataset_from_index")?, ds.i64s("length")?);
     let (phase_labels, phase_start) = (
         ds.str_lists("phase_labels")?,
@@ -273,7 +285,12 @@ pub fn run_lerobot(args: &ImportLerobotArgs) -> Result<ImportReport> {
             first + len,
             state.len() / STEP_DIM
         );
-        let row_ns = |k: usize| t0 + (k as f64 * 1e9 / fps).round() as u64;
+        let row_ns = |k: usize| -> Result<u64> {
+            match source_ns {
+                Some(v) => u64::try_from(v[first + k]).context("a negative source_time_ns"),
+                None => Ok(t0 + (k as f64 * 1e9 / fps).round() as u64),
+            }
+        };
         let meta = EpisodeMeta {
             hand: hand_name.clone(),
             task: tasks[e].clone(),
@@ -316,7 +333,7 @@ pub fn run_lerobot(args: &ImportLerobotArgs) -> Result<ImportReport> {
         }
         for k in 0..len {
             let r = first + k;
-            let t_ns = row_ns(k);
+            let t_ns = row_ns(k)?;
             while next_phase < phases.len() && phases[next_phase].0 <= t_ns {
                 let (t, phase) = phases[next_phase];
                 w.write(&Record::Phase { t_ns: t, phase })?;

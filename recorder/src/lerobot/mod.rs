@@ -85,6 +85,9 @@ pub struct DatasetSpec {
     /// `robot_type` in info.json (the hand).
     pub robot_type: String,
     pub vectors: Vec<VectorFeature>,
+    /// int64 features of shape [1], one value per frame (dexstudio's
+    /// `source_time_ns`), declared in info.json so LeRobot loads them.
+    pub int_features: Vec<String>,
     /// Colour streams, `observation.images.<camera>`.
     pub videos: Vec<ImageFeature>,
     /// Depth streams, `observation.depth.<camera>` (millimetres).
@@ -112,6 +115,8 @@ pub struct EpisodeData {
     /// Per [`DatasetSpec::vectors`] entry, `len × names.len()` values,
     /// row-major.
     pub vectors: Vec<Vec<f32>>,
+    /// Per [`DatasetSpec::int_features`] entry, `len` values.
+    pub ints: Vec<Vec<i64>>,
     /// Extra columns of the episodes table, the same names and kinds for
     /// every episode.
     pub extra: Vec<(String, Extra)>,
@@ -175,6 +180,7 @@ pub struct LeRobotWriter {
     sinks: Vec<StreamSink>,
     tasks: Vec<String>,
     vectors: Vec<Vec<f32>>,
+    ints: Vec<Vec<i64>>,
     frame_index: Vec<i64>,
     episode_index: Vec<i64>,
     task_index: Vec<i64>,
@@ -241,6 +247,7 @@ impl LeRobotWriter {
             partial,
             overwrite,
             vectors: vec![Vec::new(); spec.vectors.len()],
+            ints: vec![Vec::new(); spec.int_features.len()],
             spec,
             sinks,
             tasks: Vec::new(),
@@ -303,6 +310,22 @@ impl LeRobotWriter {
                 )));
             }
         }
+        if ep.ints.len() != self.spec.int_features.len() {
+            return Err(invalid(format!(
+                "{} int64 features; the dataset has {}",
+                ep.ints.len(),
+                self.spec.int_features.len()
+            )));
+        }
+        for (v, k) in ep.ints.iter().zip(&self.spec.int_features) {
+            if v.len() != ep.len {
+                return Err(invalid(format!(
+                    "{k}: {} values for {} frames",
+                    v.len(),
+                    ep.len
+                )));
+            }
+        }
         self.check_extra(&ep.extra).map_err(invalid)?;
 
         let before: Vec<u64> = self.sinks.iter().map(|s| s.encoder.frames).collect();
@@ -330,6 +353,9 @@ impl LeRobotWriter {
         let e = self.episodes.len();
         let from = self.frame_index.len();
         for (acc, v) in self.vectors.iter_mut().zip(ep.vectors) {
+            acc.extend(v);
+        }
+        for (acc, v) in self.ints.iter_mut().zip(ep.ints) {
             acc.extend(v);
         }
         for i in 0..ep.len {
@@ -405,6 +431,7 @@ impl LeRobotWriter {
             sinks,
             tasks,
             vectors,
+            ints,
             frame_index,
             episode_index,
             task_index,
@@ -453,6 +480,9 @@ impl LeRobotWriter {
         data.push("episode_index", Column::I64(episode_index.clone()));
         data.push("index", Column::I64(index.clone()));
         data.push("task_index", Column::I64(task_index.clone()));
+        for (k, v) in spec.int_features.iter().zip(&ints) {
+            data.push(k.clone(), Column::I64(v.clone()));
+        }
         data.write(&partial.join(DATA_PATH_0))?;
 
         // meta/episodes/chunk-000/file-000.parquet
@@ -533,6 +563,9 @@ impl LeRobotWriter {
         );
         st.insert("index".into(), vector_stats(&as_f64(&index), 1));
         st.insert("task_index".into(), vector_stats(&as_f64(&task_index), 1));
+        for (k, v) in spec.int_features.iter().zip(&ints) {
+            st.insert(k.clone(), vector_stats(&as_f64(v), 1));
+        }
         write_json(&partial.join("meta/stats.json"), &Value::Object(st))?;
 
         // meta/info.json
@@ -602,6 +635,7 @@ fn validate_spec(spec: &DatasetSpec) -> Result<()> {
         .vectors
         .iter()
         .map(|f| f.key.as_str())
+        .chain(spec.int_features.iter().map(String::as_str))
         .chain(spec.videos.iter().map(|f| f.key.as_str()))
         .chain(spec.depths.iter().map(|f| f.key.as_str()))
     {
@@ -681,6 +715,12 @@ fn info_json(spec: &DatasetSpec, episodes: usize, frames: usize, tasks: usize) -
         features.insert(
             k.into(),
             json!({"dtype": dtype, "shape": [1], "names": null}),
+        );
+    }
+    for k in &spec.int_features {
+        features.insert(
+            k.clone(),
+            json!({"dtype": "int64", "shape": [1], "names": null}),
         );
     }
     let depth: BTreeMap<&str, Value> = spec

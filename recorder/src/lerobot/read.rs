@@ -226,6 +226,14 @@ impl LeRobotDataset {
         }
     }
 
+    /// An int64 column of the data table (`source_time_ns`, ...).
+    pub fn data_i64s(&self, name: &str) -> Result<&[i64]> {
+        match self.column(&self.data, name)? {
+            Column::I64(v) => Ok(v),
+            _ => Err(self.wrong_type(name, "int64")),
+        }
+    }
+
     /// A float32 vector feature of the data table: (width, row-major values).
     pub fn vector(&self, key: &str) -> Result<(usize, &[f32])> {
         match self.column(&self.data, key)? {
@@ -508,6 +516,7 @@ mod tests {
                 key: "observation.state".into(),
                 names: vec!["a".into(), "b".into()],
             }],
+            int_features: vec!["source_time_ns".into()],
             videos: vec![ImageFeature {
                 key: "observation.images.scene".into(),
                 width: W,
@@ -536,6 +545,7 @@ mod tests {
                 task: "pick_place guava".into(),
                 len,
                 vectors: vec![(0..len * 2).map(|i| e as f32 + i as f32 * 0.5).collect()],
+                ints: vec![(0..len as i64).map(|i| 1_000 + e as i64 + 7 * i).collect()],
                 extra: vec![
                     ("source_start_ns".into(), Extra::I64(1_000 + e as i64)),
                     ("trim_in_s".into(), Extra::OptF64((e == 1).then_some(0.25))),
@@ -577,6 +587,10 @@ mod tests {
         assert_eq!(ds.depths, spec().depths);
         assert_eq!(ds.i64s("source_start_ns").unwrap(), [1_000, 1_001]);
         assert_eq!(ds.i64s("length").unwrap(), [3, 2]);
+        assert_eq!(
+            ds.data_i64s("source_time_ns").unwrap(),
+            [1_000, 1_007, 1_014, 1_001, 1_008]
+        );
         assert_eq!(ds.f64s("trim_in_s").unwrap(), [None, Some(0.25)]);
         assert_eq!(ds.str_lists("phase_labels").unwrap()[1], ["reach"]);
         assert_eq!(ds.f64_lists("phase_start_s").unwrap()[0], [-0.5]);

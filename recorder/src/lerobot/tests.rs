@@ -23,6 +23,7 @@ fn spec(with_video: bool) -> DatasetSpec {
                 names: vec!["x".into()],
             },
         ],
+        int_features: vec!["source_time_ns".into()],
         videos: if with_video {
             vec![ImageFeature {
                 key: "observation.images.scene".into(),
@@ -53,6 +54,7 @@ fn episode(len: usize, task: &str, k: f32) -> EpisodeData {
             (0..len * 2).map(|i| k + i as f32).collect(),
             (0..len).map(|i| -(i as f32)).collect(),
         ],
+        ints: vec![(0..len as i64).map(|i| 1_000 + 50 * i).collect()],
         extra: vec![
             ("outcome".into(), Extra::Str("success".into())),
             ("trim_in_s".into(), Extra::OptF64(None)),
@@ -108,6 +110,10 @@ fn tables_round_trip_through_the_parquet_reader() {
     assert_eq!(col("frame_index"), [0, 1, 2, 0, 1, 0]);
     assert_eq!(col("index"), [0, 1, 2, 3, 4, 5]);
     assert_eq!(col("task_index"), [0, 0, 0, 1, 1, 0]);
+    assert_eq!(
+        col("source_time_ns"),
+        [1_000, 1_050, 1_100, 1_000, 1_050, 1_000]
+    );
     let ts = b
         .column(schema.index_of("timestamp").unwrap())
         .as_primitive::<Float32Type>();
@@ -171,6 +177,10 @@ fn info_and_stats_have_lerobots_shape() {
     assert_eq!(f["observation.images.scene"]["dtype"], "video");
     assert_eq!(f["observation.images.scene"]["shape"], json!([6, 8, 3]));
     assert_eq!(f["timestamp"]["dtype"], "float32");
+    assert_eq!(
+        f["source_time_ns"],
+        json!({"dtype": "int64", "shape": [1], "names": null})
+    );
     assert!(
         f.get("observation.depth.scene").is_none(),
         "depth is no feature"

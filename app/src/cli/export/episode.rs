@@ -16,6 +16,8 @@ use super::candidates::Candidate;
 use crate::policy::dataset::policy_steps;
 
 const FINGER_AXES: [&str; 3] = ["x", "y", "z"];
+/// The data column with each row's tick (its `/latent` log time, ns).
+pub(super) const SOURCE_TIME: &str = "source_time_ns";
 
 pub(super) fn dataset_spec(c: &Candidate, fps: u32) -> DatasetSpec {
     let fingers = control::policy::spec::FINGERS;
@@ -58,6 +60,7 @@ pub(super) fn dataset_spec(c: &Candidate, fps: u32) -> DatasetSpec {
         fps,
         robot_type: c.hand.clone(),
         vectors,
+        int_features: vec![SOURCE_TIME.into()],
         videos: c
             .cameras
             .iter()
@@ -92,6 +95,37 @@ pub(super) struct LoadedEpisode {
     pub(super) data: EpisodeData,
     pub(super) streams: Vec<StreamFrames>,
     pub(super) duration_s: f64,
+}
+
+/// The output rows (indices into `tick_ns`, sorted, non-empty): steps
+/// `1/fps` apart from the first tick, each taking the tick nearest to it
+/// (the earlier on a tie), up to the last tick's step. Nearest rather than
+/// "latest at or before": the first complete tick is often off the ticks'
+/// grid (a sim episode's is 33 ms before the next at 20 Hz), and steps
+/// counted from it fall just after every later tick, so "latest at or
+/// before" left the last tick past the last step. At the ticks' own rate
+/// every tick is a row as long as each lies within half a step of its step.
+fn output_rows(tick_ns: &[u64], fps: u32) -> Vec<usize> {
+    let (t0, t_end) = (tick_ns[0], tick_ns[tick_ns.len() - 1]);
+    let step_ns = 1e9 / f64::from(fps);
+    let mut rows = Vec::new();
+    for k in 0u64.. {
+        let t = t0 as f64 + k as f64 * step_ns;
+        if t >= t_end as f64 + step_ns / 2.0 {
+            break;
+        }
+        // The first tick at or after the step, or the one before it if
+        // that is as near or nearer.
+        let after = tick_ns.partition_point(|x| (*x as f64) < t);
+        let nearest = match after {
+            0 => 0,
+            i if i == tick_ns.len() => i - 1,
+            i if t - tick_ns[i - 1] as f64 <= tick_ns[i] as f64 - t => i - 1,
+            i => i,
+        };
+        rows.push(nearest);
+    }
+    rows
 }
 
 /// The latest of `times` (sorted) at or before `t`.
@@ -172,20 +206,9 @@ pub(super) fn load_episode(
     );
     let (states, actions) = policy_steps(&hand, &ticks, &ee, &contact, decoder)?;
 
-    // Output rows: every 1/fps from the first tick, the latest tick at or
-    // before each (a tenth of a step's slack for clock jitter).
     let tick_ns: Vec<u64> = ticks.iter().map(|(t, _)| *t).collect();
+    let rows = output_rows(&tick_ns, fps);
     let (t0, t_end) = (tick_ns[0], tick_ns[tick_ns.len() - 1]);
-    let step_ns = 1e9 / f64::from(fps);
-    let slack_ns = (step_ns / 10.0) as u64;
-    let mut rows = Vec::new();
-    for k in 0u64.. {
-        let t = t0 + (k as f64 * step_ns).round() as u64;
-        if t > t_end + slack_ns {
-            break;
-        }
-        rows.push(latest_index(&tick_ns, t + slack_ns).unwrap_or(0));
-    }
     let n = rows.len();
 
     let joints = c.joints.len();
@@ -240,6 +263,11 @@ pub(super) fn load_episode(
         task,
         len: n,
         vectors,
+        ints: vec![
+            rows.iter()
+                .map(|&r| i64::try_from(tick_ns[r]).unwrap_or(i64::MAX))
+                .collect(),
+        ],
         extra: vec![
             (
                 "source_file".into(),
@@ -392,6 +420,31 @@ mod tests {
     use std::path::PathBuf;
 
     use super::*;
+
+    #[test]
+    fn every_tick_is_a_row_at_the_tick_rate_even_off_the_grid() {
+        // 220 ticks at 20 Hz, the first 33 ms before the second.
+        let mut ticks = vec![1_000_000_000u64];
+        ticks.extend((1..220u64).map(|k| 1_033_000_000 + (k - 1) * 50_000_000));
+        assert_eq!(output_rows(&ticks, 20), (0..220).collect::<Vec<_>>());
+        // On the grid, with jitter.
+        let jittered: Vec<u64> = (0..100u64)
+            .map(|k| 5_000_000 + k * 50_000_000 + (k % 3) * 2_000_000)
+            .collect();
+        assert_eq!(output_rows(&jittered, 20), (0..100).collect::<Vec<_>>());
+        // Every second tick at 10 Hz; each twice at 40 Hz (the last once).
+        assert_eq!(
+            output_rows(&ticks, 10),
+            (0..110).map(|k| 2 * k).collect::<Vec<_>>()
+        );
+        let even: Vec<u64> = (0..10u64).map(|k| k * 50_000_000).collect();
+        assert_eq!(output_rows(&even, 10), [0, 2, 4, 6, 8]);
+        assert_eq!(
+            output_rows(&even, 40),
+            [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 8, 9]
+        );
+        assert_eq!(output_rows(&ticks[..1], 20), [0]);
+    }
 
     #[test]
     fn contact_features_are_the_states_slices() {

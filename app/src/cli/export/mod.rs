@@ -3,11 +3,13 @@
 //!
 //! One row per output step. The steps are the session ticks (`/latent`)
 //! from the first tick at which every stream has a message (end effector,
-//! contact, torque, each camera's colour and depth) to the last; with
-//! `--fps F` the output steps are `1/F` apart and each takes the latest tick
-//! at or before it (within a tenth of a step). State and action come from
-//! the policy's own builder ([`crate::policy::dataset::policy_steps`]), at
-//! every tick, so ψ_{t−1} is the previous *tick*'s latent whatever `F`.
+//! contact, torque, each camera's colour and depth) to the last, every one
+//! of them at the default rate; in general the output steps are `1/F` apart
+//! from that first tick and each takes the tick nearest to it (the earlier
+//! on a tie), and the row's `source_time_ns` is that tick's log time.
+//! State and action come from the policy's own builder
+//! ([`crate::policy::dataset::policy_steps`]), at every tick, so ψ_{t−1} is
+//! the previous *tick*'s latent whatever `F`.
 //! Each camera's frame is the latest at or before the row's tick, at full
 //! resolution. Nothing is trimmed: trim points, phases and annotated
 //! segments travel as episode columns, in seconds on the rows' `timestamp`
