@@ -727,25 +727,20 @@ impl EpisodeReader {
         topic: &str,
         raw: &[(u64, Vec<u8>)],
     ) -> Result<Vec<(u64, M)>> {
-        let schema = self
-            .channels()
+        let schema = self.schema_of(topic);
+        raw.iter()
+            .map(|(t, data)| Ok((*t, decode_message(&self.path, topic, &schema, *t, data)?)))
+            .collect()
+    }
+
+    /// The schema name of `topic`'s channel (empty if there is none), for
+    /// decode errors.
+    fn schema_of(&self, topic: &str) -> String {
+        self.channels()
             .into_iter()
             .find(|c| c.topic == topic)
             .map(|c| c.schema)
-            .unwrap_or_default();
-        raw.iter()
-            .map(|(t, data)| {
-                M::decode(data.as_slice())
-                    .map(|m| (*t, m))
-                    .map_err(|source| RecorderError::Decode {
-                        path: self.path.clone(),
-                        topic: topic.to_string(),
-                        schema: schema.clone(),
-                        log_time_ns: *t,
-                        source,
-                    })
-            })
-            .collect()
+            .unwrap_or_default()
     }
 
     /// Decodes every message of one topic as `M`.
@@ -753,27 +748,36 @@ impl EpisodeReader {
         &mut self,
         topic: &str,
     ) -> Result<Vec<(u64, M)>> {
-        let schema = self
-            .channels()
-            .into_iter()
-            .find(|c| c.topic == topic)
-            .map(|c| c.schema)
-            .unwrap_or_default();
+        let schema = self.schema_of(topic);
         let path = self.path.clone();
         let mut out = Vec::new();
         for m in self.messages(&[topic])? {
             let m = m?;
-            let decoded = M::decode(m.data.as_slice()).map_err(|source| RecorderError::Decode {
-                path: path.clone(),
-                topic: topic.to_string(),
-                schema: schema.clone(),
-                log_time_ns: m.log_time_ns,
-                source,
-            })?;
-            out.push((m.log_time_ns, decoded));
+            out.push((
+                m.log_time_ns,
+                decode_message(&path, topic, &schema, m.log_time_ns, &m.data)?,
+            ));
         }
         Ok(out)
     }
+}
+
+/// One message of `topic` decoded as `M`; an error names the file, topic,
+/// schema and time.
+fn decode_message<M: prost::Message + Default>(
+    path: &Path,
+    topic: &str,
+    schema: &str,
+    log_time_ns: u64,
+    data: &[u8],
+) -> Result<M> {
+    M::decode(data).map_err(|source| RecorderError::Decode {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        schema: schema.to_string(),
+        log_time_ns,
+        source,
+    })
 }
 
 /// Checks the footer's summary CRC. `Ok(None)`: no footer (cut off);
