@@ -317,3 +317,157 @@ fn frontier() {
     plot.save(&out);
     eprintln!("wrote {}", out.display());
 }
+
+/// Where the tip error sits (on clips nobody tuned on): the shipped
+/// settings against variants that remove one source at a time — the time
+/// budget, the detector's noise (the same clips' clean truth as input), the
+/// filter, the direction, smoothing and pinch terms — per finger, with the
+/// mean robot − human tip vector, against the truth and against the input
+/// (a real clip has no truth and is scored against its own keypoints).
+#[test]
+#[ignore = "a probe: cargo test -p retarget --release --test real_hands where_the_tip_error_sits -- --ignored --nocapture"]
+fn where_the_tip_error_sits() {
+    let (hand, path) = vendor_hand("wuji_hand/right.urdf");
+    let data = clips(Source::Detector, 1000..1006, 40.0);
+    let clean: Vec<Vec<Frame>> = data
+        .iter()
+        .map(|c| {
+            c.iter()
+                .map(|f| Frame {
+                    input: f.truth,
+                    truth: f.truth,
+                })
+                .collect()
+        })
+        .collect();
+    let shipped = RetargetConfig::default();
+    let converge = RetargetConfig {
+        time_budget_us: 1_000_000,
+        max_iterations: 200,
+        ..shipped.clone()
+    };
+    let unfiltered = RetargetConfig {
+        filter: None,
+        ..converge.clone()
+    };
+    let position_only = RetargetConfig {
+        direction_weight: 0.0,
+        smoothing: 0.0,
+        pinch_gap_weight: 0.0,
+        ..unfiltered.clone()
+    };
+    for (name, c, d) in [
+        ("shipped", &shipped, &data),
+        ("converged", &converge, &data),
+        ("no filter", &unfiltered, &data),
+        ("position only, no filter", &position_only, &data),
+        ("shipped, clean input", &shipped, &clean),
+        ("position only, clean input", &position_only, &clean),
+    ] {
+        let s = score(&hand, &path, c, d);
+        eprintln!("{name}: {s}");
+        for (f, b) in s.tip_bias_by_finger_mm.iter().enumerate() {
+            eprintln!("  finger {f}: robot − human tip [{:.1}, {:.1}, {:.1}] mm", b.x, b.y, b.z);
+        }
+    }
+}
+
+/// The filter's accuracy–smoothness frontier on the tuning clips: tip error
+/// (against the truth and against the input) and joint jerk over the One
+/// Euro settings. Jerk on clean input is the yardstick (noise should at most
+/// double it, as `keypoint_noise_raises_jerk_at_most_twofold` holds on the
+/// generated motion).
+#[test]
+#[ignore = "a sweep: cargo test -p retarget --release --test real_hands filter_frontier -- --ignored --nocapture"]
+fn filter_frontier() {
+    let (hand, path) = vendor_hand("wuji_hand/right.urdf");
+    let data = clips(Source::Detector, 100..104, 30.0);
+    let clean: Vec<Vec<Frame>> = data
+        .iter()
+        .map(|c| {
+            c.iter()
+                .map(|f| Frame {
+                    input: f.truth,
+                    truth: f.truth,
+                })
+                .collect()
+        })
+        .collect();
+    let s = score(&hand, &path, &RetargetConfig::default(), &clean);
+    eprintln!("clean input: jerk {:.4} rad", s.jerk_rad);
+    for stages in [1usize, 2, 3] {
+        for min_cutoff_hz in [0.3, 1.0, 2.0] {
+            for beta in [20.0, 40.0, 200.0] {
+                for reference_noise_m in [0.003, 0.006] {
+                    let c = RetargetConfig {
+                        filter: Some(retarget::filter::OneEuroConfig {
+                            min_cutoff_hz,
+                            beta,
+                            stages,
+                            reference_noise_m,
+                            ..Default::default()
+                        }),
+                        ..Default::default()
+                    };
+                    let s = score(&hand, &path, &c, &data);
+                    eprintln!(
+                        "stages {stages}, min cutoff {min_cutoff_hz} Hz, beta {beta}, reference \
+                         noise {reference_noise_m} m: tip {:.2} mm (against the input {:.2}), \
+                         jerk {:.4} rad, direction {:.1}°, pinch gap {:.1} mm",
+                        s.tip_mean_mm,
+                        s.tip_vs_input_mean_mm,
+                        s.jerk_rad,
+                        s.dir_mean_deg,
+                        s.pinch_mean_mm
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// How much of the detector's tip noise the wrist frame adds: the frame is
+/// computed from the noisy wrist, middle, index and pinky MCP points, and a
+/// rotation of it moves every tip.
+#[test]
+#[ignore = "a probe: cargo test -p retarget --release --test real_hands wrist_frame_share -- --ignored --nocapture"]
+fn wrist_frame_share_of_detector_noise() {
+    use retarget::human::detector::{Detector, DetectorNoise, to_camera};
+    use retarget::keypoints::{Handedness, from_mediapipe};
+    use retarget::motion::{MotionConfig, MotionGenerator};
+    let mut g = MotionGenerator::new(MotionConfig {
+        seed: 1000,
+        population: Some(retarget::human::anthropometry::Population {
+            mcp_shift: (0.15, 0.4),
+            cmc_shift: (0.1, 0.35),
+            ..Default::default()
+        }),
+        operator_every_s: Some(20.0),
+        ..Default::default()
+    });
+    let mut rng = Rng::new(7);
+    let mut detector = Detector::new(DetectorNoise::default());
+    let camera_from_wrist = nalgebra::Rotation3::from_euler_angles(0.4, -0.3, 1.0);
+    let wrist_in_camera = Vector3::new(0.05, -0.02, 0.5);
+    let (mut through_frame, mut own) = (0.0, 0.0);
+    let n = 3000;
+    for _ in 0..n {
+        let k = g.next_frame();
+        let clean = to_camera(&k, &camera_from_wrist, wrist_in_camera, Handedness::Right);
+        let mut noisy = clean;
+        detector.apply(&mut noisy, 30.0, &mut rng);
+        let truth = from_mediapipe(&clean, Handedness::Right).unwrap();
+        let input = from_mediapipe(&noisy, Handedness::Right).unwrap();
+        for tip in [4, 8, 12, 16, 20] {
+            through_frame += (input[tip] - truth[tip]).norm();
+            let in_clean_frame = camera_from_wrist.inverse() * (noisy[tip] - wrist_in_camera);
+            own += (in_clean_frame - k[tip]).norm();
+        }
+    }
+    eprintln!(
+        "detector tip noise: {:.2} mm through the frame computed from the noisy points, \
+         {:.2} mm in the clean frame",
+        through_frame / (5 * n) as f64 * 1e3,
+        own / (5 * n) as f64 * 1e3
+    );
+}

@@ -136,6 +136,18 @@ pub struct Score {
     pub solve_median_us: f64,
     /// Fingertip-frames more than 30 mm off.
     pub far_off: usize,
+    /// Mean tip error per finger (thumb first), mm.
+    pub tip_by_finger_mm: [f64; 5],
+    /// Mean tip error against the input keypoints (as a real clip, which has
+    /// no clean truth, is scored), mm.
+    pub tip_vs_input_mean_mm: f64,
+    /// p95 of the same, mm.
+    pub tip_vs_input_p95_mm: f64,
+    /// Mean distance of the input's tips from the truth's, mm: the detector's
+    /// share, which no retargeter can take back.
+    pub input_tip_noise_mm: f64,
+    /// Mean robot − human tip vector per finger, wrist frame, mm.
+    pub tip_bias_by_finger_mm: [Vector3<f64>; 5],
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -156,6 +168,9 @@ pub fn score(hand: &Hand, urdf: &Path, config: &RetargetConfig, clips: &[Vec<Fra
     let (mut tips, mut dirs, mut pinches, mut times, mut jerks) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut at_limit, mut joint_frames, mut frames) = (0usize, 0usize, 0usize);
+    let mut by_finger = [(0.0, 0usize); 5];
+    let mut bias = [Vector3::zeros(); 5];
+    let (mut vs_input, mut noise) = (Vec::new(), Vec::new());
     for clip in clips {
         let mut r = Retargeter::new(hand.clone(), config.clone()).expect("retargeter");
         let mut history: Vec<Vec<f64>> = Vec::new();
@@ -194,6 +209,11 @@ pub fn score(hand: &Hand, urdf: &Path, config: &RetargetConfig, clips: &[Vec<Fra
                 let h_tip = f.truth[idx[3]];
                 let e = (tip - h_tip).norm() * 1e3;
                 tips.push(e);
+                by_finger[finger.name.index()].0 += e;
+                by_finger[finger.name.index()].1 += 1;
+                bias[finger.name.index()] += (tip - h_tip) * 1e3;
+                vs_input.push((tip - f.input[idx[3]]).norm() * 1e3);
+                noise.push((f.input[idx[3]] - h_tip).norm() * 1e3);
                 let (dh, dr) = (h_tip - f.truth[idx[2]], tip - dip);
                 let c = dh.normalize().dot(&dr.normalize()).clamp(-1.0, 1.0);
                 dirs.push(c.acos().to_degrees());
@@ -230,6 +250,17 @@ pub fn score(hand: &Hand, urdf: &Path, config: &RetargetConfig, clips: &[Vec<Fra
         jerk_rad: mean(&jerks),
         solve_median_us: percentile(&mut times, 0.5),
         far_off,
+        tip_vs_input_mean_mm: mean(&vs_input),
+        tip_vs_input_p95_mm: percentile(&mut vs_input, 0.95),
+        input_tip_noise_mm: mean(&noise),
+        tip_bias_by_finger_mm: {
+            let mut b = bias;
+            for (v, (_, n)) in b.iter_mut().zip(&by_finger) {
+                *v /= (*n).max(1) as f64;
+            }
+            b
+        },
+        tip_by_finger_mm: by_finger.map(|(s, n)| s / n.max(1) as f64),
         tip_p95_mm: percentile(&mut tips, 0.95),
     }
 }
@@ -240,7 +271,8 @@ impl std::fmt::Display for Score {
             f,
             "{} frames: tip {:.1} mm mean, {:.1} p95, {:.1} max ({} > 30 mm); direction {:.1}°; \
              pinch gap {:.1} mm ({} pinch finger-frames); at a limit {:.1} %; jerk {:.4} rad; \
-             solve median {:.1} µs",
+             solve median {:.1} µs; tip by finger {:.1?} mm; against the input {:.1} mm mean, \
+             {:.1} p95 (input off the truth by {:.1} mm)",
             self.frames,
             self.tip_mean_mm,
             self.tip_p95_mm,
@@ -251,7 +283,11 @@ impl std::fmt::Display for Score {
             self.pinch_count,
             100.0 * self.at_limit_fraction,
             self.jerk_rad,
-            self.solve_median_us
+            self.solve_median_us,
+            self.tip_by_finger_mm,
+            self.tip_vs_input_mean_mm,
+            self.tip_vs_input_p95_mm,
+            self.input_tip_noise_mm
         )
     }
 }
