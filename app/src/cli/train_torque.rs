@@ -371,6 +371,7 @@ fn repack(
     old: &Path,
     hand: &retarget::Hand,
     samples: &[RigSample],
+    grasps: Option<&crate::cli::grasp_check::Grasps>,
 ) -> Result<()> {
     let bytes = std::fs::read(old).with_context(|| format!("reading {}", old.display()))?;
     let name = old.to_string_lossy();
@@ -390,6 +391,14 @@ fn repack(
         info.joint_names.len(),
         info.no_load_deadband_nm
     );
+    // The same grasps as another bundle's `--validate`: a like-for-like
+    // comparison of two calibrations.
+    if let Some(g) = grasps {
+        let check = g
+            .score(&bundle, &args.out.to_string_lossy(), hand)
+            .context("running the bundle over the grasps")?;
+        print_grasps(&check);
+    }
     Ok(())
 }
 
@@ -605,7 +614,7 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         .transpose()?;
     let samples = load_samples(&args.hand, &args.data)?;
     if let Some(old) = &args.repack {
-        return repack(args, old, &hand, &samples);
+        return repack(args, old, &hand, &samples, grasps.as_ref());
     }
     let set =
         CalibrationSet::build(&hand, &samples, args.seed).context("building the training set")?;
@@ -861,28 +870,32 @@ pub fn run(args: &TrainTorqueArgs) -> Result<()> {
         );
     }
     if let Some(c) = &report.grasps {
-        println!(
-            "\nOn grasps ({} episodes with the true torque): RMS err/RMS {:.1}% over {} joint \
-             samples in contact (|τ| > {} N·m); {:.3} N·m RMS without contact",
-            c.episodes,
-            100.0 * c.contact_rms_rel,
-            c.contact_samples,
-            crate::cli::grasp_check::CONTACT_NM,
-            c.free_rms_nm
-        );
-        for g in &c.groups {
-            println!(
-                "  {:<10} joint {}: {:>5.1}% of {:.3} N·m RMS over {} samples",
-                g.group,
-                g.joint + 1,
-                100.0 * g.contact_rms_rel,
-                g.contact_rms_nm,
-                g.contact_samples
-            );
-        }
+        print_grasps(c);
     }
     println!("\ntrained in {:.0} s", report.seconds);
     Ok(())
+}
+
+fn print_grasps(c: &crate::cli::grasp_check::GraspCheck) {
+    println!(
+        "\nOn grasps ({} episodes with the true torque): RMS err/RMS {:.1}% over {} joint \
+         samples in contact (|τ| > {} N·m); {:.3} N·m RMS without contact",
+        c.episodes,
+        100.0 * c.contact_rms_rel,
+        c.contact_samples,
+        crate::cli::grasp_check::CONTACT_NM,
+        c.free_rms_nm
+    );
+    for g in &c.groups {
+        println!(
+            "  {:<10} joint {}: {:>5.1}% of {:.3} N·m RMS over {} samples",
+            g.group,
+            g.joint + 1,
+            100.0 * g.contact_rms_rel,
+            g.contact_rms_nm,
+            g.contact_samples
+        );
+    }
 }
 
 fn plot_path(out: &Path, group: &str) -> PathBuf {

@@ -2,7 +2,10 @@
 //! 10 s primitives — linear, sinusoid, random walk, sawtooth, stutter,
 //! exponential sweep — at sampled intensities around equilibrium angles
 //! every 10° of each joint's range (ten trials each), a 2-D grid over the
-//! thumb's first two joints, and no-load trials (string absent).
+//! thumb's first two joints, and no-load trials (string absent): among
+//! them free motion of a whole finger — fast primitives on every joint, and
+//! point-to-point moves of every joint at once with shared timing, as a
+//! free hand opens, closes and pinches in use.
 
 use devices::TetherSetup;
 use retarget::rng::Rng;
@@ -17,6 +20,10 @@ pub enum PrimitiveKind {
     Sawtooth,
     Stutter,
     ExpSweep,
+    /// Point-to-point moves with holds between them (not one of the
+    /// paper's six: a free-motion trial's joints share its timing, see
+    /// [`Primitive::moves`]).
+    Moves,
 }
 
 impl PrimitiveKind {
@@ -37,11 +44,15 @@ impl PrimitiveKind {
             Self::Sawtooth => "sawtooth",
             Self::Stutter => "stutter",
             Self::ExpSweep => "exp_sweep",
+            Self::Moves => "moves",
         }
     }
 
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
+        Self::ALL
+            .into_iter()
+            .chain([Self::Moves])
+            .find(|k| k.name() == name)
     }
 }
 
@@ -62,6 +73,34 @@ pub struct Primitive {
 }
 
 const KNOT_HZ: f64 = 100.0;
+
+/// The timing of a moves trial, shared by every joint it moves: moves of
+/// 0.25–1 s with holds of 0–0.6 s between them, after a 0.3 s hold, ramped
+/// linearly (a velocity step at each end, as a blend between poses moves)
+/// or by a smoothstep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MoveSchedule {
+    /// (start, end) of each move, s.
+    pub moves: Vec<(f64, f64)>,
+    pub smooth: bool,
+}
+
+impl MoveSchedule {
+    pub fn sample(rng: &mut Rng, duration_s: f64) -> Self {
+        let smooth = rng.uniform() < 0.5;
+        let mut moves = Vec::new();
+        let mut t = 0.3;
+        loop {
+            let end = t + 0.25 + 0.75 * rng.uniform();
+            if end > duration_s {
+                break;
+            }
+            moves.push((t, end));
+            t = end + 0.6 * rng.uniform();
+        }
+        Self { moves, smooth }
+    }
+}
 
 impl Primitive {
     /// A random primitive of `kind` with an amplitude in
@@ -121,6 +160,12 @@ impl Primitive {
                 knots.truncate(n);
                 (p, 0.0, knots)
             }
+            // One joint on its own schedule (a trial's joints share one:
+            // `Primitive::moves`).
+            PrimitiveKind::Moves => {
+                let schedule = MoveSchedule::sample(rng, duration_s);
+                return Self::moves(&schedule, rng, duration_s, amplitude_rad);
+            }
             // growth rate α ∈ [0.1, 0.8] /s, rising or falling
             PrimitiveKind::ExpSweep => (
                 0.1 + 0.7 * rng.uniform(),
@@ -135,6 +180,48 @@ impl Primitive {
             duration_s,
             a,
             b,
+            knots,
+        }
+    }
+
+    /// Moves over the whole range (`amplitude_rad` is half of it, no bias):
+    /// at each move of `schedule` the joint heads for a new unit target,
+    /// uniform in [−1, 1] and at a limit (±1) one time in four, as a hand in
+    /// use reaches its open and closed stops.
+    pub fn moves(
+        schedule: &MoveSchedule,
+        rng: &mut Rng,
+        duration_s: f64,
+        amplitude_rad: f64,
+    ) -> Self {
+        let n = (duration_s * KNOT_HZ).ceil() as usize + 2;
+        let target = |rng: &mut Rng| {
+            let u = 2.0 * rng.uniform() - 1.0;
+            if rng.uniform() < 0.25 { u.signum() } else { u }
+        };
+        let mut from = target(rng);
+        let mut knots = vec![from; n];
+        for &(t0, t1) in &schedule.moves {
+            let to = target(rng);
+            let (k0, k1) = ((t0 * KNOT_HZ) as usize, (t1 * KNOT_HZ).ceil() as usize);
+            for (k, v) in knots.iter_mut().enumerate().skip(k0.min(n)) {
+                let x = ((k as f64 / KNOT_HZ - t0) / (t1 - t0)).clamp(0.0, 1.0);
+                let s = if schedule.smooth {
+                    x * x * (3.0 - 2.0 * x)
+                } else {
+                    x
+                };
+                *v = if k >= k1 { to } else { from + (to - from) * s };
+            }
+            from = to;
+        }
+        Self {
+            kind: PrimitiveKind::Moves,
+            amplitude_rad,
+            bias_rad: 0.0,
+            duration_s,
+            a: 0.0,
+            b: 0.0,
             knots,
         }
     }
@@ -158,7 +245,9 @@ impl Primitive {
         let u = match self.kind {
             PrimitiveKind::Linear => self.a + (self.b - self.a) * t / self.duration_s,
             PrimitiveKind::Sinusoid => (std::f64::consts::TAU * self.a * t + self.b).sin(),
-            PrimitiveKind::RandomWalk | PrimitiveKind::Stutter => knot(&self.knots),
+            PrimitiveKind::RandomWalk | PrimitiveKind::Stutter | PrimitiveKind::Moves => {
+                knot(&self.knots)
+            }
             PrimitiveKind::Sawtooth => 2.0 * (self.a * t + self.b).fract() - 1.0,
             PrimitiveKind::ExpSweep => {
                 let g = ((self.a * t).exp() - 1.0) / ((self.a * self.duration_s).exp() - 1.0);
@@ -245,6 +334,11 @@ pub struct PlanConfig {
     /// measure its no-contact deadband on, what a finger touching nothing
     /// reads.
     pub free_motion_trials_per_finger: usize,
+    /// No-load trials per finger of point-to-point moves of every joint at
+    /// once with shared timing ([`Primitive::moves`]): the coordinated motion
+    /// of a teleoperated free hand (the free-motion trials' joints move each
+    /// on its own clock).
+    pub free_moves_trials_per_finger: usize,
     pub seed: u64,
 }
 
@@ -263,6 +357,7 @@ impl PlanConfig {
             max_lateral_thumb_rad: 80f64.to_radians(),
             max_lateral_thumb_pair_rad: std::f64::consts::PI,
             free_motion_trials_per_finger: 20,
+            free_moves_trials_per_finger: 20,
             seed,
         }
     }
@@ -284,6 +379,7 @@ impl PlanConfig {
             spacing_rad: 20f64.to_radians(),
             trials_per_angle: 6,
             free_motion_trials_per_finger: 6,
+            free_moves_trials_per_finger: 6,
             ..Self::full(seed)
         }
     }
@@ -423,6 +519,37 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
             });
         }
     }
+    // Coordinated moves of the whole finger (their own stream again).
+    let mut moves_rng = Rng::new(config.seed ^ 0x6d6f_7665_0000_0001);
+    for f in &hand.fingers {
+        for _ in 0..config.free_moves_trials_per_finger {
+            let schedule = MoveSchedule::sample(&mut moves_rng, config.trial_s);
+            let excited = f
+                .dofs
+                .iter()
+                .map(|&d| {
+                    let (lo, hi) = (dofs[d].lower, dofs[d].upper);
+                    let p = Primitive::moves(
+                        &schedule,
+                        &mut moves_rng,
+                        config.trial_s,
+                        0.5 * (hi - lo),
+                    );
+                    (d, 0.5 * (lo + hi), p)
+                })
+                .collect();
+            trials.push(Trial {
+                index: 0,
+                finger: f.name,
+                excited,
+                held: Vec::new(),
+                loaded: false,
+                free_motion: true,
+                tether: TetherSetup::string(0.0),
+                duration_s: config.trial_s,
+            });
+        }
+    }
     // Random order, so that slow drifts (temperature) do not align with
     // joints or angles.
     for i in (1..trials.len()).rev() {
@@ -546,14 +673,22 @@ mod tests {
                 .iter()
                 .filter(|t| t.free_motion && t.finger == f.name)
                 .collect();
-            assert_eq!(free.len(), c.free_motion_trials_per_finger);
-            for t in free {
+            assert_eq!(
+                free.len(),
+                c.free_motion_trials_per_finger + c.free_moves_trials_per_finger
+            );
+            for t in &free {
                 assert!(!t.loaded && t.excited.len() == f.dofs.len());
                 for (d, _, p) in &t.excited {
                     let range = dofs[*d].upper - dofs[*d].lower;
                     assert!(p.amplitude_rad >= 0.3 * range - 1e-12);
                 }
             }
+            let moves = free
+                .iter()
+                .filter(|t| t.primitive() == PrimitiveKind::Moves)
+                .count();
+            assert_eq!(moves, c.free_moves_trials_per_finger);
         }
         // Commands stay inside the joint limits.
         let lower: Vec<f64> = dofs.iter().map(|d| d.lower).collect();
@@ -568,5 +703,47 @@ mod tests {
             }
         }
         assert_eq!(plan(&hand, &PlanConfig::quick(1)), quick);
+    }
+
+    /// A moves trial's joints start and stop together, hold between moves,
+    /// reach both limits and cover the range in between.
+    #[test]
+    fn moves_share_their_timing_and_cover_the_range() {
+        let mut rng = Rng::new(5);
+        let schedule = MoveSchedule::sample(&mut rng, 10.0);
+        assert!(schedule.moves.len() >= 8, "{schedule:?}");
+        let joints: Vec<Primitive> = (0..4)
+            .map(|_| Primitive::moves(&schedule, &mut rng, 10.0, 0.5))
+            .collect();
+        let moving = |p: &Primitive, t: f64| (p.unit(t + 0.005) - p.unit(t - 0.005)).abs() > 1e-9;
+        for k in 1..1000 {
+            let t = k as f64 * 0.01 + 0.002;
+            // (Within a knot, 10 ms, of a move's ends the ramp may still be
+            // interpolating.)
+            let in_move = schedule
+                .moves
+                .iter()
+                .any(|&(a, b)| t > a - 0.02 && t < b + 0.02);
+            for p in &joints {
+                if !in_move {
+                    assert!(!moving(p, t), "moving at {t} s outside every move");
+                }
+            }
+        }
+        let mut values = Vec::new();
+        for _ in 0..50 {
+            let s = MoveSchedule::sample(&mut rng, 10.0);
+            let p = Primitive::moves(&s, &mut rng, 10.0, 0.5);
+            for &(_, end) in &s.moves {
+                values.push(p.unit(end + 0.01));
+            }
+        }
+        let at_limits = values.iter().filter(|u| u.abs() > 0.999).count();
+        assert!(at_limits > values.len() / 6 && at_limits < values.len() / 3);
+        assert!(values.iter().any(|u| u.abs() < 0.2));
+        assert_eq!(
+            PrimitiveKind::from_name("moves"),
+            Some(PrimitiveKind::Moves)
+        );
     }
 }
