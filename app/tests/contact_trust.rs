@@ -21,6 +21,14 @@ fn free_air_session(
     hand: &str,
     rate_hz: f64,
 ) -> (Session, dexstudio::session::manual::ManualInput) {
+    let (s, manual, _) = free_air_setup(hand, rate_hz);
+    (s, manual)
+}
+
+fn free_air_setup(
+    hand: &str,
+    rate_hz: f64,
+) -> (Session, dexstudio::session::manual::ManualInput, SimSetup) {
     let setup = SimSetup::build(&SimTask {
         hand: hand.into(),
         object: ObjectKind::Guava,
@@ -38,7 +46,7 @@ fn free_air_session(
             ..SessionConfig::default()
         },
     );
-    (s, manual)
+    (s, manual, setup)
 }
 
 /// The operator's free-air motion at full speed: open → power grasp →
@@ -106,16 +114,16 @@ fn free_air(hand: &str, seconds: f64) -> (Vec<f64>, f64) {
 }
 
 /// A free hand in fast free-air motion reads no force through the shipped
-/// G_h and its no-contact deadband — the target is under 0.3 N (p99) on
-/// every finger; Inspire meets it, the Wuji thumb reads 0.98 N (its G_h was
-/// not trained on free motion: see docs/control.md; 0.48 N with the R_h and
-/// latent before issue 30's, which move the thumb through other poses), so
-/// Wuji is held to 1.0 N until it is retrained (without the deadband its
-/// thumb read 26 N) — and the controller moves no joint off the operator's
-/// reference by more than 0.01 rad over a minute of it.
+/// G_h and its no-contact deadband: under 0.3 N (p99) on every finger of
+/// both hands (session 23: Wuji ≤ 0.08 N, Inspire ≤ 0.03 N, since G_h trains
+/// on coordinated free moves and the tip force leaves out the directions a
+/// finger's joints barely sense; before, the Wuji thumb read 0.98 N and,
+/// with the retrained G_h alone, the nearly straight ring finger 1.47 N) —
+/// and the controller moves no joint off the operator's reference by more
+/// than 0.01 rad over a minute of it.
 #[test]
 fn a_free_hand_reads_no_force_and_holds_its_reference() {
-    for (hand, bound_n) in [("wuji", 1.0), ("inspire", 0.3)] {
+    for (hand, bound_n) in [("wuji", 0.3), ("inspire", 0.3)] {
         let (p99, retreat) = free_air(hand, 60.0);
         println!("{hand}: |f| p99 per finger {p99:.3?} N, largest retreat {retreat:.4} rad");
         if std::env::var("MEASURE_ONLY").is_ok() {
@@ -392,4 +400,73 @@ fn print_holds() {
             }
         }
     }
+}
+
+/// Where the Wuji thumb's free-air phantom comes from: per thumb dof, over
+/// the ticks whose thumb |f| exceeds 0.3 N, how far the dof is from its
+/// limits, its speed, and G_h's |τ̂| against the deadband and the truth.
+#[test]
+#[ignore = "a probe: cargo test -p dexstudio --release --test contact_trust phantom_probe -- --ignored --nocapture"]
+fn phantom_probe() {
+    let hand = std::env::var("PROBE_HAND").unwrap_or_else(|_| "wuji".into());
+    let (mut s, manual, setup) = free_air_setup(&hand, 20.0);
+    let t0 = s.now_ns();
+    let end = t0 + 60_000_000_000;
+    let fi: usize = std::env::var("PROBE_FINGER").map_or(0, |v| v.parse().unwrap());
+    let finger = s.hand().fingers[fi].clone();
+    let m = s.hand().model.clone();
+    let dead = s_deadband(&s);
+    println!(
+        "finger {fi} dofs {:?}, deadband {:?}",
+        finger.dofs,
+        finger.dofs.iter().map(|&d| dead[d]).collect::<Vec<_>>()
+    );
+    let mut rows = Vec::new();
+    while s.now_ns() < end {
+        let t = (s.now_ns() - t0) as f64 * 1e-9;
+        let blend = free_air_blend(t);
+        manual.update(|mm| {
+            for (k, w) in blend.iter().enumerate() {
+                mm.set_blend(k, *w);
+            }
+        });
+        s.step().unwrap();
+        if t < 1.0 {
+            continue;
+        }
+        let o = s.output();
+        let st = s.hand_state();
+        let f = o.fingers[fi].tip.force_n.norm();
+        let truth = setup.sim.with_world(|w| w.true_torque_nm().to_vec());
+        let dofs: Vec<(f64, f64, f64, f64)> = finger
+            .dofs
+            .iter()
+            .map(|&d| {
+                let q = st.q_rad[d];
+                let lim = (q - m.dofs[d].lower).min(m.dofs[d].upper - q);
+                (lim, st.q_dot_rad_s[d], o.tau_nm[d], truth[d])
+            })
+            .collect();
+        rows.push((t, f, dofs));
+    }
+    let hot: Vec<_> = rows.iter().filter(|r| r.1 > 0.3).collect();
+    println!("{} of {} ticks over 0.3 N", hot.len(), rows.len());
+    for r in hot.iter().take(60) {
+        println!(
+            "t {:.2} (phase {:.2} of 2.4) |f| {:.2}: {}",
+            r.0,
+            (r.0 - 1.0) % 2.4,
+            r.1,
+            r.2.iter()
+                .map(|(lim, qd, tau, e)| format!(
+                    "[lim {lim:.3} qd {qd:+.2} tau {tau:+.3} true {e:+.3}]"
+                ))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
+}
+
+fn s_deadband(s: &Session) -> Vec<f64> {
+    s.no_load_deadband().to_vec()
 }

@@ -8,12 +8,12 @@ use nalgebra::{Matrix3, SMatrix, Vector3};
 /// enough that an unloaded finger gives finite descriptors.
 pub const DESCRIPTOR_EPSILON_NM: f64 = 1e-9;
 
-/// J Jᵀ counts as rank-deficient when its smallest eigenvalue is below this
-/// fraction of its largest.
-pub const RANK_TOLERANCE: f64 = 1e-6;
-
-/// Damping (fraction of trace(J Jᵀ)) of the solution when rank is lost.
-pub const RANK_DAMPING: f64 = 1e-6;
+/// A direction whose singular value of J is below this fraction of the
+/// largest is left out of the tip force: the joints barely sense a force
+/// along it (a nearly straight finger's own axis), so a torque error comes
+/// out there amplified — 5 mN·m of G_h error on a 3 mm singular direction
+/// reads 1.5 N, the Wuji ring finger's phantom in free air.
+pub const SINGULAR_CUTOFF: f64 = 0.1;
 
 /// Most joints one finger may have.
 pub const MAX_FINGER_JOINTS: usize = 8;
@@ -26,13 +26,16 @@ pub type FingerJacobian = SMatrix<f64, 3, MAX_FINGER_JOINTS>;
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TipForce {
     pub force_n: Vector3<f64>,
-    /// J lost row rank: the damped (minimum-norm) solution was used.
+    /// J lost row rank, or has a direction under [`SINGULAR_CUTOFF`]: the
+    /// force is the least-squares one within the directions it senses.
     pub rank_deficient: bool,
 }
 
-/// f = (J Jᵀ)⁻¹ J τ, or its damped form (J Jᵀ + μ I)⁻¹ J τ with a flag when
-/// J has less than full row rank (a finger with fewer than three joints, or
-/// a singular pose). Never NaN for finite input.
+/// f = (J Jᵀ)⁻¹ J τ (paper Eq. 2), restricted to the directions J senses:
+/// with J Jᵀ = Σ λ_k v_k v_kᵀ, f = Σ v_k (v_kᵀ J τ) / λ_k over the λ_k ≥
+/// [`SINGULAR_CUTOFF`]² λ_max, flagged when any is left out (a finger with
+/// fewer than three joints, or a nearly singular pose). Never NaN for
+/// finite input.
 pub fn fingertip_force(jac: &FingerJacobian, n_joints: usize, tau_nm: &[f64]) -> TipForce {
     let mut jjt = Matrix3::zeros();
     let mut jt = Vector3::zeros();
@@ -41,25 +44,29 @@ pub fn fingertip_force(jac: &FingerJacobian, n_joints: usize, tau_nm: &[f64]) ->
         jjt += c * c.transpose();
         jt += c * tau_nm[i];
     }
-    let eig = jjt.symmetric_eigenvalues();
-    let (lo, hi) = (eig.min(), eig.max());
-    let full_rank = hi > 0.0 && lo > RANK_TOLERANCE * hi;
-    let solve = |m: Matrix3<f64>| m.cholesky().map(|c| c.solve(&jt));
-    if full_rank && let Some(f) = solve(jjt) {
+    let eig = jjt.symmetric_eigen();
+    let hi = eig.eigenvalues.max();
+    if !(hi > 0.0 && hi.is_finite() && jt.iter().all(|v| v.is_finite())) {
         return TipForce {
-            force_n: f,
-            rank_deficient: false,
+            force_n: Vector3::zeros(),
+            rank_deficient: true,
         };
     }
-    let mu = RANK_DAMPING * jjt.trace().max(1e-12);
-    let f = solve(jjt + Matrix3::identity() * mu).unwrap_or_else(Vector3::zeros);
-    TipForce {
-        force_n: if f.iter().all(|v| v.is_finite()) {
-            f
+    let floor = SINGULAR_CUTOFF * SINGULAR_CUTOFF * hi;
+    let mut force_n = Vector3::zeros();
+    let mut rank_deficient = false;
+    for k in 0..3 {
+        let lambda = eig.eigenvalues[k];
+        if lambda >= floor {
+            let v = eig.eigenvectors.column(k).into_owned();
+            force_n += v * (v.dot(&jt) / lambda);
         } else {
-            Vector3::zeros()
-        },
-        rank_deficient: true,
+            rank_deficient = true;
+        }
+    }
+    TipForce {
+        force_n,
+        rank_deficient,
     }
 }
 
@@ -112,7 +119,7 @@ mod tests {
     }
 
     #[test]
-    fn rank_loss_is_damped_and_flagged_never_nan() {
+    fn rank_loss_is_flagged_and_never_nan() {
         // One column: rank 1.
         let mut j = FingerJacobian::zeros();
         j.set_column(0, &Vector3::new(0.0, 0.0, 0.05));
@@ -124,6 +131,27 @@ mod tests {
         // All zero.
         let got = fingertip_force(&FingerJacobian::zeros(), 4, &[0.0; 4]);
         assert!(got.rank_deficient && got.force_n == Vector3::zeros());
+    }
+
+    /// A nearly straight finger (flexion columns along x, their axial parts
+    /// 1 mm): a torque error on one joint reads as a force of τ/|J| across
+    /// the finger, not as a push along its axis hundreds of times larger.
+    #[test]
+    fn a_direction_the_joints_barely_sense_is_left_out() {
+        let mut j = FingerJacobian::zeros();
+        j.set_column(0, &Vector3::new(0.09, 0.0, 0.001));
+        j.set_column(1, &Vector3::new(0.0, 0.09, 0.0));
+        j.set_column(2, &Vector3::new(0.05, 0.0, -0.001));
+        j.set_column(3, &Vector3::new(0.025, 0.0, 0.0));
+        let got = fingertip_force(&j, 4, &[0.005, 0.0, 0.0, 0.0]);
+        assert!(got.rank_deficient);
+        assert!(got.force_n.norm() < 0.1, "{}", got.force_n);
+        assert!(got.force_n.z.abs() < 0.01, "{}", got.force_n);
+        // A real force across the finger is still recovered exactly.
+        let f = Vector3::new(1.5, -0.5, 0.0);
+        let tau: Vec<f64> = (0..4).map(|i| j.column(i).dot(&f)).collect();
+        let got = fingertip_force(&j, 4, &tau);
+        assert!((got.force_n - f).norm() < 0.01, "{}", got.force_n);
     }
 
     #[test]

@@ -367,7 +367,10 @@ fn where_the_tip_error_sits() {
         let s = score(&hand, &path, c, d);
         eprintln!("{name}: {s}");
         for (f, b) in s.tip_bias_by_finger_mm.iter().enumerate() {
-            eprintln!("  finger {f}: robot − human tip [{:.1}, {:.1}, {:.1}] mm", b.x, b.y, b.z);
+            eprintln!(
+                "  finger {f}: robot − human tip [{:.1}, {:.1}, {:.1}] mm",
+                b.x, b.y, b.z
+            );
         }
     }
 }

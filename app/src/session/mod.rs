@@ -287,6 +287,11 @@ impl Session {
         self.tick.params().compliant
     }
 
+    /// The calibration's no-contact deadband per dof, N·m.
+    pub fn no_load_deadband(&self) -> &[f64] {
+        self.tick.no_load_deadband()
+    }
+
     /// The contact tick's outputs of the last tick (τ, τ_des, f, γ, ...).
     pub fn output(&self) -> &TickOutput {
         self.tick.output()
