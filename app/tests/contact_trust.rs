@@ -402,9 +402,10 @@ fn print_holds() {
     }
 }
 
-/// Where the Wuji thumb's free-air phantom comes from: per thumb dof, over
-/// the ticks whose thumb |f| exceeds 0.3 N, how far the dof is from its
-/// limits, its speed, and G_h's |τ̂| against the deadband and the truth.
+/// Where a free-air phantom comes from (`PROBE_HAND`, default wuji;
+/// `PROBE_FINGER`, default 0, the thumb): per dof of the finger, over the
+/// ticks whose |f| exceeds 0.3 N, how far the dof is from its limits, its
+/// speed, and G_h's τ̂ against the deadband and the world's true torque.
 #[test]
 #[ignore = "a probe: cargo test -p dexstudio --release --test contact_trust phantom_probe -- --ignored --nocapture"]
 fn phantom_probe() {
@@ -415,7 +416,7 @@ fn phantom_probe() {
     let fi: usize = std::env::var("PROBE_FINGER").map_or(0, |v| v.parse().unwrap());
     let finger = s.hand().fingers[fi].clone();
     let m = s.hand().model.clone();
-    let dead = s_deadband(&s);
+    let dead = s.no_load_deadband().to_vec();
     println!(
         "finger {fi} dofs {:?}, deadband {:?}",
         finger.dofs,
@@ -465,8 +466,4 @@ fn phantom_probe() {
                 .join(" ")
         );
     }
-}
-
-fn s_deadband(s: &Session) -> Vec<f64> {
-    s.no_load_deadband().to_vec()
 }

@@ -1,7 +1,11 @@
 //! The calibrated contact channel's geometry (paper Eqs. 2–3): fingertip
 //! force from joint torque, and the load descriptors c, ρ, ℓ.
 
-use nalgebra::{Matrix3, SMatrix, Vector3};
+use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
+
+/// Most sweeps of the 3 × 3 eigen-solver (it converges in a handful; the cap
+/// keeps a pathological matrix from holding the tick).
+const EIGEN_MAX_SWEEPS: usize = 64;
 
 /// ε of s = Σ|τ_j| + ε and ρ = s² / (Σ τ_j² + ε), N·m (and N²·m²): small
 /// against any real load (calibrated torques resolve ~1e-3 N·m), large
@@ -11,8 +15,9 @@ pub const DESCRIPTOR_EPSILON_NM: f64 = 1e-9;
 /// A direction whose singular value of J is below this fraction of the
 /// largest is left out of the tip force: the joints barely sense a force
 /// along it (a nearly straight finger's own axis), so a torque error comes
-/// out there amplified — 5 mN·m of G_h error on a 3 mm singular direction
-/// reads 1.5 N, the Wuji ring finger's phantom in free air.
+/// out there amplified — 5 mN·m of G_h error on a singular direction of
+/// ≈ 3 mm reads ≈ 1.5 N, the Wuji ring finger's phantom in free air. A real
+/// push along that axis reads as its part in the sensed directions.
 pub const SINGULAR_CUTOFF: f64 = 0.1;
 
 /// Most joints one finger may have.
@@ -44,25 +49,34 @@ pub fn fingertip_force(jac: &FingerJacobian, n_joints: usize, tau_nm: &[f64]) ->
         jjt += c * c.transpose();
         jt += c * tau_nm[i];
     }
-    let eig = jjt.symmetric_eigen();
+    let none = TipForce {
+        force_n: Vector3::zeros(),
+        rank_deficient: true,
+    };
+    if !(jjt.iter().all(|v| v.is_finite()) && jt.iter().all(|v| v.is_finite())) {
+        return none;
+    }
+    let Some(eig) = SymmetricEigen::try_new(jjt, f64::EPSILON, EIGEN_MAX_SWEEPS) else {
+        return none;
+    };
     let hi = eig.eigenvalues.max();
-    if !(hi > 0.0 && hi.is_finite() && jt.iter().all(|v| v.is_finite())) {
-        return TipForce {
-            force_n: Vector3::zeros(),
-            rank_deficient: true,
-        };
+    if !(hi > 0.0 && hi.is_finite()) {
+        return none;
     }
     let floor = SINGULAR_CUTOFF * SINGULAR_CUTOFF * hi;
     let mut force_n = Vector3::zeros();
     let mut rank_deficient = false;
     for k in 0..3 {
         let lambda = eig.eigenvalues[k];
-        if lambda >= floor {
+        if lambda > 0.0 && lambda >= floor {
             let v = eig.eigenvectors.column(k).into_owned();
             force_n += v * (v.dot(&jt) / lambda);
         } else {
             rank_deficient = true;
         }
+    }
+    if !force_n.iter().all(|v| v.is_finite()) {
+        return none;
     }
     TipForce {
         force_n,
@@ -147,7 +161,8 @@ mod tests {
         assert!(got.rank_deficient);
         assert!(got.force_n.norm() < 0.1, "{}", got.force_n);
         assert!(got.force_n.z.abs() < 0.01, "{}", got.force_n);
-        // A real force across the finger is still recovered exactly.
+        // A real force across the finger is still recovered (to the small
+        // part of it along the weak direction, which is left out).
         let f = Vector3::new(1.5, -0.5, 0.0);
         let tau: Vec<f64> = (0..4).map(|i| j.column(i).dot(&f)).collect();
         let got = fingertip_force(&j, 4, &tau);

@@ -95,8 +95,18 @@ fn tip_force_round_trip_on_every_bundled_finger() {
                     f.name,
                     got.force_n
                 );
+            } else if f.dofs.len() >= 3 {
+                // A direction the joints barely sense was left out: the
+                // estimate is the true force projected onto the others.
+                assert!(got.force_n.norm() <= force.norm() + 1e-9);
+                assert!(
+                    (force - got.force_n).dot(&got.force_n).abs() < 1e-6,
+                    "{} {:?}",
+                    b.name,
+                    f.name
+                );
             } else {
-                // Fewer than three joints: damped minimum-norm solution, flagged,
+                // Fewer than three joints: the minimum-norm solution, flagged,
                 // and it still explains the torques.
                 assert!(got.rank_deficient, "{} {:?}", b.name, f.name);
                 let back: Vec<f64> = (0..f.dofs.len())

@@ -37,9 +37,11 @@ pub struct TrainTorqueArgs {
     pub quick: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Also run the trained bundle over grasps: session episodes recorded
-    /// with `dexstudio record --ideal-torque` (a file or a directory), and
-    /// report its error there beside the rig's.
+    /// Also run the trained (or, with `--repack`, the re-packed) bundle over
+    /// grasps: session episodes recorded with `dexstudio record
+    /// --ideal-torque` (a file or a directory), and report its error there
+    /// beside the rig's — two bundles on the same grasps compare like for
+    /// like.
     #[arg(long)]
     pub validate: Option<PathBuf>,
     #[arg(long)]

@@ -160,8 +160,9 @@ impl Primitive {
                 knots.truncate(n);
                 (p, 0.0, knots)
             }
-            // One joint on its own schedule (a trial's joints share one:
-            // `Primitive::moves`).
+            // One joint on its own schedule, with the amplitude as drawn and
+            // no bias (the plan's moves trials share one schedule per trial
+            // and span each joint's range: `Primitive::moves`).
             PrimitiveKind::Moves => {
                 let schedule = MoveSchedule::sample(rng, duration_s);
                 return Self::moves(&schedule, rng, duration_s, amplitude_rad);
@@ -684,11 +685,45 @@ mod tests {
                     assert!(p.amplitude_rad >= 0.3 * range - 1e-12);
                 }
             }
-            let moves = free
+            let moves: Vec<_> = free
                 .iter()
                 .filter(|t| t.primitive() == PrimitiveKind::Moves)
-                .count();
-            assert_eq!(moves, c.free_moves_trials_per_finger);
+                .collect();
+            assert_eq!(moves.len(), c.free_moves_trials_per_finger);
+            // A moves trial's joints change at the same knots (one schedule):
+            // where one joint moves, most of the others do too (a joint sits
+            // a move out only when its old and new targets are the same
+            // limit).
+            for t in moves {
+                let changing: Vec<Vec<bool>> = t
+                    .excited
+                    .iter()
+                    .map(|(_, _, p)| {
+                        assert!(p.kind == PrimitiveKind::Moves);
+                        (1..1000)
+                            .map(|k| {
+                                (p.unit(k as f64 * 0.01) - p.unit((k - 1) as f64 * 0.01)).abs()
+                                    > 1e-12
+                            })
+                            .collect()
+                    })
+                    .collect();
+                // The holds are shared: at many knots every joint is still at
+                // once (on independent clocks that would be rare: ≈ 1 % for
+                // four joints each still a third of the time).
+                for mine in &changing {
+                    let moving = mine.iter().filter(|m| **m).count();
+                    assert!(moving > 100, "a joint barely moves: {moving} knots");
+                }
+                let all_still = (0..changing[0].len())
+                    .filter(|&k| changing.iter().all(|c| !c[k]))
+                    .count();
+                assert!(
+                    all_still * 10 > changing[0].len(),
+                    "{all_still} of {} knots still",
+                    changing[0].len()
+                );
+            }
         }
         // Commands stay inside the joint limits.
         let lower: Vec<f64> = dofs.iter().map(|d| d.lower).collect();
@@ -740,6 +775,21 @@ mod tests {
         }
         let at_limits = values.iter().filter(|u| u.abs() > 0.999).count();
         assert!(at_limits > values.len() / 6 && at_limits < values.len() / 3);
+        assert!(values.iter().any(|u| *u > 0.999) && values.iter().any(|u| *u < -0.999));
+        // Every joint moves in every move (a new target each time, barring
+        // two draws at the same limit).
+        for p in &joints {
+            let reached: Vec<f64> = schedule
+                .moves
+                .iter()
+                .map(|&(_, e)| p.unit(e + 0.01))
+                .collect();
+            let changed = reached
+                .windows(2)
+                .filter(|w| (w[1] - w[0]).abs() > 1e-9)
+                .count();
+            assert!(changed * 3 >= (reached.len() - 1) * 2, "{reached:?}");
+        }
         assert!(values.iter().any(|u| u.abs() < 0.2));
         assert_eq!(
             PrimitiveKind::from_name("moves"),

@@ -136,7 +136,8 @@ pub struct Score {
     pub solve_median_us: f64,
     /// Fingertip-frames more than 30 mm off.
     pub far_off: usize,
-    /// Mean tip error per finger (thumb first), mm.
+    /// Mean tip error per finger (thumb first), mm; NaN for a finger the
+    /// hand does not map.
     pub tip_by_finger_mm: [f64; 5],
     /// Mean tip error against the input keypoints (as a real clip, which has
     /// no clean truth, is scored), mm.
@@ -260,7 +261,7 @@ pub fn score(hand: &Hand, urdf: &Path, config: &RetargetConfig, clips: &[Vec<Fra
             }
             b
         },
-        tip_by_finger_mm: by_finger.map(|(s, n)| s / n.max(1) as f64),
+        tip_by_finger_mm: by_finger.map(|(s, n)| if n == 0 { f64::NAN } else { s / n as f64 }),
         tip_p95_mm: percentile(&mut tips, 0.95),
     }
 }
