@@ -85,8 +85,10 @@ pub fn shipped_bundle(family: retarget::HandFamily) -> Option<(&'static str, &'s
     }
 }
 
-/// G_h from the shipped bundle, with what it was calibrated on; `None` for
-/// a hand family nothing is shipped for.
+/// G_h from the shipped bundle, with what it was calibrated on (its
+/// `calibration_id` versioned by the file's hash,
+/// [`crate::predictor::versioned_calibration_id`]); `None` for a hand family
+/// nothing is shipped for.
 pub fn shipped_predictor(
     hand: &retarget::Hand,
 ) -> crate::Result<
@@ -96,7 +98,13 @@ pub fn shipped_predictor(
     )>,
 > {
     shipped_bundle(hand.family)
-        .map(|(file, bytes)| crate::predictor::predictor_from_bundle(bytes, file, hand))
+        .map(|(file, bytes)| {
+            crate::predictor::predictor_from_bundle(bytes, file, hand).map(|(p, mut info)| {
+                info.calibration_id =
+                    crate::predictor::versioned_calibration_id(&info.calibration_id, bytes);
+                (p, info)
+            })
+        })
         .transpose()
 }
 
@@ -113,6 +121,16 @@ mod tests {
                 .and_then(|b| b.load().ok())
                 .expect("hand");
             let (mut p, info) = shipped_predictor(&hand).expect("load").expect("shipped");
+            let (_, bytes) = shipped_bundle(hand.family).expect("bundle");
+            let stored = crate::predictor::bundle_hand_and_id(bytes, "shipped")
+                .expect("id")
+                .1;
+            assert!(
+                info.calibration_id.starts_with(&format!("{stored}-"))
+                    && info.calibration_id.len() == stored.len() + 17,
+                "{}",
+                info.calibration_id
+            );
             let id = &info.calibration_id;
             assert!(id.starts_with(&name[..4]), "{id}");
             assert_eq!(info.sample_rate_hz, 20.0);

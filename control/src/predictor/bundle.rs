@@ -20,6 +20,18 @@ use crate::error::{Error, Result};
 /// no-load error G_h reads as torque on a free finger).
 pub const BUNDLE_FORMAT: &str = "dexstudio-torque-bundle";
 
+/// A calibration's id with its version: `calibration_id` plus the FNV-1a 64
+/// hash of the bundle file, so that recordings made through two trainings
+/// of the same calibration (the same `calibration_id`) tell them apart.
+pub fn versioned_calibration_id(calibration_id: &str, bundle_bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bundle_bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{calibration_id}-{h:016x}")
+}
+
 /// What a bundle was calibrated on.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BundleInfo {

@@ -28,7 +28,7 @@ mod model;
 
 pub use bundle::{
     BUNDLE_FORMAT, Bundle, BundleInfo, bundle_files, bundle_hand_and_id, predictor_from_bundle,
-    read_bundle, write_bundle,
+    read_bundle, versioned_calibration_id, write_bundle,
 };
 pub use groups::motor_groups;
 pub use model::{
