@@ -76,6 +76,17 @@ fn free_air_blend(t_s: f64) -> [f64; 3] {
     }
 }
 
+/// One tick of the free-air motion at `t_s` into it.
+fn step_free_air(s: &mut Session, manual: &dexstudio::session::manual::ManualInput, t_s: f64) {
+    let blend = free_air_blend(t_s);
+    manual.update(|m| {
+        for (k, w) in blend.iter().enumerate() {
+            m.set_blend(k, *w);
+        }
+    });
+    s.step().unwrap();
+}
+
 /// Per finger, the p99 of |f| over `seconds` of free-air motion, and the
 /// largest retreat any joint made.
 fn free_air(hand: &str, seconds: f64) -> (Vec<f64>, f64) {
@@ -87,13 +98,7 @@ fn free_air(hand: &str, seconds: f64) -> (Vec<f64>, f64) {
     let mut worst_retreat: f64 = 0.0;
     while s.now_ns() < end {
         let t = (s.now_ns() - t0) as f64 * 1e-9;
-        let blend = free_air_blend(t);
-        manual.update(|m| {
-            for (k, w) in blend.iter().enumerate() {
-                m.set_blend(k, *w);
-            }
-        });
-        s.step().unwrap();
+        step_free_air(&mut s, &manual, t);
         // The first second fills G_h's history.
         if t < 1.0 {
             continue;
@@ -425,13 +430,7 @@ fn phantom_probe() {
     let mut rows = Vec::new();
     while s.now_ns() < end {
         let t = (s.now_ns() - t0) as f64 * 1e-9;
-        let blend = free_air_blend(t);
-        manual.update(|mm| {
-            for (k, w) in blend.iter().enumerate() {
-                mm.set_blend(k, *w);
-            }
-        });
-        s.step().unwrap();
+        step_free_air(&mut s, &manual, t);
         if t < 1.0 {
             continue;
         }

@@ -37,12 +37,7 @@ pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../assets/latent/hand_latent
 /// bytes. Episodes and policy checkpoints carry it, because ψ values mean
 /// something only to the autoencoder that made them.
 pub fn latent_id(dim: usize, bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("ae{dim}-{h:016x}")
+    format!("ae{dim}-{:016x}", crate::tensor_file::content_hash(bytes))
 }
 
 /// The shipped latent's [`latent_id`].

@@ -66,6 +66,42 @@ fn sort_header(bytes: &mut [u8]) -> Result<(), String> {
     Ok(())
 }
 
+/// FNV-1a, 64 bit: a content hash that stays the same across Rust versions
+/// (std's hasher makes no such promise) — the identity of a shipped artefact
+/// (latent and calibration ids) and of cached data.
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Fnv1a {
+    pub fn new() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+
+    pub fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 ^= u64::from(*b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// [`Fnv1a`] of `bytes`.
+pub fn content_hash(bytes: &[u8]) -> u64 {
+    let mut h = Fnv1a::new();
+    h.write(bytes);
+    h.finish()
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]

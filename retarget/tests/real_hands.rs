@@ -318,6 +318,20 @@ fn frontier() {
     eprintln!("wrote {}", out.display());
 }
 
+/// The same clips with their clean truth as input (no detector noise).
+fn clean_input(data: &[Vec<Frame>]) -> Vec<Vec<Frame>> {
+    data.iter()
+        .map(|c| {
+            c.iter()
+                .map(|f| Frame {
+                    input: f.truth,
+                    truth: f.truth,
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Where the tip error sits (on clips nobody tuned on): the shipped
 /// settings against variants that remove one source at a time — the time
 /// budget, the detector's noise (the same clips' clean truth as input), the
@@ -329,17 +343,7 @@ fn frontier() {
 fn where_the_tip_error_sits() {
     let (hand, path) = vendor_hand("wuji_hand/right.urdf");
     let data = clips(Source::Detector, 1000..1006, 40.0);
-    let clean: Vec<Vec<Frame>> = data
-        .iter()
-        .map(|c| {
-            c.iter()
-                .map(|f| Frame {
-                    input: f.truth,
-                    truth: f.truth,
-                })
-                .collect()
-        })
-        .collect();
+    let clean = clean_input(&data);
     let shipped = RetargetConfig::default();
     let converge = RetargetConfig {
         time_budget_us: 1_000_000,
@@ -385,17 +389,7 @@ fn where_the_tip_error_sits() {
 fn filter_frontier() {
     let (hand, path) = vendor_hand("wuji_hand/right.urdf");
     let data = clips(Source::Detector, 100..104, 30.0);
-    let clean: Vec<Vec<Frame>> = data
-        .iter()
-        .map(|c| {
-            c.iter()
-                .map(|f| Frame {
-                    input: f.truth,
-                    truth: f.truth,
-                })
-                .collect()
-        })
-        .collect();
+    let clean = clean_input(&data);
     let s = score(&hand, &path, &RetargetConfig::default(), &clean);
     eprintln!("clean input: jerk {:.4} rad", s.jerk_rad);
     for stages in [1usize, 2, 3] {

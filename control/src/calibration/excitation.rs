@@ -287,6 +287,24 @@ pub struct Trial {
 }
 
 impl Trial {
+    /// A no-load trial moving every joint of `finger` (`excited`), no string.
+    fn free_motion(
+        finger: FingerName,
+        excited: Vec<(usize, f64, Primitive)>,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            index: 0,
+            finger,
+            excited,
+            held: Vec::new(),
+            loaded: false,
+            free_motion: true,
+            tether: TetherSetup::string(0.0),
+            duration_s,
+        }
+    }
+
     /// The commanded angles of this trial's dofs at `t_s` (clamped into
     /// [lower, upper] per dof).
     pub fn command(&self, t_s: f64, lower: &[f64], upper: &[f64], q_cmd: &mut [f64]) {
@@ -508,16 +526,7 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                     (d, 0.5 * (lo + hi) - p.bias_rad, p)
                 })
                 .collect();
-            trials.push(Trial {
-                index: 0,
-                finger: f.name,
-                excited,
-                held: Vec::new(),
-                loaded: false,
-                free_motion: true,
-                tether: TetherSetup::string(0.0),
-                duration_s: config.trial_s,
-            });
+            trials.push(Trial::free_motion(f.name, excited, config.trial_s));
         }
     }
     // Coordinated moves of the whole finger (their own stream again).
@@ -539,16 +548,7 @@ pub fn plan(hand: &Hand, config: &PlanConfig) -> Vec<Trial> {
                     (d, 0.5 * (lo + hi), p)
                 })
                 .collect();
-            trials.push(Trial {
-                index: 0,
-                finger: f.name,
-                excited,
-                held: Vec::new(),
-                loaded: false,
-                free_motion: true,
-                tether: TetherSetup::string(0.0),
-                duration_s: config.trial_s,
-            });
+            trials.push(Trial::free_motion(f.name, excited, config.trial_s));
         }
     }
     // Random order, so that slow drifts (temperature) do not align with

@@ -24,12 +24,10 @@ pub const BUNDLE_FORMAT: &str = "dexstudio-torque-bundle";
 /// hash of the bundle file, so that recordings made through two trainings
 /// of the same calibration (the same `calibration_id`) tell them apart.
 pub fn versioned_calibration_id(calibration_id: &str, bundle_bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bundle_bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{calibration_id}-{h:016x}")
+    format!(
+        "{calibration_id}-{:016x}",
+        retarget::tensor_file::content_hash(bundle_bytes)
+    )
 }
 
 /// What a bundle was calibrated on.

@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 
 use control::policy::data::{NO_FRAME, Pixels};
 use control::policy::{ACTION_DIM, Demo, Image, N_STREAMS, PolicyConfig, STEP_DIM};
+use retarget::tensor_file::Fnv1a;
 
 /// The directory beside the episodes.
 pub const CACHE_DIR: &str = ".policy-cache";
@@ -46,7 +47,7 @@ pub fn cache_path(episode: &Path, cfg: &PolicyConfig) -> Option<PathBuf> {
         .duration_since(std::time::UNIX_EPOCH)
         .ok()?
         .as_nanos();
-    let mut h = Fnv::new();
+    let mut h = Fnv1a::new();
     h.write(&meta.len().to_le_bytes());
     h.write(&mtime_ns.to_le_bytes());
     for v in [cfg.resize_h, cfg.resize_w, cfg.template_size] {
@@ -170,7 +171,7 @@ pub fn encode(d: &Demo) -> Vec<u8> {
             }
         }
     }
-    let mut h = Fnv::new();
+    let mut h = Fnv1a::new();
     h.write(&out);
     out.extend_from_slice(&h.finish().to_le_bytes());
     out.extend_from_slice(END);
@@ -182,7 +183,7 @@ pub fn encode(d: &Demo) -> Vec<u8> {
 pub fn parse(bytes: &[u8]) -> Option<Demo> {
     let body_len = bytes.len().checked_sub(16)?;
     let (body, tail) = bytes.split_at(body_len);
-    let mut h = Fnv::new();
+    let mut h = Fnv1a::new();
     h.write(body);
     if tail[..8] != h.finish().to_le_bytes() || &tail[8..] != END {
         return None;
@@ -282,26 +283,5 @@ impl<'a> Reader<'a> {
     fn string(&mut self) -> Option<String> {
         let n = self.u32()? as usize;
         String::from_utf8(self.take(n)?.to_vec()).ok()
-    }
-}
-
-/// FNV-1a, 64 bit: a key that stays the same across Rust versions (std's
-/// hasher makes no such promise).
-struct Fnv(u64);
-
-impl Fnv {
-    fn new() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 ^= u64::from(*b);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-
-    fn finish(&self) -> u64 {
-        self.0
     }
 }
