@@ -71,6 +71,15 @@ fn bench(c: &mut Criterion) {
                 "{hand}: glove to command median {:.0} µs, p99 {:.0} µs, max {:.0} µs over the last {} ticks; whole tick p99 {:.0} µs",
                 l.median, l.p99, l.max, l.n, t.p99
             );
+            // Where a slow tick's time goes: each stage's median and p99.
+            let stages: Vec<String> = Stage::ALL
+                .iter()
+                .filter_map(|&st| {
+                    let r = s.stats().stage_us[st as usize].summary()?;
+                    Some(format!("{} {:.0}/{:.0}", st.name(), r.median, r.p99))
+                })
+                .collect();
+            println!("{hand}: stages median/p99 µs: {}", stages.join(", "));
         }
     }
     g.finish();

@@ -67,9 +67,11 @@ pub(crate) fn matmul_batch<const FMA: bool>(
     }
 }
 
-/// A register-blocked AVX2+FMA micro-kernel: 16 rows × 4 batch entries of
-/// y held in eight registers over the whole inner dimension, so each step
-/// costs two weight loads and four broadcasts for eight fused multiply-adds.
+/// A register-blocked AVX2+FMA micro-kernel: 16 rows × up to six batch
+/// entries of y held in registers over the whole inner dimension (twelve
+/// accumulators, two weight registers, one broadcast: 15 of the 16), so the
+/// weights are streamed once per six queries. The block width is a const
+/// parameter so the accumulators stay in registers.
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 pub(super) mod fma_kernel {
@@ -77,6 +79,9 @@ pub(super) mod fma_kernel {
         __m256, _mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_setzero_ps,
         _mm256_storeu_ps,
     };
+
+    /// The most batch entries one block holds in registers.
+    const MAX_BLOCK: usize = 6;
 
     /// y[b] = W x[b]; `wt` column-major [cols × rows], rows a multiple of 16.
     ///
@@ -97,38 +102,72 @@ pub(super) mod fma_kernel {
                 && x.len() >= batch * cols
                 && y.len() >= batch * rows
         );
-        let mut r0 = 0;
-        while r0 < rows {
-            let mut b0 = 0;
-            while b0 < batch {
-                let nb = (batch - b0).min(4);
-                let mut acc: [[__m256; 2]; 4] = [[_mm256_setzero_ps(); 2]; 4];
-                for c in 0..cols {
-                    let base = c * rows + r0;
-                    // SAFETY: base + 16 ≤ cols·rows ≤ wt.len() (asserted above).
-                    let (w0, w1) = unsafe {
-                        (
-                            _mm256_loadu_ps(wt.as_ptr().add(base)),
-                            _mm256_loadu_ps(wt.as_ptr().add(base + 8)),
-                        )
-                    };
-                    for j in 0..nb {
-                        let xv = _mm256_broadcast_ss(&x[(b0 + j) * cols + c]);
-                        acc[j][0] = _mm256_fmadd_ps(w0, xv, acc[j][0]);
-                        acc[j][1] = _mm256_fmadd_ps(w1, xv, acc[j][1]);
+        let mut b0 = 0;
+        while b0 < batch {
+            // Even blocks: 10 queries run as 5 + 5, not 6 + 4.
+            let left = batch - b0;
+            let blocks = left.div_ceil(MAX_BLOCK);
+            let nb = left.div_ceil(blocks);
+            let mut r0 = 0;
+            while r0 < rows {
+                // SAFETY: AVX2 and FMA as for this function; the bounds are
+                // asserted above.
+                unsafe {
+                    match nb {
+                        1 => block::<1>(wt, rows, cols, x, b0, r0, y),
+                        2 => block::<2>(wt, rows, cols, x, b0, r0, y),
+                        3 => block::<3>(wt, rows, cols, x, b0, r0, y),
+                        4 => block::<4>(wt, rows, cols, x, b0, r0, y),
+                        5 => block::<5>(wt, rows, cols, x, b0, r0, y),
+                        _ => block::<6>(wt, rows, cols, x, b0, r0, y),
                     }
                 }
-                for (j, a) in acc.iter().enumerate().take(nb) {
-                    let out = &mut y[(b0 + j) * rows + r0..(b0 + j) * rows + r0 + 16];
-                    // SAFETY: `out` is exactly 16 floats long.
-                    unsafe {
-                        _mm256_storeu_ps(out.as_mut_ptr(), a[0]);
-                        _mm256_storeu_ps(out.as_mut_ptr().add(8), a[1]);
-                    }
-                }
-                b0 += nb;
+                r0 += 16;
             }
-            r0 += 16;
+            b0 += nb;
+        }
+    }
+
+    /// Rows r0..r0 + 16 of y for batch entries b0..b0 + NB.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; r0 + 16 ≤ rows, (b0 + NB)·cols ≤ x.len(),
+    /// (b0 + NB)·rows ≤ y.len(), rows·cols ≤ wt.len().
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    unsafe fn block<const NB: usize>(
+        wt: &[f32],
+        rows: usize,
+        cols: usize,
+        x: &[f32],
+        b0: usize,
+        r0: usize,
+        y: &mut [f32],
+    ) {
+        let mut acc: [[__m256; 2]; NB] = [[_mm256_setzero_ps(); 2]; NB];
+        let xs: [&[f32]; NB] = std::array::from_fn(|j| &x[(b0 + j) * cols..(b0 + j + 1) * cols]);
+        for c in 0..cols {
+            let base = c * rows + r0;
+            // SAFETY: base + 16 ≤ cols·rows ≤ wt.len() (the caller's bounds).
+            let (w0, w1) = unsafe {
+                (
+                    _mm256_loadu_ps(wt.as_ptr().add(base)),
+                    _mm256_loadu_ps(wt.as_ptr().add(base + 8)),
+                )
+            };
+            for j in 0..NB {
+                let xv = _mm256_broadcast_ss(&xs[j][c]);
+                acc[j][0] = _mm256_fmadd_ps(w0, xv, acc[j][0]);
+                acc[j][1] = _mm256_fmadd_ps(w1, xv, acc[j][1]);
+            }
+        }
+        for (j, a) in acc.iter().enumerate() {
+            let out = &mut y[(b0 + j) * rows + r0..(b0 + j) * rows + r0 + 16];
+            // SAFETY: `out` is exactly 16 floats long.
+            unsafe {
+                _mm256_storeu_ps(out.as_mut_ptr(), a[0]);
+                _mm256_storeu_ps(out.as_mut_ptr().add(8), a[1]);
+            }
         }
     }
 }
@@ -142,4 +181,44 @@ pub(crate) fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
         }
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2+FMA kernel gives the portable product for every batch size
+    /// its blocking splits differently (1–6 in one block, 7–13 in two or
+    /// three even blocks).
+    #[test]
+    fn the_fma_kernel_matches_the_portable_one_for_every_block_width() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !(std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma"))
+            {
+                return;
+            }
+            let mut rng = retarget::rng::Rng::new(5);
+            let (rows, cols) = (48, 19);
+            let wt: Vec<f32> = (0..rows * cols).map(|_| rng.normal() as f32).collect();
+            for batch in 1..=13 {
+                let x: Vec<f32> = (0..batch * cols).map(|_| rng.normal() as f32).collect();
+                let mut portable = vec![0.0; batch * rows];
+                let mut fused = vec![f32::NAN; batch * rows];
+                matmul_batch::<false>(&wt, rows, cols, &x, batch, &mut portable);
+                #[allow(unsafe_code)]
+                // SAFETY: AVX2 and FMA were detected above.
+                unsafe {
+                    fma_kernel::matmul(&wt, rows, cols, &x, batch, &mut fused)
+                };
+                for (i, (p, f)) in portable.iter().zip(&fused).enumerate() {
+                    assert!(
+                        (p - f).abs() <= 1e-4 * (1.0 + p.abs()),
+                        "batch {batch}, {i}: {p} vs {f}"
+                    );
+                }
+            }
+        }
+    }
 }

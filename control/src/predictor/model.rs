@@ -530,27 +530,15 @@ impl Group {
                         matmul_batch::<FMA>(&layer.wt, 4 * h, k, &s.stacked[l], batch, g);
                         let cell = &mut s.cell[l];
                         let st = &mut s.stacked[l];
-                        let (bi, rest) = layer.b.split_at(h);
-                        let (bf, rest) = rest.split_at(h);
-                        let (bg, bo) = rest.split_at(h);
                         for b in 0..batch {
-                            let gb = &g[b * 4 * h..(b + 1) * 4 * h];
-                            let (gi, rest) = gb.split_at(h);
-                            let (gf, rest) = rest.split_at(h);
-                            let (gg, go) = rest.split_at(h);
-                            let cb = &mut cell[b * h..(b + 1) * h];
                             // The new h is the recurrent half of this layer's
                             // stacked input at the next step.
-                            let hb = &mut st[b * k + layer.n_in..(b + 1) * k];
-                            for i in 0..h {
-                                let ig = fast_sigmoid(gi[i] + bi[i]);
-                                let fg = fast_sigmoid(gf[i] + bf[i]);
-                                let cand = fast_tanh(gg[i] + bg[i]);
-                                let og = fast_sigmoid(go[i] + bo[i]);
-                                let c = fg * cb[i] + ig * cand;
-                                cb[i] = c;
-                                hb[i] = og * fast_tanh(c);
-                            }
+                            lstm_cell(
+                                &g[b * 4 * h..(b + 1) * 4 * h],
+                                &layer.b,
+                                &mut cell[b * h..(b + 1) * h],
+                                &mut st[b * k + layer.n_in..(b + 1) * k],
+                            );
                         }
                     }
                 }
@@ -569,6 +557,37 @@ impl Group {
                 }
             }
         }
+    }
+}
+
+/// One LSTM cell update for one query: `gates` (W·[x; h], without bias) and
+/// `bias` are [i f g o] × H, `cell` and `h_out` H long. Every slice is cut
+/// to its exact length first so the loop has no bounds checks and
+/// vectorises.
+#[inline(always)]
+fn lstm_cell(gates: &[f32], bias: &[f32], cell: &mut [f32], h_out: &mut [f32]) {
+    let h = cell.len();
+    let (gi, gf, gg, go) = (
+        &gates[..h],
+        &gates[h..2 * h],
+        &gates[2 * h..3 * h],
+        &gates[3 * h..4 * h],
+    );
+    let (bi, bf, bg, bo) = (
+        &bias[..h],
+        &bias[h..2 * h],
+        &bias[2 * h..3 * h],
+        &bias[3 * h..4 * h],
+    );
+    let h_out = &mut h_out[..h];
+    for i in 0..h {
+        let ig = fast_sigmoid(gi[i] + bi[i]);
+        let fg = fast_sigmoid(gf[i] + bf[i]);
+        let cand = fast_tanh(gg[i] + bg[i]);
+        let og = fast_sigmoid(go[i] + bo[i]);
+        let c = fg * cell[i] + ig * cand;
+        cell[i] = c;
+        h_out[i] = og * fast_tanh(c);
     }
 }
 
