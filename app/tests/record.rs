@@ -268,10 +268,11 @@ fn a_full_disk_stops_the_episode_within_a_second_and_keeps_what_was_saved() {
         panic!("{:?}", report.stopped);
     };
     assert_eq!(*episode, 1);
-    // Seen a step or two after the failed write (20 Hz: 0.05 s a step),
-    // not at the end of the episode.
+    // Seen within the writer's lag and a step after the failed write
+    // (20 Hz: 0.05 s a step), not at the end of the episode.
+    let lag_s = (dexstudio::session::RECORDER_LAG_STEPS + 2) as f64 * 0.05;
     assert!(
-        *at_s >= failed_at_s && *at_s <= failed_at_s + 0.2,
+        *at_s >= failed_at_s && *at_s <= failed_at_s + lag_s,
         "the write failed {failed_at_s} s into the episode, seen at {at_s} s"
     );
     assert!(error.contains(&std::io::Error::from(std::io::ErrorKind::StorageFull).to_string()));

@@ -5,7 +5,8 @@
 //!
 //! What can go wrong costs this much, and `record` says so and exits
 //! non-zero, after listing the episodes it saved:
-//! - a write error (a full disk) is seen within a step of simulated time:
+//! - a write error (a full disk) is seen within a few steps of simulated time
+//!   (`session::RECORDER_LAG_STEPS`):
 //!   that episode stops, its file keeps the chunks flushed before the error
 //!   (≤ 1 s lost; `dexstudio repair` makes it whole) and no other starts;
 //! - the first SIGINT / SIGTERM finishes the episode in progress, complete

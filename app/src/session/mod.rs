@@ -14,8 +14,9 @@
 //! next tick, which stops logging and shows the fault
 //! ([`Session::recording_fault`]); what was flushed stays on disk. On a
 //! clock that is not real time (headless runs, tests) each step waits, off
-//! the tick, until the writer has caught up with the previous step, so such
-//! runs drop nothing; a real-time loop never waits and counts its drops.
+//! the tick, until the writer is at most [`RECORDER_LAG_STEPS`] steps (and
+//! half its queue) behind, so such runs drop nothing while rendering and
+//! encoding overlap; a real-time loop never waits and counts its drops.
 //!
 //! Safety: a glove silent for longer than the watchdog holds the last safe
 //! q_ref; a silent tracker holds the arm (re-anchored without a jump when it
@@ -31,6 +32,7 @@ pub mod lab;
 mod live_view;
 pub mod manual;
 mod recording;
+pub use recording::RECORDER_LAG_STEPS;
 pub mod scripted;
 pub mod sim;
 pub mod source;

@@ -22,9 +22,17 @@ impl<T: Write + Seek + Send> EpisodeSink for T {}
 /// A recording in progress.
 pub(super) struct ActiveRecording {
     recorder: Recorder,
-    /// Records queued before this step (a headless step waits for them).
-    enqueued_before_step: u64,
+    /// Records queued by the end of each of the last [`RECORDER_LAG_STEPS`]
+    /// steps, oldest first (a headless step waits for the oldest).
+    enqueued_by_step: [u64; RECORDER_LAG_STEPS],
 }
+
+/// Off real time, how many steps the writer may lag behind the session.
+/// One step of lag kept the two in lock-step: the session waited for the
+/// previous step's PNGs while the renderer sat idle. A few steps let the
+/// rendering and the encoding overlap on the two cores, and still bound
+/// what is queued (a few dozen records) and how late a write error is seen.
+pub const RECORDER_LAG_STEPS: usize = 4;
 
 /// The buffers the tick's records are built in (sized once, for the
 /// recorder and the live view alike).
@@ -69,9 +77,10 @@ impl Session {
     }
 
     /// Off real time only: waits (up to `recorder_wait`) until the writer
-    /// has dealt with every record queued before this step, so it lags one
-    /// step at most: nothing is dropped, and a write error is seen within a
-    /// step of simulated time.
+    /// has dealt with every record queued [`RECORDER_LAG_STEPS`] steps ago
+    /// and is at most half its queue behind, so it lags that many steps at
+    /// most: nothing is dropped, and a write error is seen within those
+    /// steps of simulated time.
     pub(super) fn wait_for_recorder(&mut self) {
         let (Some(limit), Some(rec)) = (self.config.recorder_wait, self.recording.as_ref()) else {
             return;
@@ -79,11 +88,14 @@ impl Session {
         if self.clock.is_realtime() {
             return;
         }
+        // Never more than half the queue behind, whatever the rate (a 500 Hz
+        // step queues about as much as a 20 Hz one without its frames).
+        let headroom = (self.config.recorder.queue_capacity / 2) as u64;
         let started = Instant::now();
         let mut polls = 0u32;
         while !rec.recorder.has_stopped() && started.elapsed() < limit {
             let s = rec.recorder.stats();
-            if s.written + s.out_of_order >= rec.enqueued_before_step {
+            if s.written + s.out_of_order >= rec.enqueued_by_step[0] && s.queued <= headroom {
                 return;
             }
             polls += 1;
@@ -95,13 +107,14 @@ impl Session {
         }
     }
 
-    /// Off real time: what the next step's wait waits for (every record
-    /// queued so far).
+    /// Off real time: the records queued by the end of this step, which the
+    /// step [`RECORDER_LAG_STEPS`] later waits for.
     pub(super) fn mark_queued(&mut self) {
         if !self.clock.is_realtime()
             && let Some(rec) = self.recording.as_mut()
         {
-            rec.enqueued_before_step = rec.recorder.stats().enqueued;
+            rec.enqueued_by_step.rotate_left(1);
+            rec.enqueued_by_step[RECORDER_LAG_STEPS - 1] = rec.recorder.stats().enqueued;
         }
     }
 
@@ -307,7 +320,7 @@ impl Session {
         self.scratch.last_phase = None;
         self.recording = Some(ActiveRecording {
             recorder,
-            enqueued_before_step: 0,
+            enqueued_by_step: [0; RECORDER_LAG_STEPS],
         });
     }
 

@@ -16,9 +16,12 @@ use nalgebra::{Isometry3, Matrix4, Point3, Vector3};
 
 pub use wgpu::Backends;
 
+mod mesh;
+
 use super::objects::Primitive;
 use crate::error::{DeviceError, Result};
 use crate::types::Intrinsics;
+use mesh::Mesh;
 
 /// One coloured primitive of the scene, in the world.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,39 +94,6 @@ fn fs(i: VsOut) -> FsOut {
     return o;
 }
 ";
-
-/// A primitive's triangles in its own frame, built once per distinct
-/// primitive: the unique vertices (position, normal) and a triangle list
-/// over them, in the order [`triangulate`] emits them.
-#[derive(Debug)]
-struct Mesh {
-    primitive: Primitive,
-    vertices: Vec<Vert>,
-    indices: Vec<u32>,
-}
-
-impl Mesh {
-    fn new(primitive: Primitive) -> Self {
-        let mut vertices = Vec::new();
-        let mut indices = Vec::new();
-        let mut index_of = std::collections::HashMap::new();
-        triangulate(&primitive, &mut |v: Vert| {
-            // Bit patterns, so only exact duplicates (shared corners of the
-            // strips) merge and every vertex keeps its exact value.
-            let key = [v.0.x, v.0.y, v.0.z, v.1.x, v.1.y, v.1.z].map(f64::to_bits);
-            let i = *index_of.entry(key).or_insert_with(|| {
-                vertices.push(v);
-                (vertices.len() - 1) as u32
-            });
-            indices.push(i);
-        });
-        Self {
-            primitive,
-            vertices,
-            indices,
-        }
-    }
-}
 
 /// One view's targets, its camera uniform and where it lands in the
 /// readback buffer.
@@ -739,118 +709,4 @@ fn push_vertex(
         c[1],
         c[2],
     ]);
-}
-
-/// Emits the triangles of one primitive in its own frame, three vertices
-/// (position, normal) per triangle.
-fn triangulate(primitive: &Primitive, emit: &mut impl FnMut(Vert)) {
-    let mut tri = |a: Vert, b: Vert, d: Vert| {
-        emit(a);
-        emit(b);
-        emit(d);
-    };
-    const SEG: usize = 16;
-    const RINGS: usize = 8;
-    match *primitive {
-        Primitive::Cuboid { half_m } => {
-            let h = Vector3::from(half_m);
-            for axis in 0..3 {
-                for sign in [-1.0, 1.0] {
-                    let mut n = Vector3::zeros();
-                    n[axis] = sign;
-                    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
-                    let corner = |su: f64, sv: f64| {
-                        let mut p = Vector3::zeros();
-                        p[axis] = sign * h[axis];
-                        p[u] = su * h[u];
-                        p[v] = sv * h[v];
-                        (p, n)
-                    };
-                    tri(corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0));
-                    tri(corner(-1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0));
-                }
-            }
-        }
-        Primitive::Ball { radius_m } => sphere_band(&mut tri, radius_m, 0.0, 0.0, RINGS * 2, SEG),
-        Primitive::Capsule {
-            half_length_m,
-            radius_m,
-        } => {
-            sphere_band(
-                &mut tri,
-                radius_m,
-                half_length_m,
-                -half_length_m,
-                RINGS * 2,
-                SEG,
-            );
-            cylinder_side(&mut tri, radius_m, half_length_m, SEG);
-        }
-        Primitive::Cylinder {
-            half_length_m,
-            radius_m,
-        } => {
-            cylinder_side(&mut tri, radius_m, half_length_m, SEG);
-            for sign in [-1.0, 1.0] {
-                let n = Vector3::new(0.0, 0.0, sign);
-                for i in 0..SEG {
-                    let a0 = i as f64 * std::f64::consts::TAU / SEG as f64;
-                    let a1 = (i + 1) as f64 * std::f64::consts::TAU / SEG as f64;
-                    let z = sign * half_length_m;
-                    tri(
-                        (Vector3::new(0.0, 0.0, z), n),
-                        (Vector3::new(radius_m * a0.cos(), radius_m * a0.sin(), z), n),
-                        (Vector3::new(radius_m * a1.cos(), radius_m * a1.sin(), z), n),
-                    );
-                }
-            }
-        }
-    }
-}
-
-type Vert = (Vector3<f64>, Vector3<f64>);
-
-/// A UV sphere split at the equator: the upper half centred at `z_top`, the
-/// lower at `z_bottom` (equal for a ball, apart for a capsule).
-fn sphere_band(
-    tri: &mut impl FnMut(Vert, Vert, Vert),
-    r: f64,
-    z_top: f64,
-    z_bottom: f64,
-    rings: usize,
-    seg: usize,
-) {
-    let point = |ring: usize, s: usize, centre: f64| -> Vert {
-        let theta = std::f64::consts::PI * ring as f64 / rings as f64;
-        let phi = std::f64::consts::TAU * s as f64 / seg as f64;
-        let n = Vector3::new(
-            theta.sin() * phi.cos(),
-            theta.sin() * phi.sin(),
-            theta.cos(),
-        );
-        (n * r + Vector3::new(0.0, 0.0, centre), n)
-    };
-    for ring in 0..rings {
-        let centre = if ring < rings / 2 { z_top } else { z_bottom };
-        for s in 0..seg {
-            let a = point(ring, s, centre);
-            let b = point(ring, s + 1, centre);
-            let c = point(ring + 1, s + 1, centre);
-            let d = point(ring + 1, s, centre);
-            tri(a, b, c);
-            tri(a, c, d);
-        }
-    }
-}
-
-fn cylinder_side(tri: &mut impl FnMut(Vert, Vert, Vert), r: f64, half: f64, seg: usize) {
-    for i in 0..seg {
-        let a0 = i as f64 * std::f64::consts::TAU / seg as f64;
-        let a1 = (i + 1) as f64 * std::f64::consts::TAU / seg as f64;
-        let n0 = Vector3::new(a0.cos(), a0.sin(), 0.0);
-        let n1 = Vector3::new(a1.cos(), a1.sin(), 0.0);
-        let p = |n: Vector3<f64>, z: f64| (n * r + Vector3::new(0.0, 0.0, z), n);
-        tri(p(n0, -half), p(n1, -half), p(n1, half));
-        tri(p(n0, -half), p(n1, half), p(n0, half));
-    }
 }
