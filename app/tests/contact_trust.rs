@@ -272,6 +272,7 @@ struct HoldRow {
     tau_des_nm: Vec<f64>,
     retreat_rad: Vec<f64>,
     true_tau_nm: Vec<f64>,
+    q_ref_rad: Vec<f64>,
 }
 
 fn hold(hand: &str, object: ObjectKind, rate_hz: f64, hold_s: f64, seed: u64) -> Hold {
@@ -315,6 +316,7 @@ fn hold(hand: &str, object: ObjectKind, rate_hz: f64, hold_s: f64, seed: u64) ->
                 tau_des_nm: o.tau_des_nm.clone(),
                 retreat_rad: o.retreat_rad.clone(),
                 true_tau_nm: truth,
+                q_ref_rad: o.q_ref_rad.clone(),
             });
         }
     }
@@ -389,6 +391,27 @@ fn print_holds() {
                             r.t_s, r.tau_nm[j], r.true_tau_nm[j], r.tau_des_nm[j], r.retreat_rad[j]
                         );
                     }
+                }
+                if let Ok(j) = std::env::var("TRACE_DOF") {
+                    // The reference's jitter over the hold after 1 s: its SD
+                    // and the SD of its tick-to-tick step.
+                    let j: usize = j.parse().unwrap();
+                    let q: Vec<f64> = h
+                        .rows
+                        .iter()
+                        .filter(|r| r.t_s >= 1.0)
+                        .map(|r| r.q_ref_rad[j])
+                        .collect();
+                    let sd = |v: &[f64]| {
+                        let m = v.iter().sum::<f64>() / v.len() as f64;
+                        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+                    };
+                    let steps: Vec<f64> = q.windows(2).map(|w| w[1] - w[0]).collect();
+                    println!(
+                        "  q_ref j{j}: SD {:.4} rad, step SD {:.4} rad",
+                        sd(&q),
+                        sd(&steps)
+                    );
                 }
                 let s = settling(&h);
                 let line: Vec<String> = s

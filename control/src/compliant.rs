@@ -5,7 +5,7 @@
 //! r = k_p max(e, 0) + k_i I + k_d ė; q_cmd = q_ref − clip(r, 0, o_max).
 //!
 //! It can only open, never closes past q_ref, stays within o_max of q_ref
-//! and settles where |τ| = τ_des.
+//! (o_max + b with the reference band below) and settles where |τ| = τ_des.
 //!
 //! Lateral (abduction) joints have no "opening" direction: a sideways load
 //! pushes them either way. A joint marked lateral ([`CompliantController::
@@ -18,6 +18,17 @@
 //! that grows toward τ_des would make the finger retreat before any
 //! overshoot, and the paper's property "a lightly loaded grasp is
 //! untouched" would not hold.
+//!
+//! The reference band (ours, not the paper's). Through a stiff contact the
+//! operator's jitter is the grip's: the sim glove's 0.5 mm keypoint noise
+//! moves a held q_ref by 0.0035–0.005 rad SD, which on the guava is ±25 %
+//! of τ_des tick to tick. The integrator cannot follow 20 Hz noise. So while
+//! a flexion joint is engaged, its retreat is taken from a held reference
+//! q_h that moves only when q_ref leaves ±b of it (b =
+//! `reference_band_rad`, 3 SD of that jitter), and q_cmd = min(q_h − r,
+//! q_ref): never past q_ref. Once the retreat exceeds b, noise within the
+//! band never reaches the grip. A free or lightly loaded joint (not engaged)
+//! tracks q_ref exactly. Lateral joints are left as they are.
 //!
 //! Stability. On a contact of joint-space stiffness k (τ = k (q − q_c)
 //! beyond q_c) under a position servo that reaches q_cmd within a tick,
@@ -50,6 +61,9 @@ pub struct CompliantController {
     /// Per joint: 0 one-sided (flexion), ±1 a lateral joint's retreat
     /// direction (+1 toward −q), 2 a lateral joint at rest.
     mode: Vec<i8>,
+    /// Per joint: the held reference q_h while engaged (the module's docs).
+    q_held: Vec<f64>,
+    engaged: Vec<bool>,
     primed: bool,
 }
 
@@ -63,6 +77,8 @@ impl CompliantController {
             integrator: vec![0.0; n_joints],
             e_prev: vec![0.0; n_joints],
             mode: vec![FLEXION; n_joints],
+            q_held: vec![0.0; n_joints],
+            engaged: vec![false; n_joints],
             primed: false,
         }
     }
@@ -103,6 +119,7 @@ impl CompliantController {
     pub fn reset(&mut self) {
         self.integrator.fill(0.0);
         self.e_prev.fill(0.0);
+        self.engaged.fill(false);
         for m in &mut self.mode {
             if *m != FLEXION {
                 *m = LATERAL_IDLE;
@@ -145,6 +162,25 @@ impl CompliantController {
             self.integrator[j] = if i.is_finite() { i } else { 0.0 };
             self.e_prev[j] = e;
             retreat_rad[j] = r;
+            // The reference the retreat is taken from: held within the band
+            // while engaged (flexion joints), q_ref otherwise.
+            let q_ref = q_ref_rad[j];
+            let band = p.reference_band_rad;
+            let held = self.mode[j] == FLEXION && engaged && self.engaged[j] && band > 0.0;
+            let q_from = if held {
+                let h = self.q_held[j];
+                let h = if h.is_finite() {
+                    h.clamp(q_ref - band, q_ref + band)
+                } else {
+                    q_ref
+                };
+                self.q_held[j] = h;
+                h
+            } else {
+                self.q_held[j] = q_ref;
+                q_ref
+            };
+            self.engaged[j] = engaged;
             let sign = match self.mode[j] {
                 FLEXION => 1.0,
                 m => {
@@ -159,7 +195,11 @@ impl CompliantController {
                     if m == -1 { -1.0 } else { 1.0 }
                 }
             };
-            q_cmd_rad[j] = q_ref_rad[j] - sign * r;
+            q_cmd_rad[j] = if held {
+                (q_from - r).min(q_ref)
+            } else {
+                q_from - sign * r
+            };
         }
         self.primed = true;
     }

@@ -18,6 +18,12 @@ pub struct CompliantParams {
     pub ki_rad_per_nm_s: f64,
     pub kd_rad_s_per_nm: f64,
     pub o_max_rad: f64,
+    /// A loaded joint's reference band (ours, not the paper's; see
+    /// `compliant.rs`): while the controller regulates a flexion joint's
+    /// load, the reference its retreat is taken from moves only when the
+    /// operator's q_ref leaves ± this much of it. 0 turns it off.
+    #[serde(default)]
+    pub reference_band_rad: f64,
 }
 
 /// The steady-grasp regulator (paper Eq. 9 and App. "Controller parameters").
@@ -132,6 +138,14 @@ impl CompliantParams {
             0.0,
             5.0,
             "[0, 5]",
+        )?;
+        check(
+            file,
+            "compliant.reference_band_rad",
+            self.reference_band_rad,
+            0.0,
+            0.1,
+            "[0, 0.1] rad",
         )?;
         check(
             file,

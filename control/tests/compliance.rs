@@ -41,6 +41,67 @@ fn spring_run(
     out
 }
 
+/// `spring_run` with the operator's reference jittering: q_ref + n_t, n
+/// Gaussian with `jitter_rad` SD, seeded (a held glove through R_h).
+fn jittery_spring_run(
+    params: CompliantParams,
+    k_nm_per_rad: f64,
+    rate_hz: f64,
+    seconds: f64,
+    jitter_rad: f64,
+) -> Vec<(f64, f64)> {
+    let tau_des = 0.1;
+    let q_ref = 1.0;
+    let q_contact = q_ref - 3.0 * tau_des / k_nm_per_rad;
+    let dt = 1.0 / rate_hz;
+    let mut rng = retarget::rng::Rng::new(7);
+    let mut c = CompliantController::new(1, params);
+    let mut q = q_ref;
+    let mut q_cmd = [q_ref];
+    let mut r = [0.0];
+    let mut out = Vec::new();
+    for i in 0..(seconds * rate_hz) as usize {
+        let tau = k_nm_per_rad * (q - q_contact).max(0.0);
+        out.push((i as f64 * dt, tau));
+        let noisy = q_ref + jitter_rad * rng.normal();
+        c.step(&[noisy], &[tau], &[tau_des], dt, &mut q_cmd, &mut r);
+        assert!(q_cmd[0] <= noisy + 1e-12, "closed past q_ref");
+        q = q_cmd[0];
+    }
+    out
+}
+
+/// A loaded joint under a jittering reference (0.004 rad SD, what the sim
+/// glove gives a held pose; the stiffness of a quarter of the design one, so
+/// the jitter is ±12 % of τ_des): with the shipped reference band the grip
+/// settles to ±10 % within 1 s and holds it within 5 %; without the band
+/// the jitter goes through to the grip.
+#[test]
+fn the_reference_band_keeps_glove_jitter_out_of_a_loaded_grip() {
+    for hand in ["wuji", "inspire"] {
+        let p = ControlParams::for_family(retarget::HandFamily::from_hand_name(hand))
+            .unwrap()
+            .compliant;
+        assert!(p.reference_band_rad > 0.0, "{hand}");
+        let k = 0.25 * CompliantParams::DESIGN_STIFFNESS_NM_PER_RAD;
+        for rate in RATES_HZ {
+            let (worst, p2p) = settle(&jittery_spring_run(p, k, rate, 6.0, 0.004));
+            assert!(
+                worst <= 0.10 && p2p <= 0.05,
+                "{hand} at {rate} Hz: off by {:.1} %, oscillating {:.1} %",
+                100.0 * worst,
+                100.0 * p2p
+            );
+            let no_band = CompliantParams {
+                reference_band_rad: 0.0,
+                ..p
+            };
+            let (worst, _) = settle(&jittery_spring_run(no_band, k, rate, 6.0, 0.004));
+            assert!(worst > 0.2, "{hand} at {rate} Hz without the band: {worst}");
+        }
+    }
+}
+
 /// After the first second: the largest |τ − τ_des| / τ_des, and the
 /// largest swing between consecutive turning points of |τ| over τ_des (a
 /// monotone approach has none: it does not oscillate).

@@ -134,14 +134,16 @@ fn params() -> CompliantParams {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
-    /// Never closes past q_ref, never opens more than o_max, integrator in
-    /// [0, o_max/k_i] — for any torques, targets and gains in range.
+    /// Never closes past q_ref, never opens more than o_max (plus the
+    /// reference band a loaded joint's held reference may lag by),
+    /// integrator in [0, o_max/k_i] — for any torques, targets, gains and
+    /// bands in range.
     #[test]
     fn one_sided_and_bounded(
         steps in proptest::collection::vec((proptest::collection::vec(-2.0f64..2.0, 4), proptest::collection::vec(0.0f64..0.5, 4), proptest::collection::vec(-1.0f64..2.0, 4)), 1..60),
-        kp in 0.0f64..5.0, ki in 0.1f64..20.0, kd in 0.0f64..1.0, o_max in 0.01f64..0.6, dt in 0.001f64..0.1,
+        kp in 0.0f64..5.0, ki in 0.1f64..20.0, kd in 0.0f64..1.0, o_max in 0.01f64..0.6, dt in 0.001f64..0.1, band in 0.0f64..0.05,
     ) {
-        let p = CompliantParams { force_target_n: 1.0, kp_rad_per_nm: kp, ki_rad_per_nm_s: ki, kd_rad_s_per_nm: kd, o_max_rad: o_max };
+        let p = CompliantParams { force_target_n: 1.0, kp_rad_per_nm: kp, ki_rad_per_nm_s: ki, kd_rad_s_per_nm: kd, o_max_rad: o_max, reference_band_rad: band };
         let mut c = CompliantController::new(4, p);
         let mut q_cmd = [0.0; 4];
         let mut r = [0.0; 4];
@@ -149,7 +151,7 @@ proptest! {
             c.step(q_ref, tau, tau_des, dt, &mut q_cmd, &mut r);
             for j in 0..4 {
                 prop_assert!(q_cmd[j] <= q_ref[j] + 1e-15);
-                prop_assert!(q_ref[j] - q_cmd[j] <= o_max + 1e-12);
+                prop_assert!(q_ref[j] - q_cmd[j] <= o_max + band + 1e-12);
                 prop_assert!(c.integrator()[j] >= 0.0 && c.integrator()[j] <= o_max / ki + 1e-12);
             }
         }
