@@ -15,7 +15,11 @@
 //! starts from the incumbent — the hand's aim for the object in `--out`
 //! (else the shipped one) —, which runs on every screening and confirmation
 //! scene first: after a change to the pipeline (the latent, R_h, G_h) an aim
-//! that still works is kept unless a candidate confirms better. Training
+//! that still works is kept unless a candidate confirms better. A candidate
+//! that would replace the incumbent must then win a play-off against it on
+//! `--playoff-scenes` fresh scenes: chosen as the best of many on the same
+//! twelve confirmation scenes, its confirmed share is biased upward (the
+//! winner's curse), and on fresh scenes it is not. Training
 //! scenes are drawn from their own seed range, apart from the scenes
 //! `demo-check` measures on.
 
@@ -65,6 +69,11 @@ pub struct PlanArgs {
     /// kept).
     #[arg(long, default_value_t = 400)]
     pub max_candidates: usize,
+    /// Fresh scenes a candidate that would replace the incumbent plays off
+    /// against it on (0: no play-off); the winner's planned success is its
+    /// play-off share.
+    #[arg(long, default_value_t = 12)]
+    pub playoff_scenes: usize,
     /// Start after this many candidates (a second pass over the rest).
     #[arg(long, default_value_t = 0)]
     pub skip_candidates: usize,
@@ -104,6 +113,10 @@ pub struct PlannedObject {
     pub confirm_scenes: usize,
     /// The incumbent (the aim the file or the shipped table had) was kept.
     pub incumbent: bool,
+    /// Play-off successes (candidate, incumbent) of `playoff_scenes`, when a
+    /// candidate confirmed better than the incumbent.
+    pub playoff: Option<(usize, usize)>,
+    pub playoff_scenes: usize,
     /// Candidates tried besides the incumbent.
     pub candidates_tried: usize,
     /// Trial episodes run (incl. those stopped early).
@@ -223,7 +236,10 @@ pub fn plan_object(
     let mut confirmed = 0;
     let accept = (args.accept * args.confirm_scenes as f64).ceil() as usize;
     let mut search = true;
+    let mut incumbent_aim = None;
+    let mut incumbent_scores = (0, 0);
     if let Some(aim) = incumbent {
+        incumbent_aim = Some(aim);
         // Every scene, whatever the screen gives: the incumbent is measured,
         // not searched for.
         let scenes: Vec<usize> = (0..args.scenes + args.confirm_scenes).collect();
@@ -242,6 +258,7 @@ pub fn plan_object(
             }
         }
         best = Some((held_up, won, None, aim));
+        incumbent_scores = (held_up, won);
         search = if args.confirm_scenes == 0 {
             won < args.scenes
         } else {
@@ -285,12 +302,48 @@ pub fn plan_object(
             break 'search;
         }
     }
-    let (held_up, won, index, mut aim) = best.context("no candidate aims")?;
+    let (mut held_up, mut won, mut index, mut aim) = best.context("no candidate aims")?;
     aim.planned_success = if args.confirm_scenes > 0 {
         held_up as f64 / args.confirm_scenes as f64
     } else {
         won as f64 / args.scenes as f64
     };
+    let mut playoff = None;
+    if let (Some(old), Some(_)) = (incumbent_aim, index)
+        && args.playoff_scenes > 0
+    {
+        // Fresh scenes, after the screening and confirmation ones: both
+        // aims on each, the candidate kept only if it wins more.
+        let first = args.scenes + args.confirm_scenes;
+        let scenes: Vec<usize> = (first..first + args.playoff_scenes).collect();
+        let pairs: Vec<(usize, GraspAim)> =
+            scenes.iter().flat_map(|&k| [(k, aim), (k, old)]).collect();
+        let results = parallel(&pairs, |(k, a)| {
+            trial(&args.hand, object, *a, *k, args.rate_hz)
+        });
+        trials += pairs.len();
+        let (mut new_won, mut old_won) = (0, 0);
+        for (i, r) in results.into_iter().enumerate() {
+            let ok = usize::from(r?);
+            if i % 2 == 0 {
+                new_won += ok;
+            } else {
+                old_won += ok;
+            }
+        }
+        playoff = Some((new_won, old_won));
+        let n = args.playoff_scenes as f64;
+        if new_won > old_won {
+            aim.planned_success = new_won as f64 / n;
+        } else {
+            aim = GraspAim {
+                planned_success: old_won as f64 / n,
+                ..old
+            };
+            index = None;
+            (held_up, won) = incumbent_scores;
+        }
+    }
     let v = aim.offset_in_root_m;
     Ok(PlannedObject {
         object: object.name().to_owned(),
@@ -304,6 +357,8 @@ pub fn plan_object(
         confirmed: held_up,
         confirm_scenes: args.confirm_scenes,
         incumbent: index.is_none(),
+        playoff,
+        playoff_scenes: args.playoff_scenes,
         candidates_tried: tried,
         trials,
         wall_s: started.elapsed().as_secs_f64(),
@@ -368,7 +423,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         bar.suspend(|| {
             eprintln!(
                 "{} · {}: screen {}/{}, confirmed {}/{} with {}{} roll {:.0}° offset ({:.0}, {:.0}, \
-                 {:.0}) mm squeeze {:.2} f_d {} after {} candidates ({} trials, {:.0} s)",
+                 {:.0}) mm squeeze {:.2} f_d {} after {} candidates{} ({} trials, {:.0} s)",
                 hand_name,
                 p.object,
                 p.screened,
@@ -385,6 +440,10 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 p.force_n
                     .map_or_else(|| "default".to_owned(), |f| format!("{f} N")),
                 p.candidates_tried,
+                p.playoff.map_or_else(String::new, |(c, i)| format!(
+                    ", play-off {c} vs the incumbent's {i} of {}",
+                    p.playoff_scenes
+                )),
                 p.trials,
                 p.wall_s
             );
@@ -427,6 +486,7 @@ mod tests {
             max_confirmed: 2,
             max_candidates: 4,
             skip_candidates: 0,
+            playoff_scenes: 0,
             replace: true,
             rate_hz: 20.0,
             threads: 2,
@@ -481,6 +541,39 @@ mod tests {
         assert_eq!(n(&merged), n(shipped), "one entry replaced, none added");
         assert!(merged.contains("hand = \"wuji\""), "other hands kept");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A candidate that confirms better than the incumbent must then beat
+    /// it on fresh scenes; the aim kept carries its play-off share.
+    #[test]
+    fn a_candidate_replaces_the_incumbent_only_by_winning_a_playoff() {
+        let bar = ProgressBar::hidden();
+        let mut a = args(None);
+        a.playoff_scenes = 2;
+        a.max_candidates = 40;
+        let good = devices::sim::aims::shipped_aim("inspire", ObjectKind::Guava).unwrap();
+        // An incumbent that cannot grasp: aimed 15 cm beside the object.
+        let bad = GraspAim {
+            offset_in_root_m: good.offset_in_root_m + nalgebra::Vector3::new(0.15, 0.0, 0.0),
+            ..good
+        };
+        let p = plan_object(&a, ObjectKind::Guava, Some(bad), &bar).unwrap();
+        // The play-off scenes follow the screening and confirmation ones.
+        let wins = |aim: GraspAim| {
+            (3..5)
+                .filter(|k| trial("inspire", ObjectKind::Guava, aim, *k, 20.0).unwrap())
+                .count()
+        };
+        // Some candidate in the first 40 confirms better than an aim that
+        // misses the object: the play-off runs.
+        let (candidate, incumbent) = p.playoff.expect("a play-off");
+        assert_eq!(incumbent, wins(bad));
+        assert_eq!(p.incumbent, candidate <= incumbent);
+        if !p.incumbent {
+            assert_eq!(candidate, wins(p.aim));
+        }
+        let kept = if p.incumbent { incumbent } else { candidate };
+        assert_eq!(p.aim.planned_success, kept as f64 / 2.0);
     }
 
     #[test]
