@@ -38,6 +38,9 @@ pub struct FingerState {
     pub name: Option<FingerName>,
     pub tip: TipForce,
     pub descriptors: Descriptors,
+    /// The fingertip's contact point at the measured pose (forward
+    /// kinematics), hand-root frame, m.
+    pub tip_in_root_m: Vector3<f64>,
 }
 
 /// Everything one tick produces (all per independent dof unless noted).
@@ -329,6 +332,7 @@ impl ContactTick {
             let tau = &self.tau_finger[..g.n];
             let state = &mut self.out.fingers[fi];
             state.tip = fingertip_force(&jf, g.n, tau);
+            state.tip_in_root_m = tip;
             state.descriptors = descriptors(tau, g.lateral);
             // τ_des = |J_linᵀ f_d| with f_d along the tip's closing direction
             // for the flexion joints. The closing direction is nearly

@@ -13,7 +13,9 @@ use super::judge::PhaseJudge;
 use super::machine::{PhaseSlot, intern};
 use super::primitives::handover::Handover;
 use super::primitives::place::{Place, retreat_from};
-use super::primitives::reach::{PolicyReach, ReachTarget, ScriptedReach};
+use super::primitives::reach::{
+    PolicyReach, ReachTarget, ScriptedReach, upright_cylinder_radius_m,
+};
 use super::primitives::transport::Transport;
 use super::primitives::{Primitive, root_for_centre};
 use super::run::EpisodeConfig;
@@ -99,7 +101,11 @@ pub(super) fn build_phases(
                         let made = make(world, body)
                             .with_context(|| format!("phase {}: starting the policy", p.name))?;
                         sync = made.sync;
-                        Box::new(PolicyReach::new(made.source, half))
+                        Box::new(PolicyReach::new(
+                            made.source,
+                            half,
+                            upright_cylinder_radius_m(&grasp.spec()),
+                        ))
                     }
                     _ => Box::new(reach),
                 }

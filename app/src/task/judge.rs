@@ -49,6 +49,9 @@ pub struct PhaseMeasures {
     pub object_in_root_m: [f64; 3],
     /// The object's bottom centre less the goal at the phase's end, m.
     pub end_offset_m: [f64; 3],
+    /// The largest motion of any other object from where it was when the
+    /// phase began, m (what the phase knocked: a cup off the pile).
+    pub others_moved_m: f64,
 }
 
 /// What the judge knows of one phase.
@@ -69,6 +72,8 @@ pub struct PhaseJudge {
     ended: bool,
     start_z: f64,
     in_root_at_start: Option<Vector3<f64>>,
+    /// Every object's centre when the phase began.
+    others_at_start: Vec<Vector3<f64>>,
     slip_m: f64,
     measured: PhaseMeasures,
     wrist_at_start_n: Option<Vector3<f64>>,
@@ -98,6 +103,7 @@ impl PhaseJudge {
             ended: false,
             start_z: 0.0,
             in_root_at_start: None,
+            others_at_start: Vec::new(),
             slip_m: 0.0,
             measured: PhaseMeasures::default(),
             wrist_at_start_n: None,
@@ -161,6 +167,11 @@ impl TaskJudge {
                     p.measured.object_in_root_m = [in_root.x, in_root.y, in_root.z];
                 }
                 p.wrist_at_start_n = Some(wrist_in_world_n(w));
+                p.others_at_start.clear();
+                p.others_at_start.extend(
+                    (0..w.objects().len())
+                        .map(|k| pose_of(w, k).map_or(Vector3::zeros(), |q| q.translation.vector)),
+                );
             }
             self.active = active;
         }
@@ -181,6 +192,13 @@ impl TaskJudge {
                 p.slip_m = p.slip_m.max((now - start).norm());
             }
             let m = &mut p.measured;
+            for (k, start) in p.others_at_start.iter().enumerate() {
+                if k != p.object
+                    && let Some(q) = pose_of(w, k)
+                {
+                    m.others_moved_m = m.others_moved_m.max((q.translation.vector - start).norm());
+                }
+            }
             for k in w.contacts() {
                 if k.touched == Touched::Object(p.object) {
                     m.peak_contact_n = m.peak_contact_n.max(k.normal_force_n);
@@ -371,5 +389,51 @@ fn final_rule(p: &PhaseJudge, w: &SimWorld) -> (bool, String) {
             }
         }
         SuccessRule::Lifted { .. } | SuccessRule::Carried { .. } => (false, "not judged".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use devices::sim::{ObjectKind, SimWorld, WorldConfig};
+    use nalgebra::{Isometry3, Vector3};
+
+    use super::*;
+
+    /// What a phase knocks: the largest motion of the other objects from
+    /// where they were when it began, not its own object's.
+    #[test]
+    fn a_phase_measures_what_it_knocked() {
+        let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
+        let mut w = SimWorld::new(hand, WorldConfig::default()).unwrap();
+        let resting = w.add_object(ObjectKind::Guava, 0.1, -0.1);
+        // A cup 8 cm above the table: it falls while the phases run.
+        let spec = ObjectKind::StackedCups.spec();
+        let falling = w.add_body(
+            spec.clone(),
+            Isometry3::translation(0.1, 0.15, spec.rest_height_m + 0.08),
+        );
+        let lifted = SuccessRule::Lifted { min_m: 0.03 };
+        let mut judge = TaskJudge::new(vec![
+            PhaseJudge::new("still", lifted.clone(), resting, Vector3::zeros(), 0.03),
+            PhaseJudge::new("fall", lifted, falling, Vector3::zeros(), 0.03),
+        ]);
+        judge.observe(Some(0), &w);
+        let start = w.object_pose(falling).unwrap().translation.vector;
+        w.advance(0.3);
+        judge.observe(Some(0), &w);
+        let moved = (w.object_pose(falling).unwrap().translation.vector - start).norm();
+        judge.observe(Some(1), &w);
+        w.advance(0.3);
+        judge.observe(Some(1), &w);
+        let v = judge.finish(&w);
+        assert!(moved > 0.02, "the cup fell {moved} m");
+        assert!((v[0].measured.others_moved_m - moved).abs() < 1e-9);
+        // The guava lay still while the cup (the second phase's own object)
+        // came to rest.
+        assert!(
+            v[1].measured.others_moved_m < 1e-3,
+            "{}",
+            v[1].measured.others_moved_m
+        );
     }
 }

@@ -5,10 +5,15 @@
 //! effector is at the lift keypoint (scripted) or has risen by
 //! [`POLICY_LIFT_M`] since the grasp (policy).
 
-use devices::sim::{GraspAim, ObjectKind, OperatorConfig, Phase, ScriptedOperator, TaskKind};
-use nalgebra::{Isometry3, Vector3};
+use devices::sim::{
+    GraspAim, ObjectKind, ObjectSpec, OperatorConfig, Phase, Primitive as Shape, ScriptedOperator,
+    TaskKind,
+};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
-use super::{Carry, Debounced, Primitive, Progress, distance_m, grasping, since_s};
+use super::{
+    Carry, Debounced, Primitive, Progress, carried_centre_in_root, distance_m, grasping, since_s,
+};
 use crate::session::source::{
     ArmIntent, HandIntent, InputStatus, Intent, PollContext, Source, SourceFault,
 };
@@ -26,6 +31,23 @@ pub struct ReachTarget {
     pub centre_m: Vector3<f64>,
     pub yaw_rad: f64,
     pub half_height_m: f64,
+}
+
+/// The radius of an object that is one upright cylinder (a cup), whose
+/// centre [`carried_centre_in_root`] fits to the fingertips.
+pub fn upright_cylinder_radius_m(spec: &ObjectSpec) -> Option<f64> {
+    let vertical = |r: &UnitQuaternion<f64>| (r * Vector3::z()).z > 1.0 - 1e-6;
+    match spec.parts.as_slice() {
+        [part] => match part.primitive {
+            Shape::Cylinder { radius_m, .. }
+                if vertical(&(spec.rest_rotation * part.part_in_object.rotation)) =>
+            {
+                Some(radius_m)
+            }
+            _ => None,
+        },
+        _ => None,
+    }
 }
 
 /// The scripted operator's reach-and-lift.
@@ -189,7 +211,11 @@ impl Primitive for ScriptedReach {
     }
 
     fn carry(&self, cx: &PollContext<'_>, carry: &mut Carry) {
-        carry.object_in_root_m = self.object_in_root_m();
+        carry.object_in_root_m = carried_centre_in_root(
+            cx,
+            self.object_in_root_m(),
+            upright_cylinder_radius_m(&self.target.kind.spec()),
+        );
         carry.half_height_m = self.target.half_height_m;
         carry.q_hold = crate::session::source::JointTargets::from_slice(cx.q_ref_rad);
     }
@@ -203,6 +229,9 @@ impl Primitive for ScriptedReach {
 pub struct PolicyReach {
     policy: Box<dyn Source>,
     half_height_m: f64,
+    /// The picked part's radius if it is an upright cylinder (the in-hand
+    /// fit's).
+    radius_m: Option<f64>,
     grasp: Debounced,
     /// The end effector when the grasp was established, and the object's
     /// centre as the policy's grasp left it (unknown: taken a palm's depth
@@ -221,10 +250,11 @@ impl std::fmt::Debug for PolicyReach {
 }
 
 impl PolicyReach {
-    pub fn new(policy: Box<dyn Source>, half_height_m: f64) -> Self {
+    pub fn new(policy: Box<dyn Source>, half_height_m: f64, radius_m: Option<f64>) -> Self {
         Self {
             policy,
             half_height_m,
+            radius_m,
             grasp: Debounced::default(),
             grasp_root: None,
             progress: Progress::Running,
@@ -293,7 +323,8 @@ impl Primitive for PolicyReach {
     }
 
     fn carry(&self, cx: &PollContext<'_>, carry: &mut Carry) {
-        carry.object_in_root_m = Vector3::from(POLICY_OBJECT_IN_ROOT_M);
+        carry.object_in_root_m =
+            carried_centre_in_root(cx, Vector3::from(POLICY_OBJECT_IN_ROOT_M), self.radius_m);
         carry.half_height_m = self.half_height_m;
         carry.q_hold = crate::session::source::JointTargets::from_slice(cx.q_ref_rad);
     }
