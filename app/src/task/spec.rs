@@ -601,9 +601,9 @@ mod tests {
 
     #[test]
     fn a_relative_goal_off_the_table_is_refused() {
-        let text = BUNDLED[2]
-            .1
-            .replacen("offset_m = [0.0, 0.07", "offset_m = [0.0, 0.57", 1);
+        let good = BUNDLED[2].1;
+        let text = good.replacen("offset_m = [0.0, 0.10", "offset_m = [0.0, 0.60", 1);
+        assert_ne!(text, good, "the test edits the pyramid's first placement");
         let e = TaskSpec::parse(&text, Path::new("p.toml"))
             .unwrap_err()
             .to_string();
