@@ -21,6 +21,7 @@ pub mod rollout;
 pub mod rollout_lab;
 pub mod sim;
 pub mod task;
+pub mod task_plan;
 pub mod train_policy;
 pub mod train_torque;
 

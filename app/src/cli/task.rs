@@ -26,6 +26,9 @@ use crate::task::{
 pub enum TaskCommand {
     /// Run a task on randomised scenes: success per phase and overall.
     Run(TaskRunArgs),
+    /// Search a reach_lift phase's grasp aim for one hand on training
+    /// scenes; prints the ranking and the best as a `[[phase.aim]]` block.
+    PlanAims(crate::cli::task_plan::PlanAimsArgs),
 }
 
 /// Where the task keypoints come from.
@@ -152,6 +155,7 @@ pub fn run(cmd: &TaskCommand) -> Result<()> {
             }
             Ok(())
         }
+        TaskCommand::PlanAims(args) => crate::cli::task_plan::run(args),
     }
 }
 

@@ -1,0 +1,445 @@
+//! `dexstudio task plan-aims`: a reach-and-lift phase's grasp aim for one
+//! hand, searched over candidate aims by running the whole task on
+//! training scenes (scene seeds of their own, apart from the ones a report
+//! measures on). Each candidate is ranked by the episodes it completes,
+//! then by the phases passed over all its episodes, then by how little the
+//! phase knocked the other objects (`others_moved_m`, median): a cup taken
+//! off a pile must leave the pile standing. Prints the ranking and the
+//! best aim as the task file's `[[phase.aim]]` block.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use devices::sim::GraspAim;
+use indicatif::{ProgressBar, ProgressStyle};
+use retarget::FingerName;
+use retarget::human::Gesture;
+use serde::Serialize;
+use toml::Spanned;
+
+use crate::task::spec::{AimSpec, PrimitiveKind};
+use crate::task::{EpisodeConfig, TaskSpec, run_episode};
+
+#[derive(Debug, Args)]
+pub struct PlanAimsArgs {
+    /// A bundled task or a task file.
+    #[arg(long)]
+    pub task: String,
+    /// A bundled hand, or a URDF file.
+    #[arg(long, default_value = retarget::bundled::DEFAULT_HAND)]
+    pub hand: String,
+    /// The reach_lift phase to plan the aim of (by name).
+    #[arg(long)]
+    pub phase: String,
+    /// Candidate aims to try (drawn from the search space in a seeded
+    /// order; the phase's present aim for the hand, if any, comes first).
+    #[arg(long, default_value_t = 40)]
+    pub candidates: usize,
+    /// Training episodes per candidate.
+    #[arg(long, default_value_t = 8)]
+    pub episodes: usize,
+    /// Scene seed of the first training episode (keep it apart from the
+    /// scenes you report on: `task run` defaults to 0–9).
+    #[arg(long, default_value_t = 100)]
+    pub scene_seed: u64,
+    /// Seeds the candidates' order.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 20.0)]
+    pub rate_hz: f64,
+    /// Worker threads (one candidate each at a time).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One candidate's training record.
+#[derive(Clone, Debug, Serialize)]
+pub struct CandidateScore {
+    pub gesture: &'static str,
+    pub roll_deg: f64,
+    pub offset_m: [f64; 3],
+    pub squeeze: f64,
+    pub force_n: Option<f64>,
+    /// Episodes every phase of which succeeded.
+    pub successes: usize,
+    /// Per phase: successes.
+    pub phase_successes: Vec<usize>,
+    /// The planned phase's median `others_moved_m`, m.
+    pub knocked_m: f64,
+}
+
+impl CandidateScore {
+    fn rank_key(&self) -> (usize, usize, i64) {
+        (
+            self.successes,
+            self.phase_successes.iter().sum(),
+            -((self.knocked_m * 1e6).round() as i64),
+        )
+    }
+
+    /// The task file's block for this aim.
+    pub fn toml_block(&self, hand: &str) -> String {
+        let force = self
+            .force_n
+            .map_or_else(String::new, |f| format!("force_n = {f:?}\n"));
+        format!(
+            "[[phase.aim]]\nhand = \"{hand}\"\ngesture = \"{}\"\nroll_deg = {:?}\n\
+             offset_m = [{:?}, {:?}, {:?}]\nsqueeze = {:?}\n{force}",
+            self.gesture,
+            self.roll_deg,
+            self.offset_m[0],
+            self.offset_m[1],
+            self.offset_m[2],
+            self.squeeze,
+        )
+    }
+}
+
+/// The search, best first.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanAimsReport {
+    pub task: String,
+    pub hand: String,
+    pub phase: String,
+    pub phases: Vec<String>,
+    pub scene_seeds: [u64; 2],
+    pub ranked: Vec<CandidateScore>,
+}
+
+/// The task file's name of a gesture; the aims here are the file's
+/// gestures or the search space's, all of which it names.
+fn gesture_name(g: Gesture) -> &'static str {
+    match g {
+        Gesture::PowerGrasp => "power",
+        Gesture::Pinch(FingerName::Index) => "pinch_index",
+        Gesture::Pinch(FingerName::Middle) => "pinch_middle",
+        _ => "tripod",
+    }
+}
+
+/// The search space: gestures × rolls × the part's centre around the
+/// pinch point (along the palm normal from 4 cm behind to 2 cm past it) ×
+/// squeezes × force targets, in a seeded order.
+pub fn search_space(seed: u64) -> Vec<GraspAim> {
+    let mut out = Vec::new();
+    for gesture in [
+        Gesture::Tripod,
+        Gesture::Pinch(FingerName::Index),
+        Gesture::PowerGrasp,
+    ] {
+        for roll_deg in [-30.0_f64, -15.0, 0.0, 15.0, 30.0] {
+            for x in [-0.04, -0.03, -0.02, -0.01, 0.0, 0.01, 0.02] {
+                for y in [0.0, 0.015, 0.03] {
+                    for z in [0.015, 0.03, 0.045] {
+                        for squeeze in [0.8, 1.0, 1.3] {
+                            for force in [2.0, 3.5, 6.0] {
+                                out.push(GraspAim {
+                                    gesture,
+                                    roll_rad: roll_deg.to_radians(),
+                                    offset_in_root_m: nalgebra::Vector3::new(x, y, z),
+                                    squeeze,
+                                    force_target_n: Some(force),
+                                    planned_success: 0.0,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Fisher-Yates on the project's seeded generator.
+    let mut rng = retarget::rng::Rng::new(seed);
+    for i in (1..out.len()).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        out.swap(i, j);
+    }
+    out
+}
+
+fn aim_spec(hand: &str, aim: &GraspAim) -> AimSpec {
+    let v = aim.offset_in_root_m;
+    AimSpec {
+        hand: Spanned::new(0..0, hand.to_owned()),
+        gesture: Spanned::new(0..0, gesture_name(aim.gesture).to_owned()),
+        roll_deg: aim.roll_rad.to_degrees(),
+        offset_m: [v.x, v.y, v.z],
+        squeeze: aim.squeeze,
+        force_n: aim.force_target_n,
+    }
+}
+
+/// Runs the search.
+pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsReport> {
+    if args.candidates == 0 || args.episodes == 0 || args.threads == 0 {
+        bail!("--candidates, --episodes and --threads must be at least 1");
+    }
+    let spec =
+        TaskSpec::load(&args.task).with_context(|| format!("loading the task {}", args.task))?;
+    let index = spec
+        .phases
+        .iter()
+        .position(|p| p.name == args.phase)
+        .with_context(|| {
+            let names: Vec<&str> = spec.phases.iter().map(|p| p.name.as_str()).collect();
+            format!(
+                "no phase {:?} in {} (phases: {})",
+                args.phase,
+                spec.name,
+                names.join(", ")
+            )
+        })?;
+    if spec.phases[index].primitive != PrimitiveKind::ReachLift {
+        bail!(
+            "phase {:?} is not a reach_lift: only a reach plans an aim",
+            args.phase
+        );
+    }
+    let hand = crate::session::sim::SimTask {
+        hand: args.hand.clone(),
+        ..Default::default()
+    }
+    .load_hand()?;
+    let mut aims = Vec::with_capacity(args.candidates);
+    if let Some(present) = spec.phases[index].aim_for(&hand.name) {
+        aims.push(present);
+    }
+    aims.extend(search_space(args.seed));
+    aims.truncate(args.candidates);
+    let seeds = crate::cli::seed_range(args.scene_seed, args.episodes)?;
+    bar.set_length(aims.len() as u64);
+    let next = AtomicUsize::new(0);
+    let run_one = |aim: &GraspAim| -> Result<CandidateScore> {
+        let mut s = spec.clone();
+        let phase = &mut s.phases[index];
+        phase.aim.retain(|a| a.hand.get_ref() != &hand.name);
+        phase.aim.push(aim_spec(&hand.name, aim));
+        let mut score = CandidateScore {
+            gesture: gesture_name(aim.gesture),
+            // Degrees back from radians, to the µ° a file writes.
+            roll_deg: (aim.roll_rad.to_degrees() * 1e6).round() / 1e6,
+            offset_m: aim.offset_in_root_m.into(),
+            squeeze: aim.squeeze,
+            force_n: aim.force_target_n,
+            successes: 0,
+            phase_successes: vec![0; s.phases.len()],
+            knocked_m: 0.0,
+        };
+        let mut knocked = Vec::with_capacity(args.episodes);
+        for scene_seed in seeds.clone() {
+            let config = EpisodeConfig {
+                scene_seed,
+                seed: scene_seed,
+                policy: None,
+                record: None,
+                rate_hz: args.rate_hz,
+                control: None,
+                lab: None,
+            };
+            let run = run_episode(&s, &hand, &config)
+                .with_context(|| format!("{} on scene {scene_seed}", s.name))?;
+            score.successes += usize::from(run.success);
+            for (k, p) in run.phases.iter().enumerate() {
+                score.phase_successes[k] += usize::from(p.success);
+            }
+            knocked.push(run.phases[index].measured.others_moved_m);
+        }
+        knocked.sort_by(f64::total_cmp);
+        score.knocked_m = knocked[knocked.len() / 2];
+        Ok(score)
+    };
+    let results: Vec<Result<(usize, CandidateScore)>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..args.threads.min(aims.len()))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(aim) = aims.get(i) else { break };
+                        mine.push(run_one(aim).map(|s| (i, s)));
+                        bar.inc(1);
+                    }
+                    mine
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_default())
+            .collect()
+    });
+    let mut scored = Vec::with_capacity(results.len());
+    for r in results {
+        scored.push(r?);
+    }
+    if scored.len() != aims.len() {
+        bail!("a worker thread panicked");
+    }
+    // Best first; ties in candidate order.
+    scored.sort_by(|(i, a), (j, b)| b.rank_key().cmp(&a.rank_key()).then(i.cmp(j)));
+    Ok(PlanAimsReport {
+        task: spec.name.clone(),
+        hand: hand.name.clone(),
+        phase: args.phase.clone(),
+        phases: spec.phases.iter().map(|p| p.name.clone()).collect(),
+        scene_seeds: [args.scene_seed, args.scene_seed + args.episodes as u64 - 1],
+        ranked: scored.into_iter().map(|(_, s)| s).collect(),
+    })
+}
+
+pub fn run(args: &PlanAimsArgs) -> Result<()> {
+    let bar = if args.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(0)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} candidates, {eta} left")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("{} · {} · {}", args.task, args.hand, args.phase));
+    let report = plan_aims(args, &bar)?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{} · {} · {}: {} candidates on training scenes {}–{} (phases: {})",
+        report.task,
+        report.hand,
+        report.phase,
+        report.ranked.len(),
+        report.scene_seeds[0],
+        report.scene_seeds[1],
+        report.phases.join(", ")
+    );
+    println!("rank  done  per phase               knocked  aim");
+    for (k, c) in report.ranked.iter().take(8).enumerate() {
+        println!(
+            "{:>4}  {:>4}  {:<22}  {:>5.0} mm  {} roll {:.0}° offset ({:.0}, {:.0}, {:.0}) mm squeeze {:.2} f_d {}",
+            k + 1,
+            c.successes,
+            format!("{:?}", c.phase_successes),
+            c.knocked_m * 1e3,
+            c.gesture,
+            c.roll_deg,
+            c.offset_m[0] * 1e3,
+            c.offset_m[1] * 1e3,
+            c.offset_m[2] * 1e3,
+            c.squeeze,
+            c.force_n
+                .map_or_else(|| "default".to_owned(), |f| format!("{f} N"))
+        );
+    }
+    if let Some(best) = report.ranked.first() {
+        println!(
+            "\nthe best, for the phase {:?} in the task file:\n{}",
+            report.phase,
+            best.toml_block(&report.hand)
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> PlanAimsArgs {
+        PlanAimsArgs {
+            task: "starfruit-basket".into(),
+            hand: "inspire".into(),
+            phase: "reach_lift".into(),
+            candidates: 3,
+            episodes: 1,
+            scene_seed: 100,
+            seed: 7,
+            rate_hz: 20.0,
+            threads: 2,
+            json: false,
+        }
+    }
+
+    /// Each candidate is scored by running the task with it, the present
+    /// aim first; the ranking is the scores' order; the best's block reads
+    /// back as the aim it scored.
+    #[test]
+    fn candidates_are_scored_by_running_the_task_and_ranked() {
+        let a = args();
+        let r = plan_aims(&a, &ProgressBar::hidden()).unwrap();
+        assert_eq!(r.ranked.len(), 3);
+        assert_eq!(r.phases, ["reach_lift", "transport", "place"]);
+        for w in r.ranked.windows(2) {
+            assert!(w[0].rank_key() >= w[1].rank_key());
+        }
+        // Re-run the best through `task run`'s path: the same verdicts.
+        let best = &r.ranked[0];
+        let mut spec = TaskSpec::load(&a.task).unwrap();
+        let block = best.toml_block("inspire");
+        assert!(
+            block.starts_with("[[phase.aim]]\nhand = \"inspire\""),
+            "{block}"
+        );
+        let aim = GraspAim {
+            gesture: match best.gesture {
+                "tripod" => Gesture::Tripod,
+                "power" => Gesture::PowerGrasp,
+                "pinch_middle" => Gesture::Pinch(FingerName::Middle),
+                _ => Gesture::Pinch(FingerName::Index),
+            },
+            roll_rad: best.roll_deg.to_radians(),
+            offset_in_root_m: best.offset_m.into(),
+            squeeze: best.squeeze,
+            force_target_n: best.force_n,
+            planned_success: 0.0,
+        };
+        spec.phases[0].aim = vec![aim_spec("inspire", &aim)];
+        let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
+        let config = EpisodeConfig {
+            scene_seed: 100,
+            seed: 100,
+            policy: None,
+            record: None,
+            rate_hz: 20.0,
+            control: None,
+            lab: None,
+        };
+        let run = run_episode(&spec, &hand, &config).unwrap();
+        let per_phase: Vec<usize> = run.phases.iter().map(|p| usize::from(p.success)).collect();
+        assert_eq!(per_phase, best.phase_successes);
+    }
+
+    #[test]
+    fn a_phase_that_is_not_a_reach_or_not_there_is_refused() {
+        let mut a = args();
+        a.phase = "transport".into();
+        let e = plan_aims(&a, &ProgressBar::hidden())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a reach_lift"), "{e}");
+        a.phase = "nope".into();
+        let e = plan_aims(&a, &ProgressBar::hidden())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no phase \"nope\"") && e.contains("reach_lift, transport, place"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_search_space_is_a_seeded_order_of_valid_aims() {
+        let a = search_space(7);
+        assert_eq!(a.len(), 3 * 5 * 7 * 3 * 3 * 3 * 3);
+        assert_eq!(a, search_space(7));
+        assert_ne!(a[..10], search_space(8)[..10]);
+        assert!(
+            a.iter()
+                .all(|g| g.offset_in_root_m.iter().all(|v| v.abs() <= 0.1))
+        );
+    }
+}
