@@ -15,6 +15,14 @@ use super::spec::SuccessRule;
 /// A carried object that moves this far relative to the hand has been
 /// dropped, m.
 pub const DROP_SLIP_M: f64 = 0.03;
+/// An object whose centre is this far below the table top has fallen off
+/// it (the world has no floor: it falls on), m.
+pub const OFF_TABLE_Z_M: f64 = -0.05;
+
+/// The verdict on an object that has fallen off the table.
+fn off_table(centre: &Vector3<f64>) -> Option<(bool, String)> {
+    (centre.z < OFF_TABLE_Z_M).then(|| (false, "fell off the table".to_owned()))
+}
 
 /// One phase's verdict.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -230,7 +238,7 @@ impl TaskJudge {
         let c = pose.translation.vector;
         let off = p.bottom(&c) - p.goal_bottom_m;
         p.measured.end_offset_m = [off.x, off.y, off.z];
-        p.end_verdict = match &p.rule {
+        p.end_verdict = off_table(&c).or(match &p.rule {
             SuccessRule::Lifted { min_m } => {
                 let up = c.z - p.start_z;
                 Some(if up >= *min_m {
@@ -272,7 +280,7 @@ impl TaskJudge {
                 })
             }
             _ => None,
-        };
+        });
     }
 
     /// The verdicts, at the episode's end.
@@ -310,6 +318,9 @@ fn final_rule(p: &PhaseJudge, w: &SimWorld) -> (bool, String) {
         return (false, "the object is gone".into());
     };
     let c = pose.translation.vector;
+    if let Some(v) = off_table(&c) {
+        return v;
+    }
     let held = w
         .contacts()
         .iter()
@@ -435,5 +446,32 @@ mod tests {
             "{}",
             v[1].measured.others_moved_m
         );
+    }
+
+    /// An object knocked off the table is said to be, not "lifted −250 m".
+    #[test]
+    fn an_object_off_the_table_is_named() {
+        let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
+        let mut w = SimWorld::new(hand, WorldConfig::default()).unwrap();
+        let spec = ObjectKind::StackedCups.spec();
+        // Beyond the table's edge (x ±0.6 m): it falls.
+        let cup = w.add_body(spec, Isometry3::translation(0.7, 0.0, 0.05));
+        let on = w.add_object(ObjectKind::Guava, 0.1, -0.1);
+        let phase = |name: &str, rule: SuccessRule, object: usize| {
+            PhaseJudge::new(name, rule, object, Vector3::zeros(), 0.03)
+        };
+        let mut judge = TaskJudge::new(vec![
+            phase("lift", SuccessRule::Lifted { min_m: 0.03 }, cup),
+            phase("place", SuccessRule::AtGoal { tolerance_m: 0.02 }, cup),
+            phase("still", SuccessRule::Lifted { min_m: 0.03 }, on),
+        ]);
+        judge.observe(Some(0), &w);
+        w.advance(0.5);
+        judge.observe(Some(1), &w);
+        judge.observe(Some(2), &w);
+        let v = judge.finish(&w);
+        assert_eq!(v[0].reason, "fell off the table");
+        assert_eq!(v[1].reason, "fell off the table");
+        assert!(v[2].reason.starts_with("lifted"), "{}", v[2].reason);
     }
 }
