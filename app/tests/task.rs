@@ -21,13 +21,8 @@ fn starfruit_into_the_basket_through_the_machine_recorded() {
         &spec,
         &hand,
         &EpisodeConfig {
-            scene_seed: 3,
-            seed: 3,
-            policy: None,
             record: Some(&path),
-            rate_hz: 20.0,
-            control: None,
-            lab: None,
+            ..EpisodeConfig::scripted(3, 20.0)
         },
     )
     .unwrap();
@@ -65,15 +60,7 @@ fn starfruit_into_the_basket_through_the_machine_recorded() {
 fn the_same_scene_gives_the_same_episode() {
     let spec = TaskSpec::load("starfruit-basket").unwrap();
     let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-    let config = EpisodeConfig {
-        scene_seed: 5,
-        seed: 5,
-        policy: None,
-        record: None,
-        rate_hz: 20.0,
-        control: None,
-        lab: None,
-    };
+    let config = EpisodeConfig::scripted(5, 20.0);
     let a = run_episode(&spec, &hand, &config).unwrap();
     let b = run_episode(&spec, &hand, &config).unwrap();
     let times = |r: &dexstudio::task::TaskRun| {

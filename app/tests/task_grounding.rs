@@ -163,13 +163,8 @@ const SCENE: u64 = 3;
 
 fn config(record: Option<&Path>) -> EpisodeConfig<'_> {
     EpisodeConfig {
-        scene_seed: SCENE,
-        seed: SCENE,
-        policy: None,
         record,
-        rate_hz: 20.0,
-        control: None,
-        lab: None,
+        ..EpisodeConfig::scripted(SCENE, 20.0)
     }
 }
 

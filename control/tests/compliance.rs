@@ -22,27 +22,12 @@ fn spring_run(
     rate_hz: f64,
     seconds: f64,
 ) -> Vec<(f64, f64)> {
-    let tau_des = 0.1;
-    let q_ref = 1.0;
-    // The reference presses three times the target into the contact.
-    let q_contact = q_ref - 3.0 * tau_des / k_nm_per_rad;
-    let dt = 1.0 / rate_hz;
-    let mut c = CompliantController::new(1, params);
-    let mut q = q_ref;
-    let mut q_cmd = [q_ref];
-    let mut r = [0.0];
-    let mut out = Vec::new();
-    for i in 0..(seconds * rate_hz) as usize {
-        let tau = k_nm_per_rad * (q - q_contact).max(0.0);
-        out.push((i as f64 * dt, tau));
-        c.step(&[q_ref], &[tau], &[tau_des], dt, &mut q_cmd, &mut r);
-        q = q_cmd[0];
-    }
-    out
+    jittery_spring_run(params, k_nm_per_rad, rate_hz, seconds, 0.0)
 }
 
 /// `spring_run` with the operator's reference jittering: q_ref + n_t, n
-/// Gaussian with `jitter_rad` SD, seeded (a held glove through R_h).
+/// Gaussian with `jitter_rad` SD, seeded (a held glove through R_h; 0: a
+/// still reference).
 fn jittery_spring_run(
     params: CompliantParams,
     k_nm_per_rad: f64,
@@ -52,6 +37,7 @@ fn jittery_spring_run(
 ) -> Vec<(f64, f64)> {
     let tau_des = 0.1;
     let q_ref = 1.0;
+    // The reference presses three times the target into the contact.
     let q_contact = q_ref - 3.0 * tau_des / k_nm_per_rad;
     let dt = 1.0 / rate_hz;
     let mut rng = retarget::rng::Rng::new(7);

@@ -68,6 +68,24 @@ pub fn error_line(e: &anyhow::Error) -> String {
     line
 }
 
+/// A grasp aim as the planners print it: gesture, roll, the offset in mm,
+/// squeeze and f_d.
+pub fn aim_text(
+    gesture: &str,
+    roll_deg: f64,
+    offset_m: [f64; 3],
+    squeeze: f64,
+    force_n: Option<f64>,
+) -> String {
+    format!(
+        "{gesture} roll {roll_deg:.0}° offset ({:.0}, {:.0}, {:.0}) mm squeeze {squeeze:.2} f_d {}",
+        offset_m[0] * 1e3,
+        offset_m[1] * 1e3,
+        offset_m[2] * 1e3,
+        force_n.map_or_else(|| "default".to_owned(), |f| format!("{f} N"))
+    )
+}
+
 /// The seeds of `count` runs that start at `first` and count up, refused
 /// (with the largest first seed that fits) when they would pass `u64::MAX`
 /// rather than wrap around to 0.

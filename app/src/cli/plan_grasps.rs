@@ -236,10 +236,8 @@ pub fn plan_object(
     let mut confirmed = 0;
     let accept = (args.accept * args.confirm_scenes as f64).ceil() as usize;
     let mut search = true;
-    let mut incumbent_aim = None;
     let mut incumbent_scores = (0, 0);
     if let Some(aim) = incumbent {
-        incumbent_aim = Some(aim);
         // Every scene, whatever the screen gives: the incumbent is measured,
         // not searched for.
         let scenes: Vec<usize> = (0..args.scenes + args.confirm_scenes).collect();
@@ -309,7 +307,7 @@ pub fn plan_object(
         won as f64 / args.scenes as f64
     };
     let mut playoff = None;
-    if let (Some(old), Some(_)) = (incumbent_aim, index)
+    if let (Some(old), Some(_)) = (incumbent, index)
         && args.playoff_scenes > 0
     {
         // Fresh scenes, after the screening and confirmation ones: both
@@ -422,8 +420,8 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             .with_context(|| format!("planning {} for the {}", hand_name, object.name()))?;
         bar.suspend(|| {
             eprintln!(
-                "{} · {}: screen {}/{}, confirmed {}/{} with {}{} roll {:.0}° offset ({:.0}, {:.0}, \
-                 {:.0}) mm squeeze {:.2} f_d {} after {} candidates{} ({} trials, {:.0} s)",
+                "{} · {}: screen {}/{}, confirmed {}/{} with {}{} after {} candidates{} ({} trials, \
+                 {:.0} s)",
                 hand_name,
                 p.object,
                 p.screened,
@@ -431,14 +429,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
                 p.confirmed,
                 p.confirm_scenes,
                 if p.incumbent { "the incumbent " } else { "" },
-                p.gesture,
-                p.roll_deg,
-                p.offset_m[0] * 1e3,
-                p.offset_m[1] * 1e3,
-                p.offset_m[2] * 1e3,
-                p.squeeze,
-                p.force_n
-                    .map_or_else(|| "default".to_owned(), |f| format!("{f} N")),
+                crate::cli::aim_text(&p.gesture, p.roll_deg, p.offset_m, p.squeeze, p.force_n),
                 p.candidates_tried,
                 p.playoff.map_or_else(String::new, |(c, i)| format!(
                     ", play-off {c} vs the incumbent's {i} of {}",

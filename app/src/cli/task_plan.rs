@@ -12,6 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use devices::sim::GraspAim;
+use devices::sim::aims::gesture_name;
 use indicatif::{ProgressBar, ProgressStyle};
 use retarget::FingerName;
 use retarget::human::Gesture;
@@ -107,17 +108,6 @@ pub struct PlanAimsReport {
     pub phases: Vec<String>,
     pub scene_seeds: [u64; 2],
     pub ranked: Vec<CandidateScore>,
-}
-
-/// The task file's name of a gesture; the aims here are the file's
-/// gestures or the search space's, all of which it names.
-fn gesture_name(g: Gesture) -> &'static str {
-    match g {
-        Gesture::PowerGrasp => "power",
-        Gesture::Pinch(FingerName::Index) => "pinch_index",
-        Gesture::Pinch(FingerName::Middle) => "pinch_middle",
-        _ => "tripod",
-    }
 }
 
 /// The search space: gestures × rolls × the part's centre around the
@@ -230,15 +220,7 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
         };
         let mut knocked = Vec::with_capacity(args.episodes);
         for scene_seed in seeds.clone() {
-            let config = EpisodeConfig {
-                scene_seed,
-                seed: scene_seed,
-                policy: None,
-                record: None,
-                rate_hz: args.rate_hz,
-                control: None,
-                lab: None,
-            };
+            let config = EpisodeConfig::scripted(scene_seed, args.rate_hz);
             let run = run_episode(&s, &hand, &config)
                 .with_context(|| format!("{} on scene {scene_seed}", s.name))?;
             score.successes += usize::from(run.success);
@@ -285,7 +267,7 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
         hand: hand.name.clone(),
         phase: args.phase.clone(),
         phases: spec.phases.iter().map(|p| p.name.clone()).collect(),
-        scene_seeds: [args.scene_seed, args.scene_seed + args.episodes as u64 - 1],
+        scene_seeds: [*seeds.start(), *seeds.end()],
         ranked: scored.into_iter().map(|(_, s)| s).collect(),
     })
 }
@@ -320,19 +302,12 @@ pub fn run(args: &PlanAimsArgs) -> Result<()> {
     println!("rank  done  per phase               knocked  aim");
     for (k, c) in report.ranked.iter().take(8).enumerate() {
         println!(
-            "{:>4}  {:>4}  {:<22}  {:>5.0} mm  {} roll {:.0}° offset ({:.0}, {:.0}, {:.0}) mm squeeze {:.2} f_d {}",
+            "{:>4}  {:>4}  {:<22}  {:>5.0} mm  {}",
             k + 1,
             c.successes,
             format!("{:?}", c.phase_successes),
             c.knocked_m * 1e3,
-            c.gesture,
-            c.roll_deg,
-            c.offset_m[0] * 1e3,
-            c.offset_m[1] * 1e3,
-            c.offset_m[2] * 1e3,
-            c.squeeze,
-            c.force_n
-                .map_or_else(|| "default".to_owned(), |f| format!("{f} N"))
+            crate::cli::aim_text(c.gesture, c.roll_deg, c.offset_m, c.squeeze, c.force_n)
         );
     }
     if let Some(best) = report.ranked.first() {
@@ -347,6 +322,8 @@ pub fn run(args: &PlanAimsArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use devices::sim::aims::gesture_from_name;
+
     use super::*;
 
     fn args() -> PlanAimsArgs {
@@ -385,12 +362,7 @@ mod tests {
             "{block}"
         );
         let aim = GraspAim {
-            gesture: match best.gesture {
-                "tripod" => Gesture::Tripod,
-                "power" => Gesture::PowerGrasp,
-                "pinch_middle" => Gesture::Pinch(FingerName::Middle),
-                _ => Gesture::Pinch(FingerName::Index),
-            },
+            gesture: gesture_from_name(best.gesture).unwrap(),
             roll_rad: best.roll_deg.to_radians(),
             offset_in_root_m: best.offset_m.into(),
             squeeze: best.squeeze,
@@ -399,16 +371,7 @@ mod tests {
         };
         spec.phases[0].aim = vec![aim_spec("inspire", &aim)];
         let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
-        let config = EpisodeConfig {
-            scene_seed: 100,
-            seed: 100,
-            policy: None,
-            record: None,
-            rate_hz: 20.0,
-            control: None,
-            lab: None,
-        };
-        let run = run_episode(&spec, &hand, &config).unwrap();
+        let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(100, 20.0)).unwrap();
         let per_phase: Vec<usize> = run.phases.iter().map(|p| usize::from(p.success)).collect();
         assert_eq!(per_phase, best.phase_successes);
     }

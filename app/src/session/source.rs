@@ -132,6 +132,30 @@ pub struct PollContext<'a> {
     pub cameras: &'a [Option<Arc<RgbdFrame>>],
 }
 
+#[cfg(test)]
+impl<'a> PollContext<'a> {
+    /// A context at `now_ns` with nothing to report (no arm, contact,
+    /// wrist, cameras or joint vectors, no e-stop); tests fill in what
+    /// their source reads.
+    pub fn idle(now_ns: u64, hand: &'a HandState) -> Self {
+        Self {
+            now_ns,
+            watchdog_ns: 100_000_000,
+            estop: false,
+            clutch_key: false,
+            reanchor: false,
+            arm: None,
+            contact: &[],
+            hand,
+            tau_nm: &[],
+            q_ref_rad: &[],
+            q_cmd_rad: &[],
+            wrist: None,
+            cameras: &[],
+        }
+    }
+}
+
 /// The session's status rows of a source's inputs (shown in the GUI as the
 /// glove, tracker and pedal).
 #[derive(Debug)]

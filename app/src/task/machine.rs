@@ -400,21 +400,7 @@ mod tests {
         ];
         let mut records = Vec::new();
         for k in 0..ticks {
-            let cx = PollContext {
-                now_ns: k * 50_000_000,
-                watchdog_ns: 100_000_000,
-                estop: false,
-                clutch_key: false,
-                reanchor: false,
-                arm: None,
-                contact: &[],
-                hand: &hand,
-                tau_nm: &[],
-                q_ref_rad: &[],
-                q_cmd_rad: &[],
-                wrist: None,
-                cameras: &[],
-            };
+            let cx = PollContext::idle(k * 50_000_000, &hand);
             let [g, t, p] = &mut st;
             let mut status = InputStatus {
                 glove: g,

@@ -66,6 +66,23 @@ pub struct EpisodeConfig<'a> {
     pub lab: Option<&'a devices::lab::Lab>,
 }
 
+impl EpisodeConfig<'_> {
+    /// A scripted episode on scene `scene_seed` (which seeds the noise
+    /// too): no policy, no recording, the family's controllers, the plain
+    /// simulated world.
+    pub fn scripted(scene_seed: u64, rate_hz: f64) -> Self {
+        Self {
+            scene_seed,
+            seed: scene_seed,
+            policy: None,
+            record: None,
+            rate_hz,
+            control: None,
+            lab: None,
+        }
+    }
+}
+
 impl std::fmt::Debug for EpisodeConfig<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("EpisodeConfig")

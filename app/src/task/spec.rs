@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use devices::sim::aims::gesture_from_name;
 use devices::sim::world::{ARM_BASE_IN_WORLD_M, ARM_REACH_M, TABLE_HALF_M};
 use devices::sim::{GraspAim, TaskBody};
 use retarget::FingerName;
@@ -161,14 +162,17 @@ pub struct AimSpec {
 }
 
 impl AimSpec {
+    /// The gesture, if it is one a task file may name (the error in
+    /// `validate` lists them).
     fn gesture(&self) -> Option<Gesture> {
-        Some(match self.gesture.get_ref().as_str() {
-            "tripod" => Gesture::Tripod,
-            "power" => Gesture::PowerGrasp,
-            "pinch_index" => Gesture::Pinch(FingerName::Index),
-            "pinch_middle" => Gesture::Pinch(FingerName::Middle),
-            _ => return None,
-        })
+        let g = gesture_from_name(self.gesture.get_ref())?;
+        matches!(
+            g,
+            Gesture::Tripod
+                | Gesture::PowerGrasp
+                | Gesture::Pinch(FingerName::Index | FingerName::Middle)
+        )
+        .then_some(g)
     }
 
     /// The aim (validated at load).

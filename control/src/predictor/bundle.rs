@@ -7,7 +7,8 @@ use std::collections::HashMap;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
 use super::groups::motor_groups;
-use super::model::{FORMAT_VERSION, Group, TorqueModel, TorquePredictor, model_err};
+use super::infer::{Group, TorquePredictor};
+use super::model::{FORMAT_VERSION, TorqueModel, model_err};
 use crate::error::{Error, Result};
 
 /// Format tag of a calibration bundle: one hand's G_h, every motor group's

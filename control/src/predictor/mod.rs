@@ -16,13 +16,14 @@
 //! Wuji hand share one pooled model) into one matrix product per step and
 //! layer; all buffers are sized when the predictor is built.
 //!
-//! Files: `model` (the network, its file format, [`Group`] and
-//! [`TorquePredictor`]), `kernels` (the batched matrix products, portable and
+//! Files: `model` (the network and its file format), `infer` ([`Group`]
+//! and [`TorquePredictor`]), `kernels` (the batched matrix products, portable and
 //! AVX2+FMA), `bundle` (calibration bundles: one hand's groups with what they
 //! were calibrated on) and `groups` ([`motor_groups`], Table S3).
 
 mod bundle;
 mod groups;
+mod infer;
 pub(crate) mod kernels;
 mod model;
 
@@ -31,7 +32,8 @@ pub use bundle::{
     read_bundle, versioned_calibration_id, write_bundle,
 };
 pub use groups::motor_groups;
+pub use infer::{Group, TorquePredictor, fast_sigmoid, fast_tanh};
 pub use model::{
-    FORMAT, FORMAT_VERSION, Group, INPUT_CLIP, MAX_MLP_LAYERS, MAX_MLP_WIDTH, ModelKind,
-    ModelWriter, TorqueModel, TorquePredictor, fast_sigmoid, fast_tanh,
+    FORMAT, FORMAT_VERSION, INPUT_CLIP, MAX_MLP_LAYERS, MAX_MLP_WIDTH, ModelKind, ModelWriter,
+    TorqueModel,
 };

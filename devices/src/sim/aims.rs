@@ -92,7 +92,8 @@ struct AimRecord {
     planned_success: f64,
 }
 
-fn gesture_name(g: Gesture) -> &'static str {
+/// A gesture's name in the aims and task files.
+pub fn gesture_name(g: Gesture) -> &'static str {
     match g {
         Gesture::Tripod => "tripod",
         Gesture::PowerGrasp => "power",
@@ -107,7 +108,9 @@ fn gesture_name(g: Gesture) -> &'static str {
     }
 }
 
-fn gesture_from_name(name: &str) -> Option<Gesture> {
+/// The gesture a name in the aims and task files stands for (the grasping
+/// gestures only).
+pub fn gesture_from_name(name: &str) -> Option<Gesture> {
     Some(match name {
         "tripod" => Gesture::Tripod,
         "power" => Gesture::PowerGrasp,

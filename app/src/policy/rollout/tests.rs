@@ -124,19 +124,10 @@ impl World {
         i: u64,
     ) -> (Result<(), SourceFault>, Intent, Duration) {
         let cx = PollContext {
-            now_ns: i * 50_000_000,
-            watchdog_ns: 100_000_000,
-            estop: false,
-            clutch_key: false,
-            reanchor: false,
             arm: Some(&self.arm),
             contact: &self.contact,
-            hand: &self.hand,
-            tau_nm: &[],
-            q_ref_rad: &[],
-            q_cmd_rad: &[],
-            wrist: None,
             cameras: &self.cameras,
+            ..PollContext::idle(i * 50_000_000, &self.hand)
         };
         let [g, t, p] = &mut self.status;
         let mut status = InputStatus {

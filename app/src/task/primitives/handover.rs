@@ -223,19 +223,11 @@ mod tests {
             },
         };
         let cx = PollContext {
-            now_ns: t_ns,
-            watchdog_ns: 100_000_000,
-            estop: false,
-            clutch_key: false,
-            reanchor: false,
             arm: Some(&arm),
-            contact: &[],
-            hand: &hand,
-            tau_nm: &[],
             q_ref_rad: q_ref,
             q_cmd_rad: q_ref,
             wrist: Some(&wrist),
-            cameras: &[],
+            ..PollContext::idle(t_ns, &hand)
         };
         if start {
             h.start(&cx, &Carry::default());

@@ -294,19 +294,9 @@ mod tests {
             target_in_world: *root,
         };
         let cx = PollContext {
-            now_ns: 0,
-            watchdog_ns: 100_000_000,
-            estop: false,
-            clutch_key: false,
-            reanchor: false,
             arm: Some(&arm),
             contact,
-            hand: &hand,
-            tau_nm: &[],
-            q_ref_rad: &[],
-            q_cmd_rad: &[],
-            wrist: None,
-            cameras: &[],
+            ..PollContext::idle(0, &hand)
         };
         carried_centre_in_root(&cx, planned, radius_m)
     }
