@@ -6,6 +6,7 @@ pub mod cli;
 pub mod grounding;
 pub mod gui;
 pub mod hands;
+pub mod operator_latent;
 pub mod plot;
 pub mod policy;
 pub mod session;

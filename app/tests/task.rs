@@ -72,3 +72,27 @@ fn the_same_scene_gives_the_same_episode() {
     assert_eq!(times(&a), times(&b));
     assert_eq!(a.keypoints, b.keypoints);
 }
+
+/// The pyramid's middle reach is planned again when its phase begins: the
+/// top cup's grasp drags the middle cup off where the grounding saw it
+/// (wuji, scene 0: 8 cm), and the re-planned reach lifts it where it lies.
+#[test]
+fn a_later_reach_is_planned_again_from_where_its_part_lies() {
+    let spec = TaskSpec::load("cup-pyramid").unwrap();
+    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+    let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(0, 20.0)).unwrap();
+    assert_eq!(run.replanned.len(), 1, "{:?}", run.replanned);
+    let (phase, moved_m) = &run.replanned[0];
+    assert_eq!(phase, "reach_lift_middle");
+    assert!(*moved_m > 0.03, "the middle cup moved {moved_m} m");
+    let middle = run
+        .phases
+        .iter()
+        .find(|p| p.phase == "reach_lift_middle")
+        .unwrap();
+    assert!(middle.success, "{middle:?}");
+    // The first reach is the grounding's: never re-planned.
+    assert!(run.replanned.iter().all(|(p, _)| p != "reach_lift_top"));
+    // Where every cup ended is reported.
+    assert_eq!(run.bodies_final_m.len(), 3, "{:?}", run.bodies_final_m);
+}

@@ -194,6 +194,11 @@ impl LatentModel {
         self.encoder[..hidden].iter().map(|l| l.n_out).collect()
     }
 
+    /// The dimension of ψ.
+    pub fn dim(&self) -> usize {
+        self.encoder.last().map_or(0, |l| l.n_out)
+    }
+
     /// Which latent this is ([`latent_id`]).
     pub fn id(&self) -> &str {
         &self.id

@@ -429,6 +429,18 @@ impl DexApp {
                         .show(ui, |ui| {
                             commands.extend(ui::settings::show(ui, &snap, &mut self.form));
                         });
+                    // Held open while the operator is being guided.
+                    let fitting = matches!(
+                        snap.latent_fit.state,
+                        crate::gui::latent_fit::FitState::Collecting { .. }
+                            | crate::gui::latent_fit::FitState::Training { .. }
+                    );
+                    egui::CollapsingHeader::new("fit the latent to this operator")
+                        .default_open(false)
+                        .open(fitting.then_some(true))
+                        .show(ui, |ui| {
+                            commands.extend(ui::latent_fit::show(ui, &snap.latent_fit, snap.input));
+                        });
                     egui::CollapsingHeader::new("devices and timing")
                         .default_open(true)
                         .show(ui, |ui| {

@@ -16,6 +16,7 @@ use anyhow::{Context, Result, bail};
 use devices::lab::Lab;
 use recorder::Outcome;
 
+use super::latent_fit::{FitCommand, LiveFit};
 use super::rollout::{LiveRollout, RolloutCommand, RolloutSettings};
 use super::task::{LiveTask, TaskCommand};
 use crate::session::manual::ManualInput;
@@ -81,6 +82,8 @@ pub enum LiveCommand {
     Rollout(RolloutCommand),
     /// Starts or stops a task series.
     Task(TaskCommand),
+    /// Fits the latent to the operator ([`super::latent_fit`]).
+    LatentFit(FitCommand),
     Speed(f64),
     SetQuota(usize),
     SetResetPeriod(f64),
@@ -179,6 +182,8 @@ pub struct Live {
     live_views: usize,
     /// `--lab`: the devices every session of this GUI runs on.
     lab: Option<Lab>,
+    /// The operator's latent fit, and the latent it keeps.
+    latent_fit: LiveFit,
 }
 
 /// Two clutch presses closer than this start a recording, or save the
@@ -314,6 +319,10 @@ impl Live {
                     r.apply(&c);
                 }
                 Ok(())
+            }
+            LiveCommand::LatentFit(c) => {
+                let rate = self.session.config().rate_hz;
+                self.latent_fit.handle(&c, rate)
             }
             LiveCommand::Speed(s) => {
                 self.speed = s.clamp(0.1, 4.0);
@@ -586,7 +595,9 @@ impl Live {
     /// One loop iteration: a tick and its history row.
     pub fn step(&mut self) -> Result<()> {
         self.keep_live_view();
+        self.latent_fit.apply(&mut self.session, self.input)?;
         self.session.step()?;
+        self.latent_fit.after_step(&self.session);
         self.stop_on_recording_fault();
         self.advance_rollout()?;
         self.advance_task()?;
@@ -616,6 +627,19 @@ impl Live {
         self.history.push_back(row);
         self.pedal_taps();
         Ok(())
+    }
+
+    /// The operator's latent fit (tests set its training and its model).
+    #[cfg(test)]
+    pub(crate) fn latent_fit_mut(&mut self) -> &mut LiveFit {
+        &mut self.latent_fit
+    }
+
+    /// A finished latent fit: what it kept is told.
+    pub fn poll_latent_fit(&mut self) {
+        if let Some(m) = self.latent_fit.poll(&self.workflow.out_dir) {
+            self.note(m);
+        }
     }
 
     /// A writer that stopped (a full disk) ends its episode at once: the
@@ -676,6 +700,7 @@ impl Live {
                 }
             }
             self.collect_finished();
+            self.poll_latent_fit();
             if self.paused {
                 std::thread::sleep(std::time::Duration::from_millis(20));
             } else if let Err(e) = self.step() {

@@ -4,6 +4,7 @@
 
 pub mod app;
 pub mod frames;
+pub mod latent_fit;
 pub mod live;
 pub mod playback;
 pub mod replay_input;
@@ -132,6 +133,8 @@ pub fn run(args: GuiArgs) -> Result<()> {
         )
 }
 
+#[cfg(test)]
+mod latent_fit_tests;
 #[cfg(test)]
 mod rollout_tests;
 #[cfg(test)]

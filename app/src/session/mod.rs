@@ -320,6 +320,39 @@ impl Session {
         &self.keypoints
     }
 
+    /// This tick's operator keypoints, when its source gave keypoints (a
+    /// glove, the scripted operator) and the session accepted them.
+    pub fn glove_keypoints(&self) -> Option<&Keypoints> {
+        match &self.intent.hand {
+            Some(HandIntent::Keypoints(k)) if self.hand_valid => Some(k),
+            _ => None,
+        }
+    }
+
+    /// The hand-pose latent's id (`retarget::latent::latent_id`).
+    pub fn latent_id(&self) -> &str {
+        self.latent.id()
+    }
+
+    /// Replaces the hand-pose latent (between ticks; an operator's own fit).
+    /// Its ψ must have the session's dimension; a recording already running
+    /// keeps the id it started with, so the swap is refused while recording.
+    pub fn set_latent(&mut self, model: LatentModel) -> Result<()> {
+        if self.recording.is_some() {
+            bail!("stop the recording before changing the latent");
+        }
+        let dim = model.dim();
+        if dim != self.psi.len() {
+            bail!(
+                "the latent {} has {dim} dimensions; the session's ψ has {}",
+                model.id(),
+                self.psi.len()
+            );
+        }
+        self.latent = model;
+        Ok(())
+    }
+
     pub fn arm_state(&self) -> Option<&devices::ArmState> {
         self.arm.as_ref()
     }

@@ -24,8 +24,22 @@ use super::spec::{PrimitiveKind, SuccessRule, TaskSpec};
 use crate::policy::rollout::RolloutSync;
 use crate::session::source::JointTargets;
 
+/// A scripted reach after the task's first phase, as planned from the
+/// grounding: what [`replan_reach`] needs to plan it again from where the
+/// world stands when its phase begins.
+#[derive(Clone, Debug)]
+pub(super) struct ReachPlan {
+    pub(super) body: usize,
+    pub(super) target: ReachTarget,
+    pub(super) aim: devices::sim::GraspAim,
+    pub(super) seed: u64,
+    pub(super) tolerance_m: f64,
+}
+
 pub(super) struct Built {
     pub(super) slots: Vec<PhaseSlot>,
+    /// Per phase: the scripted reach to re-plan when it begins.
+    pub(super) reaches: Vec<Option<ReachPlan>>,
     pub(super) judges: Vec<PhaseJudge>,
     pub(super) person: Option<PersonTaker>,
     pub(super) sync: Option<RolloutSync>,
@@ -47,6 +61,7 @@ pub(super) fn build_phases(
     let rest = hand.model.rest_configuration();
     let q_open = JointTargets::from_slice(&rest).context("the hand has too many joints")?;
     let mut slots = Vec::with_capacity(spec.phases.len());
+    let mut reaches = vec![None; spec.phases.len()];
     let mut judges = Vec::with_capacity(spec.phases.len());
     let mut person = None;
     let mut sync = None;
@@ -84,17 +99,20 @@ pub(super) fn build_phases(
                     half_height_m: half,
                 };
                 let aim = aim_of(p, hand, grasp)?;
-                let reach = ScriptedReach::new(
-                    hand,
+                let plan = ReachPlan {
+                    body,
                     target,
                     aim,
-                    end,
-                    config.seed.wrapping_add(i as u64),
-                    p.tolerance_m.max(0.03),
-                )
-                .with_context(|| format!("phase {}: planning the reach", p.name))?;
+                    seed: config.seed.wrapping_add(i as u64),
+                    tolerance_m: p.tolerance_m.max(0.03),
+                };
+                let reach = ScriptedReach::new(hand, target, aim, end, plan.seed, plan.tolerance_m)
+                    .with_context(|| format!("phase {}: planning the reach", p.name))?;
                 end = reach.lifted_root();
                 object_in_root = reach.object_in_root_m();
+                if i > 0 && (config.policy.is_none() || used_policy) {
+                    reaches[i] = Some(plan);
+                }
                 match config.policy {
                     Some(make) if !used_policy => {
                         used_policy = true;
@@ -154,10 +172,49 @@ pub(super) fn build_phases(
     }
     Ok(Built {
         slots,
+        reaches,
         judges,
         person,
         sync,
     })
+}
+
+/// A later phase's scripted reach planned again when the phase begins:
+/// from the hand root where it is now, toward the part where it lies now
+/// (its top's height minus the planned half height, its axis's
+/// position). The scripted operator stands in for the policy, which would
+/// see the part through its cameras: a part the phases before nudged
+/// (a cup dragged off the pile by the grasp of the one above) is reached
+/// where it is, not where it was grounded. The world's truth is the
+/// operator's eyes here, as it is for every scripted reach's plan.
+/// `None` when the part has no pose (it is then reached as planned).
+pub(super) fn replan_reach(
+    world: &TaskWorld,
+    plan: &ReachPlan,
+    root_now: nalgebra::Isometry3<f64>,
+) -> Result<Option<(ScriptedReach, f64)>> {
+    let Some(centre) = world.sim.with_world(|w| {
+        let (_, hi) = w.object_bounds(plan.body)?;
+        let c = w.object_pose(plan.body)?.translation.vector;
+        Some(Vector3::new(c.x, c.y, hi.z - plan.target.half_height_m))
+    }) else {
+        return Ok(None);
+    };
+    let moved_m = (centre - plan.target.centre_m).norm();
+    let target = ReachTarget {
+        centre_m: centre,
+        ..plan.target
+    };
+    let reach = ScriptedReach::new(
+        &world.hand,
+        target,
+        plan.aim,
+        root_now,
+        plan.seed,
+        plan.tolerance_m,
+    )
+    .context("re-planning the reach")?;
+    Ok(Some((reach, moved_m)))
 }
 
 /// A reach phase's grasp aim for `hand`: the task file's own, else the

@@ -9,6 +9,12 @@
 //! with the active phase, its primitive and β, to a [`TaskStatus`] behind a
 //! mutex taken with `try_lock` (what the GUI and the episode runner read);
 //! a tick never waits for it and allocates nothing.
+//!
+//! A phase's primitive can be replaced after it was entered and before it
+//! has acted ([`Refit`]): the episode re-plans a later reach from where the
+//! world stands when its phase begins, outside the tick, and the machine
+//! swaps it in at its next poll (a try-lock and a pointer swap; the old
+//! primitive is handed back to be dropped outside the tick).
 
 use std::collections::HashSet;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -118,9 +124,18 @@ impl std::fmt::Debug for PhaseSlot {
     }
 }
 
+/// A replacement primitive for one phase, waiting for the machine's next
+/// poll: `(phase index, primitive)`. After the swap the slot holds the old
+/// primitive under [`REFITTED`], for the episode to drop.
+pub type Refit = Arc<Mutex<Option<(usize, Box<dyn Primitive>)>>>;
+
+/// The phase index a [`Refit`] slot carries once the machine has swapped.
+pub const REFITTED: usize = usize::MAX;
+
 /// See the module docs.
 pub struct Machine {
     slots: Vec<PhaseSlot>,
+    refit: Refit,
     state: MachineState,
     carry: Carry,
     phase_t0_ns: u64,
@@ -147,6 +162,7 @@ impl Machine {
     pub fn new(slots: Vec<PhaseSlot>) -> Self {
         Self {
             slots,
+            refit: Arc::new(Mutex::new(None)),
             state: MachineState::Idle,
             carry: Carry::default(),
             phase_t0_ns: 0,
@@ -163,6 +179,27 @@ impl Machine {
 
     pub fn state(&self) -> MachineState {
         self.state
+    }
+
+    /// The slot a replacement primitive is handed through.
+    pub fn refit(&self) -> Refit {
+        self.refit.clone()
+    }
+
+    /// Swaps in a replacement for phase `i` if one waits (it is started
+    /// with the carry the phase was entered with; the phase's clock runs
+    /// on). Never waits for the slot, allocates nothing.
+    fn take_refit(&mut self, i: usize, cx: &PollContext<'_>) {
+        let Ok(mut slot) = self.refit.try_lock() else {
+            return;
+        };
+        if let Some((j, primitive)) = slot.as_mut()
+            && *j == i
+        {
+            std::mem::swap(&mut self.slots[i].primitive, primitive);
+            *j = REFITTED;
+            self.slots[i].primitive.start(cx, &self.carry);
+        }
     }
 
     fn beta(&self) -> f64 {
@@ -270,6 +307,7 @@ impl Source for Machine {
         }
         let result = match self.state {
             MachineState::Running(i) => {
+                self.take_refit(i, cx);
                 let polled = self.slots[i].primitive.poll(cx, status, out);
                 match (polled, self.slots[i].primitive.progress()) {
                     (Err(e), _) => Err(e),
@@ -486,6 +524,30 @@ mod tests {
             })
             .unwrap();
         assert_eq!(failed_at, 250_000_000);
+    }
+
+    #[test]
+    fn a_refit_replaces_the_active_phase_before_its_next_poll_and_hands_the_old_one_back() {
+        let mut m = Machine::new(vec![
+            slot("a", 1, Progress::Done("gate a"), 10.0),
+            slot("b", 1000, Progress::Done("never"), 10.0),
+        ]);
+        // Tick 0: a starts and is done; b is entered.
+        run(&mut m, 1);
+        assert_eq!(m.state(), MachineState::Running(1));
+        let refit = m.refit();
+        // A refit for another phase is left alone.
+        *refit.lock().unwrap() = Some((0, slot("x", 1, Progress::Done("x"), 1.0).primitive));
+        run(&mut m, 1);
+        assert_eq!(m.state(), MachineState::Running(1));
+        assert_eq!(refit.lock().unwrap().as_ref().map(|r| r.0), Some(0));
+        *refit.lock().unwrap() = Some((1, slot("b2", 1, Progress::Done("b2 done"), 1.0).primitive));
+        let records = run(&mut m, 1);
+        assert_eq!(m.state(), MachineState::Done);
+        assert_eq!(causes(&records), vec![("b", DONE, "b2 done")]);
+        let back = refit.lock().unwrap().take().unwrap();
+        assert_eq!(back.0, REFITTED);
+        assert_eq!(back.1.name(), "counted");
     }
 
     #[test]

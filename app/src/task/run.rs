@@ -22,10 +22,12 @@ use nalgebra::Isometry3;
 use recorder::record::Record;
 use serde::Serialize;
 
-use super::build::{build_phases, force_target_n};
+use super::build::{ReachPlan, build_phases, force_target_n, replan_reach};
 use super::ground::{TaskGrounding, blank_scene_frame, render_scene_frame, task_keypoints};
 use super::judge::{PhaseVerdict, TaskJudge};
-use super::machine::{Machine, MachineState, START, SharedStatus, Transition, intern};
+use super::machine::{
+    Machine, MachineState, REFITTED, Refit, START, SharedStatus, Transition, intern,
+};
 use super::policy::PolicyFactory;
 use super::scene::{Keypoints, TaskScene, TaskWorld};
 use super::spec::{PrimitiveKind, TaskSpec};
@@ -128,6 +130,9 @@ pub struct TaskRun {
     pub held: Option<String>,
     /// The first reach-and-lift was the policy's (`--policy`).
     pub reach_by_policy: bool,
+    /// The later scripted reaches planned again when their phase began,
+    /// and how far their part lay from where it was grounded, m.
+    pub replanned: Vec<(String, f64)>,
     /// How far the end effector got from where it started, m (0 for a held
     /// task: nothing moved).
     pub ee_travel_m: f64,
@@ -135,6 +140,8 @@ pub struct TaskRun {
     pub max_grip_n: f64,
     pub max_beta: f64,
     pub crushed: bool,
+    /// Where every task body's centre ended (`object#part`), m.
+    pub bodies_final_m: Vec<(String, [f64; 3])>,
     pub simulated_s: f64,
     pub wall_s: f64,
 }
@@ -237,6 +244,11 @@ struct Running {
     end_ns: u64,
     finished_at: Option<u64>,
     max_beta: f64,
+    refit: Refit,
+    reaches: Vec<Option<ReachPlan>>,
+    /// The phases whose reach was planned again, and how far the part had
+    /// moved, m.
+    replanned: Vec<(String, f64)>,
 }
 
 enum Stage {
@@ -486,6 +498,7 @@ impl TaskEpisode {
             Ok((b, keypoints)) => {
                 let machine = Machine::new(b.slots);
                 let status = machine.status();
+                let refit = machine.refit();
                 session.set_source(Box::new(machine));
                 self.reach_by_policy = config.policy.is_some()
                     && self
@@ -509,6 +522,9 @@ impl TaskEpisode {
                     end_ns: self.t0_ns + (max_s * 1e9) as u64,
                     finished_at: None,
                     max_beta: 0.0,
+                    refit,
+                    reaches: b.reaches,
+                    replanned: Vec::new(),
                 }));
             }
             Err(reason) => {
@@ -523,8 +539,9 @@ impl TaskEpisode {
     }
 
     /// After a session step: waits for a policy chunk in flight (flat-out
-    /// runs), lets the person act, feeds the judge. True when the episode
-    /// is over.
+    /// runs), re-plans a later scripted reach whose phase has just begun
+    /// (from the hand and the part where they are: [`replan_reach`]), lets
+    /// the person act, feeds the judge. True when the episode is over.
     pub fn after_step(&mut self, session: &Session) -> bool {
         let now = session.now_ns();
         if let Some(a) = session.arm_state() {
@@ -552,6 +569,9 @@ impl TaskEpisode {
                     MachineState::Running(i) => Some(i),
                     _ => None,
                 };
+                if let Some(i) = active {
+                    Self::replan(&self.spec, &self.world, r, i, session);
+                }
                 let (person, judge) = (&mut r.person, &mut r.judge);
                 self.world.sim.with_shared(|s: &mut SimShared| {
                     if let Some(p) = person.as_mut() {
@@ -573,13 +593,35 @@ impl TaskEpisode {
         }
     }
 
+    /// Hands the machine phase `i`'s reach planned again, once, when it
+    /// has one to re-plan; drops what the machine handed back. A plan that
+    /// fails keeps the grounded one.
+    fn replan(spec: &TaskSpec, world: &TaskWorld, r: &mut Running, i: usize, session: &Session) {
+        let Ok(mut slot) = r.refit.lock() else {
+            return;
+        };
+        if slot.as_ref().is_some_and(|(j, _)| *j == REFITTED) {
+            *slot = None;
+        }
+        let (Some(Some(plan)), Some(arm)) = (r.reaches.get_mut(i), session.arm_state()) else {
+            return;
+        };
+        if let Ok(Some((reach, moved_m))) = replan_reach(world, plan, arm.ee_in_world) {
+            *slot = Some((i, Box::new(reach)));
+            r.replanned.push((spec.phases[i].name.clone(), moved_m));
+        }
+        r.reaches[i] = None;
+    }
+
     /// The episode's report; the recording (if any) finished with the
     /// verdict and what grounded it.
     pub fn finish(self, session: &mut Session) -> Result<TaskRun> {
         let sim = self.world.sim.clone();
         let to_s = |t: u64| t.saturating_sub(self.t0_ns) as f64 * 1e-9;
+        let mut replanned = Vec::new();
         let (phases, state, transitions, keypoints, max_beta) = match self.stage {
             Stage::Running(mut r) => {
+                replanned = std::mem::take(&mut r.replanned);
                 let phases = sim.with_world(|w| r.judge.finish(w));
                 let (state, transitions) = r
                     .status
@@ -622,6 +664,19 @@ impl TaskEpisode {
             }
         };
         let crushed = sim.with_world(|w| !w.crush_events().is_empty());
+        let bodies_final_m = sim.with_world(|w| {
+            let w: &devices::sim::SimWorld = w;
+            self.world
+                .bodies
+                .iter()
+                .flat_map(|(id, parts)| {
+                    parts.iter().enumerate().filter_map(move |(k, &b)| {
+                        let c = w.object_pose(b)?.translation.vector;
+                        Some((format!("{id}#{k}"), [c.x, c.y, c.z]))
+                    })
+                })
+                .collect()
+        });
         let success =
             state == Some(MachineState::Done) && phases.iter().all(|p: &PhaseVerdict| p.success);
         let machine = match (state, &self.held) {
@@ -690,10 +745,12 @@ impl TaskEpisode {
             answer: self.answer,
             held: self.held,
             reach_by_policy: self.reach_by_policy,
+            replanned,
             ee_travel_m: self.ee_travel_m,
             max_grip_n: self.max_grip_n,
             max_beta,
             crushed,
+            bodies_final_m,
             simulated_s: to_s(session.now_ns()),
             wall_s: self.started.elapsed().as_secs_f64(),
         })

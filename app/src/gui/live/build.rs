@@ -195,6 +195,7 @@ impl Live {
             live_view_error: None,
             live_views: 0,
             lab,
+            latent_fit: Default::default(),
         })
     }
 }

@@ -115,6 +115,8 @@ pub struct Snapshot {
     pub rollout: Option<RolloutView>,
     /// The task series, when the input is a task.
     pub task_run: Option<TaskView>,
+    /// The operator's latent fit.
+    pub latent_fit: crate::gui::latent_fit::FitView,
     /// The rerun live view's status line (`--rerun`).
     pub live_view: Option<String>,
     /// What the 3-D view's title says of the task (playback: the
@@ -255,5 +257,6 @@ impl Live {
         g.manual.clone_from(&self.manual);
         g.rollout = self.rollout.as_ref().map(|r| r.view(&self.session));
         g.task_run = self.task_run.as_ref().map(|t| t.view(&self.session));
+        g.latent_fit = self.latent_fit.view(&self.session);
     }
 }

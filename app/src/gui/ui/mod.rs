@@ -5,6 +5,7 @@ pub mod cameras;
 pub mod hand_panel;
 pub mod hand_view;
 pub mod latent;
+pub mod latent_fit;
 pub mod playback;
 pub mod plots;
 pub mod recording;
