@@ -59,6 +59,9 @@ pub struct DexApp {
     pub screenshot: Option<Screenshot>,
     /// Frame timing of the real window (empty when drawn by the tests).
     pub frames: crate::gui::frames::FrameStats,
+    /// The panels' fill (dark, light theme), drawn as the window's clear
+    /// colour instead (`eframe::App::ui`); None until the first frame.
+    panel_fills: Option<[egui::Color32; 2]>,
 }
 
 /// A screenshot to take of the real window.
@@ -136,6 +139,7 @@ impl DexApp {
             last_frame: None,
             screenshot: None,
             frames: Default::default(),
+            panel_fills: None,
         }
     }
 
@@ -637,7 +641,33 @@ impl DexApp {
 }
 
 impl eframe::App for DexApp {
+    /// The panels' own fill: they are drawn unfilled over it.
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        let fill = match self.panel_fills {
+            Some([dark, light]) => {
+                if visuals.dark_mode {
+                    dark
+                } else {
+                    light
+                }
+            }
+            None => visuals.panel_fill,
+        };
+        fill.to_normalized_gamma_f32()
+    }
+
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        // Every panel's background is one layer of fill over the whole
+        // window: under software rendering the frame time is set by the
+        // pixels drawn (28 of 116 ms per frame at 1500 × 900 on lavapipe),
+        // so the panels are drawn unfilled over a clear of their colour.
+        if self.panel_fills.is_none() {
+            let ctx = ui.ctx();
+            let dark = ctx.style_of(egui::Theme::Dark).visuals.panel_fill;
+            let light = ctx.style_of(egui::Theme::Light).visuals.panel_fill;
+            self.panel_fills = Some([dark, light]);
+            ctx.all_styles_mut(|s| s.visuals.panel_fill = egui::Color32::TRANSPARENT);
+        }
         self.frames.begin();
         self.show(ui);
         self.frames.end();
