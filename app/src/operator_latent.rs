@@ -313,7 +313,7 @@ mod tests {
     }
 
     #[test]
-    fn a_fit_to_one_operator_beats_pca_and_is_scored_on_frames_it_never_saw() {
+    fn a_fit_to_one_operator_is_scored_beside_the_shipped_model_and_pca_on_frames_it_never_saw() {
         // Two minutes of one generated operator at 20 Hz; a short training.
         let frames = operator_frames(120.0, 11);
         let config = TrainConfig {

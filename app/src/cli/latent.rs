@@ -40,6 +40,12 @@ pub struct TrainLatentArgs {
     pub patience: usize,
     #[arg(long, default_value_t = 256)]
     pub batch: usize,
+    /// Fit an operator's own latent: every fifth 5-s block of the input is
+    /// held out from training and early stopping, and the fitted model,
+    /// the shipped one and PCA are compared on it (what the GUI's "fit the
+    /// latent to this operator" does); the report says which is better.
+    #[arg(long)]
+    pub against_shipped: bool,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -249,10 +255,10 @@ pub fn run_train(args: &TrainLatentArgs) -> Result<()> {
         .validate()
         .context("training the latent autoencoder")?;
     let frames = read_frames(&args.input)?;
-    let bar = ProgressBar::new(config.max_epochs as u64).with_style(
-        ProgressStyle::with_template("{bar:40} epoch {pos}/{len} {msg} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    if args.against_shipped {
+        return run_against_shipped(args, &config, &frames);
+    }
+    let bar = epoch_bar(config.max_epochs);
     let report = train(&frames, &config, &mut |p| {
         bar.set_position(p.epoch as u64);
         bar.set_message(format!(
@@ -281,6 +287,59 @@ pub fn run_train(args: &TrainLatentArgs) -> Result<()> {
         )?;
         print_table(&mut out, &report.autoencoder, &report.pca, args.dim)?;
     }
+    Ok(())
+}
+
+fn epoch_bar(max_epochs: usize) -> ProgressBar {
+    ProgressBar::new(max_epochs as u64).with_style(
+        ProgressStyle::with_template("{bar:40} epoch {pos}/{len} {msg} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    )
+}
+
+/// `train latent --against-shipped`: [`crate::operator_latent::fit`] on the
+/// input, the fitted model written to `--out` either way.
+fn run_against_shipped(
+    args: &TrainLatentArgs,
+    config: &TrainConfig,
+    frames: &[[f64; N_VALUES]],
+) -> Result<()> {
+    let mut shipped = LatentModel::default_model()?;
+    let bar = epoch_bar(config.max_epochs);
+    let (report, model) = crate::operator_latent::fit(frames, config, &mut shipped, &mut |p| {
+        bar.set_position(p.epoch as u64);
+        bar.set_message(format!("val {:.4}", p.validation_loss));
+    })?;
+    bar.finish_and_clear();
+    std::fs::write(&args.out, &model).with_context(|| format!("writing {}", args.out.display()))?;
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "trained on {} frames ({} epochs, best {}); held out {} frames in 5-s blocks; wrote {}",
+        report.train_frames,
+        report.epochs,
+        report.best_epoch,
+        report.held_out_frames,
+        args.out.display()
+    )?;
+    writeln!(out, "{:<10} {:>10} {:>10}", "model", "mean mm", "p95 mm")?;
+    for (name, e) in [
+        ("shipped", &report.shipped),
+        ("fitted", &report.fitted),
+        ("PCA", &report.pca),
+    ] {
+        writeln!(
+            out,
+            "{name:<10} {:>10.2} {:>10.2}",
+            e.overall_mean_mm, e.overall_p95_mm
+        )?;
+    }
+    writeln!(out, "{}", report.verdict())?;
     Ok(())
 }
 
@@ -473,6 +532,7 @@ mod tests {
             weight_decay: 1e-5,
             patience: 1,
             batch: 16,
+            against_shipped: false,
             json: true,
         };
         for (out, why) in [
@@ -499,6 +559,45 @@ mod tests {
         );
         assert!(e.contains("missing.csv"), "{e}");
         assert!(!d.join("m.safetensors").exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// `--against-shipped` trains on four blocks in five and writes the
+    /// fitted model, whichever wins the comparison.
+    #[test]
+    fn an_operator_fit_against_the_shipped_model_writes_its_model() {
+        let d = dir("operator");
+        let csv = d.join("operator.csv");
+        let mut g = retarget::motion::MotionGenerator::new(retarget::motion::MotionConfig {
+            rate_hz: 20.0,
+            seed: 9,
+            ..Default::default()
+        });
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&csv).unwrap());
+        keypoints_csv::write_header(&mut f).unwrap();
+        for _ in 0..600 {
+            keypoints_csv::write_frame(&mut f, &g.next_frame()).unwrap();
+        }
+        drop(f);
+        let out = d.join("operator.safetensors");
+        run_train(&TrainLatentArgs {
+            input: csv,
+            out: out.clone(),
+            dim: 15,
+            seed: 0,
+            max_epochs: 5,
+            hidden: DEFAULT_HIDDEN.to_vec(),
+            learning_rate: 1e-3,
+            weight_decay: 1e-5,
+            patience: 5,
+            batch: 64,
+            against_shipped: true,
+            json: false,
+        })
+        .unwrap();
+        let m = LatentModel::from_safetensors(&std::fs::read(&out).unwrap(), "fit").unwrap();
+        assert_eq!(m.dim(), 15);
+        assert_ne!(m.id(), retarget::latent::shipped_latent_id());
         let _ = std::fs::remove_dir_all(&d);
     }
 
