@@ -75,12 +75,12 @@ fn the_same_scene_gives_the_same_episode() {
 
 /// The pyramid's middle reach is planned again when its phase begins: the
 /// top cup's grasp drags the middle cup off where the grounding saw it
-/// (wuji, scene 0: 8 cm), and the re-planned reach lifts it where it lies.
+/// (wuji, scene 1: 8 cm), and the re-planned reach lifts it where it lies.
 #[test]
 fn a_later_reach_is_planned_again_from_where_its_part_lies() {
     let spec = TaskSpec::load("cup-pyramid").unwrap();
     let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
-    let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(0, 20.0)).unwrap();
+    let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(1, 20.0)).unwrap();
     assert_eq!(run.replanned.len(), 1, "{:?}", run.replanned);
     let (phase, moved_m) = &run.replanned[0];
     assert_eq!(phase, "reach_lift_middle");

@@ -64,6 +64,9 @@ pub struct CandidateScore {
     pub offset_m: [f64; 3],
     pub squeeze: f64,
     pub force_n: Option<f64>,
+    /// The phase's lift while closing for the hand (kept from the task
+    /// file; not searched), m.
+    pub lift_while_closing_m: f64,
     /// Episodes every phase of which succeeded.
     pub successes: usize,
     /// Per phase: successes.
@@ -86,9 +89,14 @@ impl CandidateScore {
         let force = self
             .force_n
             .map_or_else(String::new, |f| format!("force_n = {f:?}\n"));
+        let early = if self.lift_while_closing_m > 0.0 {
+            format!("lift_while_closing_m = {:?}\n", self.lift_while_closing_m)
+        } else {
+            String::new()
+        };
         format!(
             "[[phase.aim]]\nhand = \"{hand}\"\ngesture = \"{}\"\nroll_deg = {:?}\n\
-             offset_m = [{:?}, {:?}, {:?}]\nsqueeze = {:?}\n{force}",
+             offset_m = [{:?}, {:?}, {:?}]\nsqueeze = {:?}\n{force}{early}",
             self.gesture,
             self.roll_deg,
             self.offset_m[0],
@@ -150,7 +158,7 @@ pub fn search_space(seed: u64) -> Vec<GraspAim> {
     out
 }
 
-fn aim_spec(hand: &str, aim: &GraspAim) -> AimSpec {
+fn aim_spec(hand: &str, aim: &GraspAim, lift_while_closing_m: f64) -> AimSpec {
     let v = aim.offset_in_root_m;
     AimSpec {
         hand: Spanned::new(0..0, hand.to_owned()),
@@ -159,6 +167,7 @@ fn aim_spec(hand: &str, aim: &GraspAim) -> AimSpec {
         offset_m: [v.x, v.y, v.z],
         squeeze: aim.squeeze,
         force_n: aim.force_target_n,
+        lift_while_closing_m,
     }
 }
 
@@ -202,11 +211,12 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
     let seeds = crate::cli::seed_range(args.scene_seed, args.episodes)?;
     bar.set_length(aims.len() as u64);
     let next = AtomicUsize::new(0);
+    let lift = spec.phases[index].lift_while_closing_m(&hand.name);
     let run_one = |aim: &GraspAim| -> Result<CandidateScore> {
         let mut s = spec.clone();
         let phase = &mut s.phases[index];
         phase.aim.retain(|a| a.hand.get_ref() != &hand.name);
-        phase.aim.push(aim_spec(&hand.name, aim));
+        phase.aim.push(aim_spec(&hand.name, aim, lift));
         let mut score = CandidateScore {
             gesture: gesture_name(aim.gesture),
             // Degrees back from radians, to the µ° a file writes.
@@ -214,6 +224,7 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
             offset_m: aim.offset_in_root_m.into(),
             squeeze: aim.squeeze,
             force_n: aim.force_target_n,
+            lift_while_closing_m: lift,
             successes: 0,
             phase_successes: vec![0; s.phases.len()],
             knocked_m: 0.0,
@@ -369,7 +380,7 @@ mod tests {
             force_target_n: best.force_n,
             planned_success: 0.0,
         };
-        spec.phases[0].aim = vec![aim_spec("inspire", &aim)];
+        spec.phases[0].aim = vec![aim_spec("inspire", &aim, best.lift_while_closing_m)];
         let hand = retarget::bundled::find("inspire").unwrap().load().unwrap();
         let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(100, 20.0)).unwrap();
         let per_phase: Vec<usize> = run.phases.iter().map(|p| usize::from(p.success)).collect();

@@ -34,6 +34,7 @@ pub(super) struct ReachPlan {
     pub(super) aim: devices::sim::GraspAim,
     pub(super) seed: u64,
     pub(super) tolerance_m: f64,
+    pub(super) lift_while_closing_m: f64,
 }
 
 pub(super) struct Built {
@@ -105,9 +106,18 @@ pub(super) fn build_phases(
                     aim,
                     seed: config.seed.wrapping_add(i as u64),
                     tolerance_m: p.tolerance_m.max(0.03),
+                    lift_while_closing_m: p.lift_while_closing_m(&hand.name),
                 };
-                let reach = ScriptedReach::new(hand, target, aim, end, plan.seed, plan.tolerance_m)
-                    .with_context(|| format!("phase {}: planning the reach", p.name))?;
+                let reach = ScriptedReach::new(
+                    hand,
+                    target,
+                    aim,
+                    end,
+                    plan.seed,
+                    plan.tolerance_m,
+                    plan.lift_while_closing_m,
+                )
+                .with_context(|| format!("phase {}: planning the reach", p.name))?;
                 end = reach.lifted_root();
                 object_in_root = reach.object_in_root_m();
                 if i > 0 && (config.policy.is_none() || used_policy) {
@@ -212,6 +222,7 @@ pub(super) fn replan_reach(
         root_now,
         plan.seed,
         plan.tolerance_m,
+        plan.lift_while_closing_m,
     )
     .context("re-planning the reach")?;
     Ok(Some((reach, moved_m)))

@@ -159,6 +159,12 @@ pub struct AimSpec {
     /// The fingertip force target f_d, N (absent: the family's default).
     #[serde(default)]
     pub force_n: Option<f64>,
+    /// The scripted reach starts lifting halfway through the grasp's
+    /// closing and is this much higher by the time it has closed, m (a part
+    /// on a pile leaves the one below before the closing fingers drag it
+    /// along); 0: it lifts after the grasp, as on the table.
+    #[serde(default)]
+    pub lift_while_closing_m: f64,
 }
 
 impl AimSpec {
@@ -205,11 +211,14 @@ impl AimSpec {
         let force_ok = self
             .force_n
             .is_none_or(|f| f.is_finite() && f > 0.0 && f <= 10.0);
-        if !(offsets_ok && squeeze_ok && force_ok && self.roll_deg.is_finite()) {
+        let early_ok = self.lift_while_closing_m.is_finite()
+            && (0.0..=MAX_LIFT_WHILE_CLOSING_M).contains(&self.lift_while_closing_m);
+        if !(offsets_ok && squeeze_ok && force_ok && early_ok && self.roll_deg.is_finite()) {
             return Err((
                 self.hand.span(),
                 format!(
-                    "aim for {}: offsets within ±0.1 m, squeeze in (0, 2], force_n in (0, 10] N",
+                    "aim for {}: offsets within ±0.1 m, squeeze in (0, 2], force_n in (0, 10] N, \
+                     lift_while_closing_m in [0, {MAX_LIFT_WHILE_CLOSING_M}] m",
                     self.hand.get_ref()
                 ),
             ));
@@ -226,7 +235,19 @@ impl PhaseSpec {
             .find(|a| a.hand.get_ref() == hand)
             .and_then(AimSpec::grasp_aim)
     }
+
+    /// How far `hand`'s scripted reach lifts while its grasp closes, m (0
+    /// without a task-file aim for it).
+    pub fn lift_while_closing_m(&self, hand: &str) -> f64 {
+        self.aim
+            .iter()
+            .find(|a| a.hand.get_ref() == hand)
+            .map_or(0.0, |a| a.lift_while_closing_m)
+    }
 }
+
+/// The most a reach may lift while its grasp closes, m.
+pub const MAX_LIFT_WHILE_CLOSING_M: f64 = 0.05;
 
 fn default_tolerance_m() -> f64 {
     0.02
@@ -459,6 +480,7 @@ impl TaskSpec {
                     format!("tolerance {} m must be in (0, 0.2)", p.tolerance_m),
                 ));
             }
+
             let parts =
                 TaskBody::from_name(o.body.get_ref()).map_or(1, |b| b.rest_heights_m().len());
             if let Some(k) = p.part
@@ -593,6 +615,19 @@ mod tests {
         );
         let e = refused(|t| t.replacen("squeeze = 1.0", "squeeze = 3.0", 1));
         assert!(e.contains("squeeze in (0, 2]"), "{e}");
+        let e = refused(|t| {
+            t.replacen(
+                "squeeze = 1.0",
+                "squeeze = 1.0\nlift_while_closing_m = 0.2",
+                1,
+            )
+        });
+        assert!(e.contains("lift_while_closing_m in [0, 0.05]"), "{e}");
+        // The pyramid's wuji reaches lift while they close; inspire's do not.
+        let pyramid = TaskSpec::load("cup-pyramid").unwrap();
+        assert_eq!(pyramid.phases[0].lift_while_closing_m("wuji"), 0.02);
+        assert_eq!(pyramid.phases[0].lift_while_closing_m("inspire"), 0.0);
+        assert_eq!(pyramid.phases[1].lift_while_closing_m("wuji"), 0.0);
         let moved = |t: String| {
             let i = t.find("[[phase.aim]]").unwrap();
             let block = t[i..].find("\n\n").map_or(t.len(), |j| i + j);

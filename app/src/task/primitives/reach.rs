@@ -57,6 +57,8 @@ pub struct ScriptedReach {
     /// The operator plans for its object resting on the table; the part may
     /// sit higher (a bun half, a cup on a pile): its wrist is raised by this.
     dz_m: f64,
+    /// The lift begun while the grasp closes ([`EarlyLift`]).
+    early: EarlyLift,
     lift_end_s: f64,
     grasp_root: Isometry3<f64>,
     lifted_root: Isometry3<f64>,
@@ -77,10 +79,32 @@ impl std::fmt::Debug for ScriptedReach {
     }
 }
 
+/// A lift begun halfway through the grasp's closing, `height_m` higher by
+/// the time it has closed (and kept through the script's own lift): the
+/// part leaves what it rests on before the closing fingers drag it along.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EarlyLift {
+    pub height_m: f64,
+    start_s: f64,
+    end_s: f64,
+}
+
+impl EarlyLift {
+    /// How much higher the wrist is at `t_s`, m.
+    fn at(&self, t_s: f64) -> f64 {
+        if self.height_m <= 0.0 {
+            return 0.0;
+        }
+        let u = (t_s - self.start_s) / (self.end_s - self.start_s).max(1e-3);
+        self.height_m * u.clamp(0.0, 1.0)
+    }
+}
+
 impl ScriptedReach {
     /// The operator's script for `target` with `aim` (the task file's for
     /// this hand, or the shipped one for the part's grasp kind) from
-    /// `start_root` (where the hand will be when the phase starts).
+    /// `start_root` (where the hand will be when the phase starts), lifting
+    /// `lift_while_closing_m` while the grasp closes.
     pub fn new(
         hand: &retarget::Hand,
         target: ReachTarget,
@@ -88,6 +112,7 @@ impl ScriptedReach {
         start_root: Isometry3<f64>,
         seed: u64,
         tolerance_m: f64,
+        lift_while_closing_m: f64,
     ) -> devices::Result<Self> {
         let dz_m = target.centre_m.z - target.kind.spec().rest_height_m;
         let lowered = |p: &Isometry3<f64>| {
@@ -114,13 +139,22 @@ impl ScriptedReach {
             p
         };
         let grasp_s = operator.phase_start_s(Phase::Grasp).unwrap_or(0.0);
+        let closed_s = operator.phase_end_s(Phase::Grasp).unwrap_or(grasp_s);
         let lift_end_s = operator.phase_end_s(Phase::Lift).unwrap_or(0.0);
+        let early = EarlyLift {
+            height_m: lift_while_closing_m.max(0.0),
+            start_s: 0.5 * (grasp_s + closed_s),
+            end_s: closed_s,
+        };
+        let mut lifted_root = raised(lift_end_s);
+        lifted_root.translation.vector.z += early.at(lift_end_s);
         Ok(Self {
             grasp_root: raised(grasp_s),
-            lifted_root: raised(lift_end_s),
+            lifted_root,
             operator,
             target,
             dz_m,
+            early,
             lift_end_s,
             tolerance_m,
             t0_ns: None,
@@ -162,7 +196,7 @@ impl Source for ScriptedReach {
         // Past the lift the operator holds where the lift ended.
         let s = self.operator.sample(self.now_s.min(self.lift_end_s));
         let mut root = s.root_intent_in_world;
-        root.translation.vector.z += self.dz_m;
+        root.translation.vector.z += self.dz_m + self.early.at(self.now_s.min(self.lift_end_s));
         out.hand = Some(HandIntent::Keypoints(s.keypoints));
         out.arm = Some(if cx.estop {
             ArmIntent::Hold
@@ -327,5 +361,25 @@ impl Primitive for PolicyReach {
             carried_centre_in_root(cx, Vector3::from(POLICY_OBJECT_IN_ROOT_M), self.radius_m);
         carry.half_height_m = self.half_height_m;
         carry.q_hold = crate::session::source::JointTargets::from_slice(cx.q_ref_rad);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_early_lift_rises_from_halfway_through_the_closing_to_its_height() {
+        let e = EarlyLift {
+            height_m: 0.02,
+            start_s: 2.0,
+            end_s: 3.0,
+        };
+        assert_eq!(e.at(1.0), 0.0);
+        assert_eq!(e.at(2.0), 0.0);
+        assert!((e.at(2.5) - 0.01).abs() < 1e-12);
+        assert_eq!(e.at(3.0), 0.02);
+        assert_eq!(e.at(9.0), 0.02);
+        assert_eq!(EarlyLift::default().at(9.0), 0.0);
     }
 }
