@@ -67,6 +67,11 @@ pub struct EpisodeMeta {
     /// (`retarget::latent::latent_id`); empty in files from before latents
     /// had ids.
     pub latent_id: String,
+    /// The operator's hand scale the retargeter applied (calibrated from
+    /// an open hand: `retarget::solver::Retargeter::calibrate_open_hand`);
+    /// a replay of the glove stream needs it to give the same q_ref.
+    /// `None` in files from before it was recorded (1: uncalibrated).
+    pub operator_scale: Option<f64>,
     pub seed: Option<u64>,
     /// Where the episode put the object and started the hand (simulated
     /// scenes); `None` in files from before scenes, and for real episodes.
@@ -150,6 +155,9 @@ impl EpisodeMeta {
         put("calibration_id", self.calibration_id.clone());
         if !self.latent_id.is_empty() {
             put("latent_id", self.latent_id.clone());
+        }
+        if let Some(s) = self.operator_scale {
+            put("operator_scale", format!("{s:?}"));
         }
         if let Some(seed) = self.seed {
             put("seed", seed.to_string());
@@ -246,6 +254,16 @@ impl EpisodeMeta {
             software_version: text("software_version"),
             calibration_id: text("calibration_id"),
             latent_id: text("latent_id"),
+            operator_scale: match vector("operator_scale", 1)? {
+                Some(v) if v[0] > 0.0 => Some(v[0]),
+                Some(v) => {
+                    return Err(RecorderError::Invalid {
+                        what: "episode metadata `operator_scale`".into(),
+                        reason: format!("{} is not a positive scale", v[0]),
+                    });
+                }
+                None => None,
+            },
             seed: number("seed")?,
         })
     }
@@ -446,11 +464,23 @@ mod tests {
             software_version: "0.1.0".into(),
             calibration_id: "wuji-default".into(),
             latent_id: "ae15-0123456789abcdef".into(),
+            operator_scale: Some(1.0836),
             seed: Some(3),
             scene: None,
             verdict: None,
         };
         assert_eq!(EpisodeMeta::from_map(&m.to_map()).unwrap(), m);
+        // No scale recorded (older files): None; a non-positive one refused.
+        let mut unscaled = m.to_map();
+        unscaled.remove("operator_scale");
+        assert_eq!(
+            EpisodeMeta::from_map(&unscaled).unwrap().operator_scale,
+            None
+        );
+        let mut bad = m.to_map();
+        bad.insert("operator_scale".into(), "-1.0".into());
+        let e = EpisodeMeta::from_map(&bad).unwrap_err().to_string();
+        assert!(e.contains("operator_scale"), "{e}");
         // A file from before the clock anchor: log time was session time.
         let mut old = m.to_map();
         old.remove("clock_anchor_unix_ns");

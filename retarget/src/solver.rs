@@ -322,6 +322,16 @@ impl Retargeter {
         self.operator_scale
     }
 
+    /// Sets the operator scale (a recorded calibration); refused unless it
+    /// is finite and within [0.5, 2].
+    pub fn set_operator_scale(&mut self, scale: f64) -> std::result::Result<(), Rejection> {
+        if !(scale.is_finite() && (0.5..=2.0).contains(&scale)) {
+            return Err(Rejection::BoneLength);
+        }
+        self.operator_scale = scale;
+        Ok(())
+    }
+
     /// Total scale applied to human keypoints.
     pub fn scale(&self) -> f64 {
         self.hand.human_to_robot_scale * self.operator_scale

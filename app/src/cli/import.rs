@@ -310,6 +310,8 @@ pub fn run_lerobot(args: &ImportLerobotArgs) -> Result<ImportReport> {
                 .as_str()
                 .unwrap_or_default()
                 .to_owned(),
+            // The dataset does not carry the retargeter's operator scale.
+            operator_scale: None,
             seed: seeds[e].parse().ok(),
             scene: None,
             verdict: (!reasons[e].is_empty()).then(|| VerdictMeta {

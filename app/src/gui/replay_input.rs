@@ -114,6 +114,16 @@ pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<()
     Ok(())
 }
 
+/// The operator scale `path` was recorded with (`None`: not recorded).
+pub fn operator_scale(path: &Path) -> Result<Option<f64>> {
+    let reader =
+        EpisodeReader::open(path).with_context(|| format!("opening {}", path.display()))?;
+    Ok(reader
+        .meta()
+        .with_context(|| format!("reading the metadata of {}", path.display()))?
+        .operator_scale)
+}
+
 /// `path` replayed as a source: teleoperation over the replayed devices,
 /// for [`crate::session::Session::set_source`].
 pub fn source(path: &Path, sim: &Sim) -> Result<Teleop> {

@@ -217,6 +217,7 @@ fn the_live_thread_records_switches_hands_and_stops() {
     for _ in 0..40 {
         live.step().unwrap();
     }
+    let scale = live.session().operator_scale();
     live.handle(LiveCommand::Record(RecCommand::Save(
         recorder::Outcome::Success,
     )));
@@ -225,6 +226,14 @@ fn the_live_thread_records_switches_hands_and_stops() {
     assert_eq!(s.recording.saved.len(), 1, "{:?}", s.messages);
     assert_eq!(s.recording.quota_label, "1 / 50 inspire · pick_place");
     let episode = s.recording.saved[0].path.clone();
+    // The scripted operator's hand was scaled to the reference, and the
+    // episode says by how much.
+    assert!((scale - 1.0).abs() > 1e-6, "scale {scale}");
+    let meta = recorder::EpisodeReader::open(&episode)
+        .unwrap()
+        .meta()
+        .unwrap();
+    assert_eq!(meta.operator_scale, Some(scale));
     // Switching hand (and input) without restarting the app.
     live.handle(LiveCommand::Restart {
         task: Box::new(SimTask {
@@ -269,6 +278,8 @@ fn the_live_thread_records_switches_hands_and_stops() {
     }
     live.fill(&mut s, true);
     assert_eq!(s.input, Some(InputKind::Replay), "{:?}", s.messages);
+    // The replay runs the glove through the scale it was recorded with.
+    assert_eq!(live.session().operator_scale(), scale);
     let glove = s.devices.iter().find(|d| d.kind == "glove").unwrap();
     assert_eq!(glove.name, "replayed glove");
     assert!(glove.status.samples >= 19, "{:?}", glove.status);

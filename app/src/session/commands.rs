@@ -21,6 +21,9 @@ pub enum SessionCommand {
         ki_rad_per_nm_s: f64,
         kd_rad_s_per_nm: f64,
     },
+    /// Scale the operator's hand to the reference from the glove's frame of
+    /// this tick (the operator holds the hand open, fingers straight).
+    CalibrateOperator,
 }
 
 /// The safety state shown to the operator.
@@ -53,6 +56,13 @@ impl Session {
                 }
             }
             SessionCommand::Clutch(on) => self.clutch_key = on,
+            SessionCommand::CalibrateOperator => {
+                let open = *self.glove_keypoints().context(
+                    "no glove frame this tick to calibrate from (a teleoperated input, glove \
+                     streaming)",
+                )?;
+                self.calibrate_operator(&open)?;
+            }
             SessionCommand::SetForceTarget(f) => {
                 let mut p = self.tick.params().compliant;
                 p.force_target_n = f;

@@ -329,6 +329,27 @@ impl Session {
         }
     }
 
+    /// Scales the operator's hand to the reference hand the robot's scale
+    /// was computed for, from an open-hand frame (between ticks; what a
+    /// glove's operator does at the start, and the scripted operator's open
+    /// hand in the simulated world). Returns the scale.
+    pub fn calibrate_operator(&mut self, open: &Keypoints) -> Result<f64> {
+        self.retargeter
+            .calibrate_open_hand(open)
+            .map_err(|r| anyhow::anyhow!("calibrating the operator's hand: {r:?}"))
+    }
+
+    /// Sets the operator scale (a recording's, for its replay).
+    pub fn set_operator_scale(&mut self, scale: f64) -> Result<()> {
+        self.retargeter
+            .set_operator_scale(scale)
+            .map_err(|_| anyhow::anyhow!("operator scale {scale} is not in [0.5, 2]"))
+    }
+
+    pub fn operator_scale(&self) -> f64 {
+        self.retargeter.operator_scale()
+    }
+
     /// The hand-pose latent's id (`retarget::latent::latent_id`).
     pub fn latent_id(&self) -> &str {
         self.latent.id()

@@ -310,6 +310,7 @@ impl Session {
         let layout = EpisodeLayout::for_hand(&self.hand, &cams, &self.calibration_id);
         meta.calibration_id = self.calibration_id.clone();
         meta.latent_id = self.latent.id().to_owned();
+        meta.operator_scale = Some(self.retargeter.operator_scale());
         meta.start_ns = self.clock.now_ns();
         Ok((meta, layout))
     }

@@ -64,6 +64,7 @@ pub fn run_scripted(
     session: &mut Session,
     mut each: impl FnMut(&Session, &Judge) -> ControlFlow<()>,
 ) -> Result<ScriptedRun> {
+    setup.calibrate_operator(session)?;
     let mut judge = Judge::for_setup(setup);
     let t0 = session.now_ns();
     let end = t0 + (episode_s(setup) * 1e9) as u64;

@@ -338,6 +338,17 @@ impl SimSetup {
         )
     }
 
+    /// Calibrates `session`'s operator scale from the scripted operator's
+    /// open hand (an operator's hand of its own size scaled to the
+    /// reference, as a glove's operator is at the start); no-op without a
+    /// scripted operator. Returns the scale.
+    pub fn calibrate_operator(&self, session: &mut super::Session) -> Result<Option<f64>> {
+        let open = self
+            .sim
+            .with_shared(|s| s.operator.as_ref().map(|o| o.keypoints_for_grip(0.0)));
+        open.map(|k| session.calibrate_operator(&k)).transpose()
+    }
+
     /// Manual input starting where the scripted operator would start.
     pub fn manual_input(&self) -> ManualInput {
         ManualInput::new(ManualState::at(

@@ -633,3 +633,35 @@ fn a_pose_intent_moves_the_arm_and_the_e_stop_holds_it() {
     let held = s.arm_state().unwrap().ee_in_world;
     assert!((held.translation.vector - target.translation.vector).norm() < 0.01);
 }
+
+/// `CalibrateOperator` scales the operator's hand to the reference from the
+/// glove's frame: an open hand 10 % smaller gets × 1/0.9; without a glove
+/// frame it is refused and the scale stays.
+#[test]
+fn an_open_hand_calibrates_the_operator_scale() {
+    let reference = retarget::human::HumanHand::reference();
+    let open = reference.keypoints(&reference.open_pose());
+    let small = open.map(|p| p * 0.9);
+    let setup = guava_setup("inspire");
+    let mut devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    devices.glove = Box::new(Repeat(small, 0));
+    devices.tracker = Box::new(Silent);
+    devices.pedal = None;
+    let mut s = setup
+        .session(devices, false, SessionConfig::default())
+        .unwrap();
+    assert_eq!(s.operator_scale(), 1.0);
+    let e = s.apply(&SessionCommand::CalibrateOperator).unwrap_err();
+    assert!(format!("{e:#}").contains("no glove frame"), "{e:#}");
+    s.step().unwrap();
+    s.apply(&SessionCommand::CalibrateOperator).unwrap();
+    assert!(
+        (s.operator_scale() - 1.0 / 0.9).abs() < 1e-9,
+        "{}",
+        s.operator_scale()
+    );
+    assert!(s.set_operator_scale(7.0).is_err());
+    assert!((s.operator_scale() - 1.0 / 0.9).abs() < 1e-9);
+}

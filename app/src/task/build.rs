@@ -41,6 +41,9 @@ pub(super) struct Built {
     pub(super) slots: Vec<PhaseSlot>,
     /// Per phase: the scripted reach to re-plan when it begins.
     pub(super) reaches: Vec<Option<ReachPlan>>,
+    /// Per phase: the open hand of a scripted reach's operator, which the
+    /// session's operator scale is calibrated from when the phase begins.
+    pub(super) open_hands: Vec<Option<retarget::keypoints::Keypoints>>,
     pub(super) judges: Vec<PhaseJudge>,
     pub(super) person: Option<PersonTaker>,
     pub(super) sync: Option<RolloutSync>,
@@ -63,6 +66,7 @@ pub(super) fn build_phases(
     let q_open = JointTargets::from_slice(&rest).context("the hand has too many joints")?;
     let mut slots = Vec::with_capacity(spec.phases.len());
     let mut reaches = vec![None; spec.phases.len()];
+    let mut open_hands = vec![None; spec.phases.len()];
     let mut judges = Vec::with_capacity(spec.phases.len());
     let mut person = None;
     let mut sync = None;
@@ -120,7 +124,11 @@ pub(super) fn build_phases(
                 .with_context(|| format!("phase {}: planning the reach", p.name))?;
                 end = reach.lifted_root();
                 object_in_root = reach.object_in_root_m();
-                if i > 0 && (config.policy.is_none() || used_policy) {
+                let scripted = config.policy.is_none() || used_policy;
+                if scripted {
+                    open_hands[i] = Some(reach.open_keypoints());
+                }
+                if i > 0 && scripted {
                     reaches[i] = Some(plan);
                 }
                 match config.policy {
@@ -183,6 +191,7 @@ pub(super) fn build_phases(
     Ok(Built {
         slots,
         reaches,
+        open_hands,
         judges,
         person,
         sync,

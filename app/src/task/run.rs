@@ -246,6 +246,9 @@ struct Running {
     max_beta: f64,
     refit: Refit,
     reaches: Vec<Option<ReachPlan>>,
+    /// Per phase: the scripted operator's open hand, taken (the session
+    /// calibrated to it) when the phase begins.
+    open_hands: Vec<Option<retarget::keypoints::Keypoints>>,
     /// The phases whose reach was planned again, and how far the part had
     /// moved, m.
     replanned: Vec<(String, f64)>,
@@ -499,6 +502,11 @@ impl TaskEpisode {
                 let machine = Machine::new(b.slots);
                 let status = machine.status();
                 let refit = machine.refit();
+                let mut open_hands = b.open_hands;
+                // The first phase's operator before the first tick.
+                if let Some(open) = open_hands.first_mut().and_then(Option::take) {
+                    session.calibrate_operator(&open)?;
+                }
                 session.set_source(Box::new(machine));
                 self.reach_by_policy = config.policy.is_some()
                     && self
@@ -524,6 +532,7 @@ impl TaskEpisode {
                     max_beta: 0.0,
                     refit,
                     reaches: b.reaches,
+                    open_hands,
                     replanned: Vec::new(),
                 }));
             }
@@ -540,9 +549,11 @@ impl TaskEpisode {
 
     /// After a session step: waits for a policy chunk in flight (flat-out
     /// runs), re-plans a later scripted reach whose phase has just begun
-    /// (from the hand and the part where they are: [`replan_reach`]), lets
-    /// the person act, feeds the judge. True when the episode is over.
-    pub fn after_step(&mut self, session: &Session) -> bool {
+    /// (from the hand and the part where they are: [`replan_reach`]) and
+    /// scales the session to its operator's hand (each reach's scripted
+    /// operator is a hand of its own size), lets the person act, feeds the
+    /// judge. True when the episode is over.
+    pub fn after_step(&mut self, session: &mut Session) -> bool {
         let now = session.now_ns();
         if let Some(a) = session.arm_state() {
             let start = *self.start_ee.get_or_insert(a.ee_in_world);
@@ -571,6 +582,10 @@ impl TaskEpisode {
                 };
                 if let Some(i) = active {
                     Self::replan(&self.spec, &self.world, r, i, session);
+                    // A later reach's operator: the session scales its hand.
+                    if let Some(open) = r.open_hands.get_mut(i).and_then(Option::take) {
+                        let _ = session.calibrate_operator(&open);
+                    }
                 }
                 let (person, judge) = (&mut r.person, &mut r.judge);
                 self.world.sim.with_shared(|s: &mut SimShared| {
@@ -805,7 +820,7 @@ pub fn run_episode_with(
     episode.grounded(&mut session, provider.name(), grounded, config)?;
     loop {
         session.step()?;
-        if episode.after_step(&session) {
+        if episode.after_step(&mut session) {
             break;
         }
     }

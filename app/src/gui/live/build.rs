@@ -64,11 +64,27 @@ pub(super) fn build_session(
         Some(lab) => crate::session::lab::sim_devices(lab, setup, &source, cams)?,
         None => setup.devices(&source, cams)?,
     };
+    let mut recorded_scale = None;
     if input == InputKind::Replay {
         let path = replay.ok_or_else(|| anyhow::anyhow!("choose a recording to replay"))?;
         crate::gui::replay_input::attach(&mut devices, path, &setup.sim)?;
+        recorded_scale = crate::gui::replay_input::operator_scale(path)?;
     }
-    setup.session(devices, paced, SessionConfig::default())
+    let mut session = setup.session(devices, paced, SessionConfig::default())?;
+    match input {
+        // The scripted operator's hand, scaled as a glove's operator is.
+        InputKind::Scripted if lab.is_none() => {
+            setup.calibrate_operator(&mut session)?;
+        }
+        // The glove stream again, through the scale it was recorded with.
+        InputKind::Replay => {
+            if let Some(s) = recorded_scale {
+                session.set_operator_scale(s)?;
+            }
+        }
+        _ => {}
+    }
+    Ok(session)
 }
 
 /// The world of `task`, the manual input (when that is the input) and a

@@ -108,6 +108,8 @@ pub struct Snapshot {
     pub recording: RecordingView,
     pub params: Option<CompliantParams>,
     pub calibration_id: String,
+    /// The retargeter's operator-hand scale (1: not calibrated).
+    pub operator_scale: f64,
     pub history: VecDeque<HistoryRow>,
     pub messages: Vec<String>,
     pub manual: Option<ManualInput>,
@@ -250,6 +252,7 @@ impl Live {
             fault: s.recording_fault().map(str::to_owned),
         };
         g.params = Some(s.compliant_params());
+        g.operator_scale = s.operator_scale();
         g.calibration_id.clear();
         g.calibration_id.push_str(s.calibration_id());
         g.history.clone_from(&self.history);

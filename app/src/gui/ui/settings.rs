@@ -207,6 +207,21 @@ pub fn show(ui: &mut Ui, snap: &Snapshot, form: &mut SettingsForm) -> Vec<UiComm
     {
         commands.push(UiCommand::Live(LiveCommand::Speed(speed)));
     }
+    ui.horizontal(|ui| {
+        ui.label(format!("operator hand × {:.3}", snap.operator_scale));
+        if ui
+            .button("scale to my hand")
+            .on_hover_text(
+                "hold the hand open, fingers straight and together, then press: the glove's \
+                 frame scales your hand to the reference hand the robot is mapped to",
+            )
+            .clicked()
+        {
+            commands.push(UiCommand::Live(LiveCommand::Session(
+                crate::session::SessionCommand::CalibrateOperator,
+            )));
+        }
+    });
     ui.separator();
     ui.strong("compliant controller (live)");
     if let Some(p) = snap.params {
