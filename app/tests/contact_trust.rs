@@ -179,13 +179,14 @@ fn pick(
             ..SessionConfig::default()
         },
     );
-    let end = s.now_ns() + (setup.duration_s * 1e9) as u64;
-    let mut peak: f64 = 0.0;
+    // The one scripted-episode loop (the operator's hand scaled to the
+    // reference first, as in `sim`, `record` and `demo-check`).
+    let run = dexstudio::session::scripted::run_scripted(&setup, &mut s, |_, _| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap();
+    let peak = run.max_grip_n;
     let obj = setup.object;
-    while s.now_ns() < end {
-        s.step().unwrap();
-        peak = peak.max(setup.sim.with_world(|w| w.grip_force_n(obj)));
-    }
     let crushed = setup
         .sim
         .with_world(|w| w.crush_events().iter().any(|c| c.object == obj));
@@ -299,6 +300,7 @@ fn hold(hand: &str, object: ObjectKind, rate_hz: f64, hold_s: f64, seed: u64) ->
             ..SessionConfig::default()
         },
     );
+    setup.calibrate_operator(&mut s).unwrap();
     let t0 = s.now_ns();
     let end = t0 + ((freeze + hold_s) * 1e9) as u64;
     let mut rows = Vec::new();
