@@ -625,7 +625,7 @@ mod tests {
         assert!(e.contains("lift_while_closing_m in [0, 0.05]"), "{e}");
         // The pyramid's wuji reaches lift while they close; inspire's do not.
         let pyramid = TaskSpec::load("cup-pyramid").unwrap();
-        assert_eq!(pyramid.phases[0].lift_while_closing_m("wuji"), 0.02);
+        assert_eq!(pyramid.phases[0].lift_while_closing_m("wuji"), 0.03);
         assert_eq!(pyramid.phases[0].lift_while_closing_m("inspire"), 0.0);
         assert_eq!(pyramid.phases[1].lift_while_closing_m("wuji"), 0.0);
         let moved = |t: String| {
