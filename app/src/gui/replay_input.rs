@@ -77,16 +77,22 @@ impl devices::Pedal for Pedal {
     }
 }
 
-/// The replayed glove, tracker and pedal of `path`.
+/// The replayed glove, tracker and pedal of `path`, and the operator scale
+/// its glove stream was retargeted with (`None`: not recorded).
 type Inputs = (
     Box<dyn devices::Glove>,
     Box<dyn devices::Tracker>,
     Box<dyn devices::Pedal>,
+    Option<f64>,
 );
 
 fn open(path: &Path, sim: &Sim) -> Result<Inputs> {
     let mut reader =
         EpisodeReader::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let operator_scale = reader
+        .meta()
+        .with_context(|| format!("reading the metadata of {}", path.display()))?
+        .operator_scale;
     let rec =
         Recording::load(&mut reader).with_context(|| format!("loading {}", path.display()))?;
     let clock = PlaybackClock::new(rec.start_ns);
@@ -100,33 +106,26 @@ fn open(path: &Path, sim: &Sim) -> Result<Inputs> {
         Box::new(Glove(rec.glove_device(&clock), sync.clone())),
         Box::new(Tracker(rec.tracker_device(&clock), sync.clone())),
         Box::new(Pedal(rec.pedal_device(&clock), sync)),
+        operator_scale,
     ))
 }
 
 /// Replaces the glove, tracker and pedal of `devices` with `path`'s (the
-/// session runs them as its teleoperation source).
-pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<()> {
-    let (glove, tracker, pedal) = open(path, sim)?;
+/// session runs them as its teleoperation source); returns the operator
+/// scale the glove stream was recorded with, for the session to replay it
+/// through (`None`: not recorded).
+pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<Option<f64>> {
+    let (glove, tracker, pedal, operator_scale) = open(path, sim)?;
     devices.glove = glove;
     devices.tracker = tracker;
     devices.pedal = Some(pedal);
     devices.phase = None;
-    Ok(())
-}
-
-/// The operator scale `path` was recorded with (`None`: not recorded).
-pub fn operator_scale(path: &Path) -> Result<Option<f64>> {
-    let reader =
-        EpisodeReader::open(path).with_context(|| format!("opening {}", path.display()))?;
-    Ok(reader
-        .meta()
-        .with_context(|| format!("reading the metadata of {}", path.display()))?
-        .operator_scale)
+    Ok(operator_scale)
 }
 
 /// `path` replayed as a source: teleoperation over the replayed devices,
 /// for [`crate::session::Session::set_source`].
 pub fn source(path: &Path, sim: &Sim) -> Result<Teleop> {
-    let (glove, tracker, pedal) = open(path, sim)?;
+    let (glove, tracker, pedal, _) = open(path, sim)?;
     Ok(Teleop::new(glove, tracker, Some(pedal)))
 }

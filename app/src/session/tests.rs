@@ -475,6 +475,21 @@ fn on_source(hand: &str, source: Box<dyn Source>) -> (SimSetup, Session) {
     (setup, s)
 }
 
+/// A session on a fresh guava world whose glove sends `k` every tick (the
+/// tracker silent, no pedal).
+fn on_repeating_glove(hand: &str, k: retarget::keypoints::Keypoints) -> Session {
+    let setup = guava_setup(hand);
+    let mut devices = setup
+        .devices(&InputSource::Scripted, Cameras::None)
+        .unwrap();
+    devices.glove = Box::new(Repeat(k, 0));
+    devices.tracker = Box::new(Silent);
+    devices.pedal = None;
+    setup
+        .session(devices, false, SessionConfig::default())
+        .unwrap()
+}
+
 /// The scripted operator's glove keypoints `at_s` into its script.
 fn operator_keypoints(hand: &str, at_s: f64) -> retarget::keypoints::Keypoints {
     let setup = guava_setup(hand);
@@ -501,16 +516,7 @@ fn a_latent_intent_drives_the_hand_exactly_as_the_glove_does() {
             .unwrap()
             .encode(&k, &mut psi)
             .unwrap();
-        let glove_setup = guava_setup(hand);
-        let mut devices = glove_setup
-            .devices(&InputSource::Scripted, Cameras::None)
-            .unwrap();
-        devices.glove = Box::new(Repeat(k, 0));
-        devices.tracker = Box::new(Silent);
-        devices.pedal = None;
-        let mut by_glove = glove_setup
-            .session(devices, false, SessionConfig::default())
-            .unwrap();
+        let mut by_glove = on_repeating_glove(hand, k);
         let (_latent_setup, mut by_latent) = on_source(
             hand,
             Box::new(source::Constant::new(
@@ -641,17 +647,7 @@ fn a_pose_intent_moves_the_arm_and_the_e_stop_holds_it() {
 fn an_open_hand_calibrates_the_operator_scale() {
     let reference = retarget::human::HumanHand::reference();
     let open = reference.keypoints(&reference.open_pose());
-    let small = open.map(|p| p * 0.9);
-    let setup = guava_setup("inspire");
-    let mut devices = setup
-        .devices(&InputSource::Scripted, Cameras::None)
-        .unwrap();
-    devices.glove = Box::new(Repeat(small, 0));
-    devices.tracker = Box::new(Silent);
-    devices.pedal = None;
-    let mut s = setup
-        .session(devices, false, SessionConfig::default())
-        .unwrap();
+    let mut s = on_repeating_glove("inspire", open.map(|p| p * 0.9));
     assert_eq!(s.operator_scale(), 1.0);
     let e = s.apply(&SessionCommand::CalibrateOperator).unwrap_err();
     assert!(format!("{e:#}").contains("no glove frame"), "{e:#}");

@@ -24,11 +24,16 @@ use super::spec::{PrimitiveKind, SuccessRule, TaskSpec};
 use crate::policy::rollout::RolloutSync;
 use crate::session::source::JointTargets;
 
-/// A scripted reach after the task's first phase, as planned from the
-/// grounding: what [`replan_reach`] needs to plan it again from where the
-/// world stands when its phase begins.
+/// A scripted reach as planned from the grounding: what its phase needs
+/// when it begins — the operator's open hand, which the session's operator
+/// scale is calibrated from, and (a reach after the task's first phase)
+/// what [`replan_reach`] needs to plan it again from where the world stands
+/// then.
 #[derive(Clone, Debug)]
 pub(super) struct ReachPlan {
+    pub(super) open_hand: retarget::keypoints::Keypoints,
+    /// Planned again when its phase begins (every reach but the first).
+    pub(super) replan: bool,
     pub(super) body: usize,
     pub(super) target: ReachTarget,
     pub(super) aim: devices::sim::GraspAim,
@@ -39,11 +44,8 @@ pub(super) struct ReachPlan {
 
 pub(super) struct Built {
     pub(super) slots: Vec<PhaseSlot>,
-    /// Per phase: the scripted reach to re-plan when it begins.
+    /// Per phase: its scripted reach, taken when the phase begins.
     pub(super) reaches: Vec<Option<ReachPlan>>,
-    /// Per phase: the open hand of a scripted reach's operator, which the
-    /// session's operator scale is calibrated from when the phase begins.
-    pub(super) open_hands: Vec<Option<retarget::keypoints::Keypoints>>,
     pub(super) judges: Vec<PhaseJudge>,
     pub(super) person: Option<PersonTaker>,
     pub(super) sync: Option<RolloutSync>,
@@ -66,7 +68,6 @@ pub(super) fn build_phases(
     let q_open = JointTargets::from_slice(&rest).context("the hand has too many joints")?;
     let mut slots = Vec::with_capacity(spec.phases.len());
     let mut reaches = vec![None; spec.phases.len()];
-    let mut open_hands = vec![None; spec.phases.len()];
     let mut judges = Vec::with_capacity(spec.phases.len());
     let mut person = None;
     let mut sync = None;
@@ -104,7 +105,9 @@ pub(super) fn build_phases(
                     half_height_m: half,
                 };
                 let aim = aim_of(p, hand, grasp)?;
-                let plan = ReachPlan {
+                let mut plan = ReachPlan {
+                    open_hand: [Vector3::zeros(); retarget::keypoints::N_KEYPOINTS],
+                    replan: i > 0,
                     body,
                     target,
                     aim,
@@ -124,11 +127,8 @@ pub(super) fn build_phases(
                 .with_context(|| format!("phase {}: planning the reach", p.name))?;
                 end = reach.lifted_root();
                 object_in_root = reach.object_in_root_m();
-                let scripted = config.policy.is_none() || used_policy;
-                if scripted {
-                    open_hands[i] = Some(reach.open_keypoints());
-                }
-                if i > 0 && scripted {
+                if config.policy.is_none() || used_policy {
+                    plan.open_hand = reach.open_keypoints();
                     reaches[i] = Some(plan);
                 }
                 match config.policy {
@@ -191,7 +191,6 @@ pub(super) fn build_phases(
     Ok(Built {
         slots,
         reaches,
-        open_hands,
         judges,
         person,
         sync,

@@ -63,6 +63,20 @@ pub struct Transition {
     pub beta: f64,
 }
 
+impl Transition {
+    /// As recorded on `/task/phase`.
+    pub fn record(&self) -> Record {
+        Record::Transition {
+            t_ns: self.t_ns,
+            from: self.from,
+            phase: self.to,
+            primitive: self.primitive,
+            cause: self.cause,
+            beta: self.beta,
+        }
+    }
+}
+
 /// Where the machine stands.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum MachineState {
@@ -355,14 +369,7 @@ impl Source for Machine {
             }
         }
         for t in self.this_tick.iter().flatten() {
-            log(Record::Transition {
-                t_ns: t.t_ns,
-                from: t.from,
-                phase: t.to,
-                primitive: t.primitive,
-                cause: t.cause,
-                beta: t.beta,
-            });
+            log(t.record());
         }
     }
 

@@ -7,15 +7,18 @@
 //! β-admittance handover), each a session source, through the one session
 //! loop; every phase is judged from world truth (`judge`). `build` makes
 //! every phase's primitive and judge before an episode, `policy` a MARC
-//! checkpoint the first reach-and-lift; `run` runs one episode;
+//! checkpoint the first reach-and-lift; `run` runs one episode (`hold` its source while the task holds, `report`
+//! what it did);
 //! `dexstudio task run` many (`cli::task`).
 
 pub mod build;
 pub mod ground;
+mod hold;
 pub mod judge;
 pub mod machine;
 pub mod policy;
 pub mod primitives;
+pub mod report;
 pub mod run;
 pub mod scene;
 pub mod spec;

@@ -19,32 +19,28 @@ use devices::RgbdFrame;
 use devices::sim::handles::SimShared;
 use devices::sim::{CameraConfig, PersonTaker, SimCamera, SyncSimCamera};
 use nalgebra::Isometry3;
-use recorder::record::Record;
-use serde::Serialize;
 
 use super::build::{ReachPlan, build_phases, force_target_n, replan_reach};
 use super::ground::{TaskGrounding, blank_scene_frame, render_scene_frame, task_keypoints};
+pub use super::hold::HELD;
+use super::hold::Holding;
 use super::judge::{PhaseVerdict, TaskJudge};
 use super::machine::{
     Machine, MachineState, REFITTED, Refit, START, SharedStatus, Transition, intern,
 };
 use super::policy::PolicyFactory;
+pub use super::report::{TaskRun, TransitionReport};
 use super::scene::{Keypoints, TaskScene, TaskWorld};
 use super::spec::{PrimitiveKind, TaskSpec};
 use crate::grounding::{Answer, GroundingError};
 use crate::policy::rollout::RolloutSync;
 use crate::session::sim::{Cameras, TEMPLATE_SIZE_PX};
-use crate::session::source::{
-    ArmIntent, InputStatus, Intent, PollContext, RecordContext, Source, SourceFault,
-};
 use crate::session::{Session, SessionConfig, SessionDevices, SimClock};
 
 /// Simulated time after the machine finishes before the verdict, s.
 pub const SETTLE_S: f64 = 0.5;
 /// Simulated time a held task is run (and recorded) still, s.
 pub const HOLD_S: f64 = 1.0;
-/// The pseudo-phase of a task that holds (its grounding failed).
-pub const HELD: &str = "held";
 /// The MCAP metadata record holding what grounded the episode: `provider`,
 /// `model`, `answer` (the [`Answer`] as JSON: the raw text as received and
 /// the keypoints) or `error` (why the task held).
@@ -98,54 +94,6 @@ impl std::fmt::Debug for EpisodeConfig<'_> {
     }
 }
 
-/// A transition as reported.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TransitionReport {
-    pub t_s: f64,
-    pub from: String,
-    pub to: String,
-    pub cause: String,
-    pub beta: f64,
-}
-
-/// What one episode did.
-#[derive(Clone, Debug, Serialize)]
-pub struct TaskRun {
-    pub scene_seed: u64,
-    pub phases: Vec<PhaseVerdict>,
-    /// Every phase succeeded by its rule and the machine reached its end.
-    pub success: bool,
-    /// How the machine ended: "done" or "failed in PHASE: CAUSE".
-    pub machine: String,
-    pub transitions: Vec<TransitionReport>,
-    pub keypoints: Vec<(String, [f64; 3])>,
-    /// The provider that grounded it (`sim`, `file`, `vlm`).
-    pub grounding: String,
-    /// The answer used (the raw text as received and the keypoints); also
-    /// recorded with the episode ([`GROUNDING_RECORD`]). `None` when the
-    /// grounding failed.
-    pub answer: Option<Answer>,
-    /// Why the task held without moving (the grounding failed, or its
-    /// answer was refused).
-    pub held: Option<String>,
-    /// The first reach-and-lift was the policy's (`--policy`).
-    pub reach_by_policy: bool,
-    /// The later scripted reaches planned again when their phase began,
-    /// and how far their part lay from where it was grounded, m.
-    pub replanned: Vec<(String, f64)>,
-    /// How far the end effector got from where it started, m (0 for a held
-    /// task: nothing moved).
-    pub ee_travel_m: f64,
-    /// The largest grip force on any task body, N.
-    pub max_grip_n: f64,
-    pub max_beta: f64,
-    pub crushed: bool,
-    /// Where every task body's centre ended (`object#part`), m.
-    pub bodies_final_m: Vec<(String, [f64; 3])>,
-    pub simulated_s: f64,
-    pub wall_s: f64,
-}
-
 /// How an episode's session runs, besides [`EpisodeConfig`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SessionOptions {
@@ -165,75 +113,6 @@ impl Default for SessionOptions {
     }
 }
 
-/// Holds everything where it is (the arm held, q_ref held): before the
-/// grounding has answered, and for good once it has failed, when the hold
-/// is recorded once as a transition to [`HELD`] with the reason.
-struct Holding {
-    cause: Option<&'static str>,
-    announced: bool,
-    this_tick: Option<Transition>,
-}
-
-impl Holding {
-    fn new(cause: Option<&'static str>) -> Self {
-        Self {
-            cause,
-            announced: false,
-            this_tick: None,
-        }
-    }
-}
-
-impl Source for Holding {
-    fn poll(
-        &mut self,
-        cx: &PollContext<'_>,
-        status: &mut InputStatus<'_>,
-        out: &mut Intent,
-    ) -> Result<(), SourceFault> {
-        self.this_tick = None;
-        if let (Some(cause), false) = (self.cause, self.announced) {
-            self.announced = true;
-            self.this_tick = Some(Transition {
-                t_ns: cx.now_ns,
-                from: START,
-                to: HELD,
-                primitive: "",
-                cause,
-                beta: 0.0,
-            });
-        }
-        *out = Intent {
-            arm: Some(ArmIntent::Hold),
-            clutch: cx.clutch_key,
-            ..Intent::default()
-        };
-        status.glove.sample(cx.now_ns);
-        status.tracker.sample(cx.now_ns);
-        Ok(())
-    }
-
-    fn record(&self, cx: &RecordContext<'_>, log: &mut dyn FnMut(Record)) {
-        if let Some(psi) = cx.psi {
-            log(crate::session::source::latent_record(cx.now_ns, psi));
-        }
-        if let Some(t) = self.this_tick {
-            log(Record::Transition {
-                t_ns: t.t_ns,
-                from: t.from,
-                phase: t.to,
-                primitive: t.primitive,
-                cause: t.cause,
-                beta: t.beta,
-            });
-        }
-    }
-
-    fn device_names(&self, out: &mut Vec<(&'static str, String)>) {
-        out.push(("source", "task machine (holding)".to_owned()));
-    }
-}
-
 /// The machine running, and what watches it.
 struct Running {
     judge: TaskJudge,
@@ -245,10 +124,8 @@ struct Running {
     finished_at: Option<u64>,
     max_beta: f64,
     refit: Refit,
+    /// Per phase: its scripted reach, taken when the phase begins.
     reaches: Vec<Option<ReachPlan>>,
-    /// Per phase: the scripted operator's open hand, taken (the session
-    /// calibrated to it) when the phase begins.
-    open_hands: Vec<Option<retarget::keypoints::Keypoints>>,
     /// The phases whose reach was planned again, and how far the part had
     /// moved, m.
     replanned: Vec<(String, f64)>,
@@ -502,10 +379,10 @@ impl TaskEpisode {
                 let machine = Machine::new(b.slots);
                 let status = machine.status();
                 let refit = machine.refit();
-                let mut open_hands = b.open_hands;
+                let mut reaches = b.reaches;
                 // The first phase's operator before the first tick.
-                if let Some(open) = open_hands.first_mut().and_then(Option::take) {
-                    session.calibrate_operator(&open)?;
+                if let Some(plan) = reaches.first_mut().and_then(Option::take) {
+                    session.calibrate_operator(&plan.open_hand)?;
                 }
                 session.set_source(Box::new(machine));
                 self.reach_by_policy = config.policy.is_some()
@@ -531,8 +408,7 @@ impl TaskEpisode {
                     finished_at: None,
                     max_beta: 0.0,
                     refit,
-                    reaches: b.reaches,
-                    open_hands,
+                    reaches,
                     replanned: Vec::new(),
                 }));
             }
@@ -581,11 +457,7 @@ impl TaskEpisode {
                     _ => None,
                 };
                 if let Some(i) = active {
-                    Self::replan(&self.spec, &self.world, r, i, session);
-                    // A later reach's operator: the session scales its hand.
-                    if let Some(open) = r.open_hands.get_mut(i).and_then(Option::take) {
-                        let _ = session.calibrate_operator(&open);
-                    }
+                    Self::begin_reach(&self.spec, &self.world, r, i, session);
                 }
                 let (person, judge) = (&mut r.person, &mut r.judge);
                 self.world.sim.with_shared(|s: &mut SimShared| {
@@ -608,24 +480,40 @@ impl TaskEpisode {
         }
     }
 
-    /// Hands the machine phase `i`'s reach planned again, once, when it
-    /// has one to re-plan; drops what the machine handed back. A plan that
-    /// fails keeps the grounded one.
-    fn replan(spec: &TaskSpec, world: &TaskWorld, r: &mut Running, i: usize, session: &Session) {
+    /// Drops what the machine handed back from a swap; when phase `i` has
+    /// a scripted reach not yet begun, scales the session to its
+    /// operator's hand and, for a later reach, hands the machine the reach
+    /// planned again (a plan that fails keeps the grounded one).
+    fn begin_reach(
+        spec: &TaskSpec,
+        world: &TaskWorld,
+        r: &mut Running,
+        i: usize,
+        session: &mut Session,
+    ) {
         let Ok(mut slot) = r.refit.lock() else {
             return;
         };
         if slot.as_ref().is_some_and(|(j, _)| *j == REFITTED) {
             *slot = None;
         }
-        let (Some(Some(plan)), Some(arm)) = (r.reaches.get_mut(i), session.arm_state()) else {
+        let Some(plan) = r.reaches.get_mut(i).and_then(Option::take) else {
             return;
         };
-        if let Ok(Some((reach, moved_m))) = replan_reach(world, plan, arm.ee_in_world) {
+        // Each reach's scripted operator is a hand of its own size.
+        let _ = session.calibrate_operator(&plan.open_hand);
+        if !plan.replan {
+            return;
+        }
+        let Some(arm) = session.arm_state() else {
+            // No arm state yet: planned again at the next step.
+            r.reaches[i] = Some(plan);
+            return;
+        };
+        if let Ok(Some((reach, moved_m))) = replan_reach(world, &plan, arm.ee_in_world) {
             *slot = Some((i, Box::new(reach)));
             r.replanned.push((spec.phases[i].name.clone(), moved_m));
         }
-        r.reaches[i] = None;
     }
 
     /// The episode's report; the recording (if any) finished with the

@@ -230,19 +230,19 @@ impl AimSpec {
 impl PhaseSpec {
     /// The task's own aim for `hand`, if it plans one.
     pub fn aim_for(&self, hand: &str) -> Option<GraspAim> {
-        self.aim
-            .iter()
-            .find(|a| a.hand.get_ref() == hand)
-            .and_then(AimSpec::grasp_aim)
+        self.aim_spec_for(hand).and_then(AimSpec::grasp_aim)
     }
 
     /// How far `hand`'s scripted reach lifts while its grasp closes, m (0
     /// without a task-file aim for it).
     pub fn lift_while_closing_m(&self, hand: &str) -> f64 {
-        self.aim
-            .iter()
-            .find(|a| a.hand.get_ref() == hand)
+        self.aim_spec_for(hand)
             .map_or(0.0, |a| a.lift_while_closing_m)
+    }
+
+    /// The task file's aim block for `hand`, if it has one.
+    fn aim_spec_for(&self, hand: &str) -> Option<&AimSpec> {
+        self.aim.iter().find(|a| a.hand.get_ref() == hand)
     }
 }
 

@@ -67,8 +67,7 @@ pub(super) fn build_session(
     let mut recorded_scale = None;
     if input == InputKind::Replay {
         let path = replay.ok_or_else(|| anyhow::anyhow!("choose a recording to replay"))?;
-        crate::gui::replay_input::attach(&mut devices, path, &setup.sim)?;
-        recorded_scale = crate::gui::replay_input::operator_scale(path)?;
+        recorded_scale = crate::gui::replay_input::attach(&mut devices, path, &setup.sim)?;
     }
     let mut session = setup.session(devices, paced, SessionConfig::default())?;
     match input {
