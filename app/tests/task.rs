@@ -96,3 +96,23 @@ fn a_later_reach_is_planned_again_from_where_its_part_lies() {
     // Where every cup ended is reported.
     assert_eq!(run.bodies_final_m.len(), 3, "{:?}", run.bodies_final_m);
 }
+
+/// The bun handed to the person (wuji, scene 0): the person's pull slides
+/// the bun out of the light grip before β leaves 0 (the pull stays under
+/// F_d = 8 N), the hand reads the grasp clearing after the pull and ends
+/// the phase as taken: it opens and retreats, and the judge finds the bun
+/// in the person's hand.
+#[test]
+fn the_person_takes_the_bun_and_the_hand_lets_go() {
+    let spec = TaskSpec::load("bun-handover").unwrap();
+    let hand = retarget::bundled::find("wuji").unwrap().load().unwrap();
+    let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(0, 20.0)).unwrap();
+    assert!(run.success, "{run:#?}");
+    assert_eq!(run.machine, "done");
+    let last = run.transitions.last().unwrap();
+    assert_eq!(last.from, "handover");
+    assert_eq!(last.cause, dexstudio::task::primitives::handover::TAKEN);
+    let handover = run.phases.iter().find(|p| p.phase == "handover").unwrap();
+    assert!(handover.reason.starts_with("received"), "{handover:?}");
+    assert!(handover.measured.peak_pull_n > 1.0, "{handover:?}");
+}

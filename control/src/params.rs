@@ -55,6 +55,13 @@ pub struct HandoverParams {
     pub open_fraction: f64,
     pub admittance_mass_kg: f64,
     pub admittance_damping_n_s_per_m: f64,
+    /// Not in the paper: the handover also ends when the hand's grasp
+    /// clears (the contact channel, debounced) after the wrist felt a
+    /// horizontal pull of at least this — the person took the object
+    /// before β reached β* (a pull under F_d that slides it out of the
+    /// grip). Horizontal, so a dropped object (its weight leaving the
+    /// wrist, vertical) never reads as taken. N.
+    pub taken_pull_n: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -268,6 +275,14 @@ impl HandoverParams {
             1e-3,
             1e4,
             "(0, 1e4] N·s/m",
+        )?;
+        check(
+            file,
+            "handover.taken_pull_n",
+            self.taken_pull_n,
+            0.1,
+            100.0,
+            "[0.1, 100] N",
         )
     }
 }

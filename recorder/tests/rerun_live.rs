@@ -143,6 +143,26 @@ fn a_saved_view_holds_the_hand_the_world_the_cameras_and_the_plots() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// rerun's binary itself (`rerun_cli/rerun` in the venv), not the venv's
+/// `rerun` script: that script runs the binary as its child and exits on
+/// Ctrl-C without passing it on, which left the viewer running.
+fn viewer_binary(py: &str) -> PathBuf {
+    let found = Command::new(py)
+        .args([
+            "-c",
+            "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
+        ])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()))
+        .filter(|p| p.exists());
+    found.unwrap_or_else(|| {
+        let script = PathBuf::from(py).with_file_name("rerun");
+        if script.exists() { script } else { "rerun".into() }
+    })
+}
+
 /// rerun's own binary as a headless viewer that saves what it receives.
 struct Viewer {
     child: Child,
@@ -156,9 +176,7 @@ impl Viewer {
             .local_addr()
             .unwrap()
             .port();
-        let bin = PathBuf::from(py).with_file_name("rerun");
-        let bin = if bin.exists() { bin } else { "rerun".into() };
-        let child = Command::new(bin)
+        let child = Command::new(viewer_binary(py))
             .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
             .arg(rrd)
             .env("RERUN_ANALYTICS", "0")

@@ -12,7 +12,6 @@ use recorder::EpisodeReader;
 use recorder::replay::{PlaybackClock, Recording};
 
 use crate::session::SessionDevices;
-use crate::session::source::Teleop;
 
 /// Maps session time onto the recording's time.
 #[derive(Clone, Debug)]
@@ -121,11 +120,4 @@ pub fn attach(devices: &mut SessionDevices, path: &Path, sim: &Sim) -> Result<Op
     devices.pedal = Some(pedal);
     devices.phase = None;
     Ok(operator_scale)
-}
-
-/// `path` replayed as a source: teleoperation over the replayed devices,
-/// for [`crate::session::Session::set_source`].
-pub fn source(path: &Path, sim: &Sim) -> Result<Teleop> {
-    let (glove, tracker, pedal, _) = open(path, sim)?;
-    Ok(Teleop::new(glove, tracker, Some(pedal)))
 }

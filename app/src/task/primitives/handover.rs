@@ -2,15 +2,20 @@
 //! β integrated from the baseline-corrected wrist force F_Δ (deadband,
 //! grace period), the fingers released by β from the grasp pose toward
 //! q_open, the arm yielding along the pull (x_cmd = x₀ + x_e). Done when β
-//! has stayed above β* for T_d; the arm then retreats and the phase ends
-//! there.
+//! has stayed above β* for T_d, or when the person took the object first
+//! (the grasp cleared after a horizontal pull of `taken_pull_n`: a pull
+//! under F_d can slide an object out of a light grip); the
+//! hand then opens to q_open, the arm retreats and the phase ends there. A
+//! grasp that clears without such a pull is a drop: the phase fails.
 
 use control::handover::{Handover as Progression, open_pose, release};
 use control::params::HandoverParams;
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::place::{RETREAT_S, retreat_from};
-use super::{Carry, Primitive, Progress, distance_m, interp, min_jerk, since_s};
+use super::{
+    Carry, Debounced, Primitive, Progress, distance_m, grasping, interp, min_jerk, since_s,
+};
 use crate::session::source::{
     ArmIntent, HandIntent, InputStatus, Intent, JointTargets, PollContext, Source, SourceFault,
 };
@@ -35,8 +40,21 @@ pub struct Handover {
     away: Isometry3<f64>,
     tolerance_m: f64,
     force_n: Vector3<f64>,
+    /// The grasp gone from the contact channel (debounced).
+    lost: Debounced,
+    /// The largest horizontal |F_Δ| until the grasp was gone (debounced;
+    /// the grace period included: a person may pull at once), N.
+    pull_peak_n: f64,
+    done_cause: &'static str,
     progress: Progress,
 }
+
+/// The phase's end when β passed β*.
+pub const RELEASED: &str = "β above β* for T_d, released, retreated";
+/// The phase's end when the person took the object before β did.
+pub const TAKEN: &str = "taken: the grasp cleared under a pull, released, retreated";
+/// The grasp cleared with no pull: the object fell.
+pub const DROPPED: &str = "dropped: the grasp cleared without a pull";
 
 impl Handover {
     /// `q_lower`: the open limit of each independent dof.
@@ -60,8 +78,16 @@ impl Handover {
             away: Isometry3::identity(),
             tolerance_m,
             force_n: Vector3::zeros(),
+            lost: Debounced::default(),
+            pull_peak_n: 0.0,
+            done_cause: RELEASED,
             progress: Progress::Running,
         }
+    }
+
+    /// The largest horizontal pull felt before the grasp was gone, N.
+    pub fn pull_peak_n(&self) -> f64 {
+        self.pull_peak_n
     }
 
     /// The baseline-corrected wrist force of the last poll, world, N.
@@ -100,9 +126,9 @@ impl Source for Handover {
                     .arm
                     .is_some_and(|a| distance_m(&a.ee_in_world, &self.away) <= self.tolerance_m)
             {
-                self.progress = Progress::Done("β above β* for T_d, released, retreated");
+                self.progress = Progress::Done(self.done_cause);
             }
-        } else {
+        } else if self.progress == Progress::Running {
             let step = self.progression.step(self.force_n, dt);
             release(
                 &self.q_g[..n],
@@ -114,9 +140,19 @@ impl Source for Handover {
                 Translation3::from(self.x0.translation.vector + step.ee_offset_m),
                 self.x0.rotation,
             );
-            if step.done {
+            let held = grasping(cx.contact);
+            self.lost.update(cx.now_ns, !held);
+            if !self.lost.held() {
+                self.pull_peak_n = self.pull_peak_n.max(self.force_n.xy().norm());
+            }
+            let taken = self.lost.held() && self.pull_peak_n >= self.params.taken_pull_n;
+            if step.done || taken {
+                self.done_cause = if step.done { RELEASED } else { TAKEN };
+                self.q[..n].copy_from_slice(&self.q_open[..n]);
                 self.done_at = Some((cx.now_ns, self.x_cmd));
                 self.away = retreat_from(&self.x_cmd);
+            } else if self.lost.held() {
+                self.progress = Progress::Failed(DROPPED);
             }
         }
         if n > 0 {
@@ -149,6 +185,9 @@ impl Primitive for Handover {
         self.last_ns = None;
         self.done_at = None;
         self.force_n = Vector3::zeros();
+        self.lost.reset();
+        self.pull_peak_n = 0.0;
+        self.done_cause = RELEASED;
         self.progress = Progress::Running;
         self.x0 = cx.arm.map_or(Isometry3::identity(), |a| a.ee_in_world);
         self.x_cmd = self.x0;
@@ -187,9 +226,12 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use crate::session::stats::DeviceStatus;
+    use control::contact::TipForce;
     use control::params::ControlParams;
+    use control::tick::FingerState;
     use devices::{ArmState, HandState, Wrench, WrenchSample};
     use nalgebra::UnitQuaternion;
+    use retarget::FingerName;
 
     fn params() -> HandoverParams {
         ControlParams::for_family(retarget::HandFamily::Wuji)
@@ -197,8 +239,24 @@ mod tests {
             .handover
     }
 
-    /// Polls the primitive once at `t_ns` with the hand at `ee` and the
-    /// wrist reading `force_in_root_n`.
+    /// A thumb and an index finger pressing (`true`) or nothing touching.
+    fn grasp(held: bool) -> Vec<FingerState> {
+        let f = if held { 1.0 } else { 0.0 };
+        [FingerName::Thumb, FingerName::Index]
+            .into_iter()
+            .map(|name| FingerState {
+                name: Some(name),
+                tip: TipForce {
+                    force_n: Vector3::new(f, 0.0, 0.0),
+                    rank_deficient: false,
+                },
+                ..FingerState::default()
+            })
+            .collect()
+    }
+
+    /// Polls the primitive once at `t_ns` with the hand at `ee`, the wrist
+    /// reading `force_in_root_n`, the object held.
     fn poll(
         h: &mut Handover,
         t_ns: u64,
@@ -206,6 +264,18 @@ mod tests {
         force_in_root_n: Vector3<f64>,
         q_ref: &[f64],
         start: bool,
+    ) -> Intent {
+        poll_with(h, t_ns, ee, force_in_root_n, q_ref, start, &grasp(true))
+    }
+
+    fn poll_with(
+        h: &mut Handover,
+        t_ns: u64,
+        ee: &Isometry3<f64>,
+        force_in_root_n: Vector3<f64>,
+        q_ref: &[f64],
+        start: bool,
+        contact: &[FingerState],
     ) -> Intent {
         let hand = HandState::zeros(q_ref.len());
         let arm = ArmState {
@@ -227,6 +297,7 @@ mod tests {
             q_ref_rad: q_ref,
             q_cmd_rad: q_ref,
             wrist: Some(&wrist),
+            contact,
             ..PollContext::idle(t_ns, &hand)
         };
         if start {
@@ -291,14 +362,21 @@ mod tests {
             if t <= p.grace_s {
                 assert_eq!(beta, 0.0, "integrated in the grace period");
             }
-            // The fingers: q_f = (1 − β) q_g + β q_open.
+            // The fingers: q_f = (1 − β) q_g + β q_open; q_open once done.
             let Some(HandIntent::Joints(q)) = out.hand else {
                 panic!("no joint targets")
             };
+            let retreating = done_at.is_some_and(|d| t > d + p.debounce_s);
             for ((&got, &g), &lo) in q.as_slice().iter().zip(&q_g).zip(&q_lower) {
                 let q_open = g - p.open_fraction * (g - lo);
-                let want = (1.0 - beta) * g + beta * q_open;
-                assert!((got - want).abs() < 1e-12);
+                let want = if retreating {
+                    q_open
+                } else {
+                    (1.0 - beta) * g + beta * q_open
+                };
+                if done_at.is_none() || retreating {
+                    assert!((got - want).abs() < 1e-12, "t {t}: {got} vs {want}");
+                }
             }
             // The arm yields along the pull (before the retreat).
             if done_at.is_none()
@@ -319,5 +397,72 @@ mod tests {
             (crossed - closed_form).abs() <= 0.011,
             "{crossed} vs {closed_form}"
         );
+    }
+
+    /// Runs a handover of 2 s in which the wrist feels `pull_world` (on top
+    /// of its baseline) from 0.6 s and the grasp clears at 1.2 s; returns
+    /// how it stands after that and after the retreat, and the last
+    /// finger targets.
+    fn clears_under(pull_world: Vector3<f64>) -> (Progress, Progress, Vec<f64>, f64) {
+        let p = params();
+        let q_lower = [0.0, 0.1];
+        let q_g = [0.9, 1.1];
+        let mut h = Handover::new(p, &q_lower, 0.03);
+        let ee = Isometry3::from_parts(
+            Translation3::new(0.0, 0.1, 0.3),
+            devices::sim::operator::grasp_rotation(0.0),
+        );
+        let in_root = |f: Vector3<f64>| ee.rotation.inverse() * f;
+        let baseline = Vector3::new(0.0, 0.0, -3.0);
+        let dt_ns = 50_000_000_u64;
+        poll(&mut h, 0, &ee, in_root(baseline), &q_g, true);
+        let mut after_clear = Progress::Running;
+        let mut q_last = Vec::new();
+        for k in 1..=40_u64 {
+            let t = k as f64 * 0.05;
+            let f = if t >= 0.6 { baseline + pull_world } else { baseline };
+            let held = t < 1.2;
+            let out = poll_with(&mut h, k * dt_ns, &ee, in_root(f), &q_g, false, &grasp(held));
+            if let Some(HandIntent::Joints(q)) = out.hand {
+                q_last = q.as_slice().to_vec();
+            }
+            if k == 30 {
+                after_clear = h.progress();
+            }
+        }
+        // The retreat: the arm follows its target.
+        let mut end = h.progress();
+        for k in 41..=120_u64 {
+            let at = h.target().expect("a target");
+            poll_with(&mut h, k * dt_ns, &at, in_root(baseline), &q_g, false, &grasp(false));
+            end = h.progress();
+        }
+        (after_clear, end, q_last, h.beta())
+    }
+
+    /// A pull under F_d that slides the object out of the grip: β stays 0,
+    /// yet the person has it: the hand opens to q_open and retreats, the
+    /// phase done as taken.
+    #[test]
+    fn a_grasp_that_clears_under_a_pull_was_taken() {
+        let p = params();
+        let (after_clear, end, q, beta) = clears_under(Vector3::new(0.5, 4.0, 0.3));
+        assert_eq!(beta, 0.0, "4 N is under F_d = {} N", p.force_deadband_n);
+        assert_eq!(after_clear, Progress::Running, "retreating");
+        assert_eq!(end, Progress::Done(TAKEN));
+        let open: Vec<f64> = [(0.9, 0.0), (1.1, 0.1)]
+            .iter()
+            .map(|(g, lo)| g - p.open_fraction * (g - lo))
+            .collect();
+        assert_eq!(q, open, "the fingers at q_open");
+    }
+
+    /// The grasp clears with only the weight leaving the wrist (vertical):
+    /// a drop, not a handover.
+    #[test]
+    fn a_grasp_that_clears_without_a_pull_is_a_drop() {
+        let (after_clear, end, _, _) = clears_under(Vector3::new(0.0, 0.0, 3.0));
+        assert_eq!(after_clear, Progress::Failed(DROPPED));
+        assert_eq!(end, Progress::Failed(DROPPED));
     }
 }
