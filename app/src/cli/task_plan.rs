@@ -4,8 +4,13 @@
 //! measures on). Each candidate is ranked by the episodes it completes,
 //! then by the phases passed over all its episodes, then by how little the
 //! phase knocked the other objects (`others_moved_m`, median): a cup taken
-//! off a pile must leave the pile standing. Prints the ranking and the
-//! best aim as the task file's `[[phase.aim]]` block.
+//! off a pile must leave the pile standing. The best few of that ranking
+//! then run on validation scenes of their own (`--validate-episodes`): a
+//! ranking among many candidates on one set of scenes favours the ones
+//! those scenes happen to suit, so the aim printed is the finalist that
+//! completes the most validation episodes (ties by the training rank).
+//! Prints the ranking and that aim as the task file's `[[phase.aim]]`
+//! block.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -47,6 +52,18 @@ pub struct PlanAimsArgs {
     /// Seeds the candidates' order.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// The best this many of the training ranking run on the validation
+    /// scenes.
+    #[arg(long, default_value_t = 4)]
+    pub finalists: usize,
+    /// Validation episodes per finalist (0: no validation, the training
+    /// ranking's first is the best).
+    #[arg(long, default_value_t = 40)]
+    pub validate_episodes: usize,
+    /// Scene seed of the first validation episode (apart from the training
+    /// scenes and from the reported 0–9).
+    #[arg(long, default_value_t = 200_000)]
+    pub validate_seed: u64,
     #[arg(long, default_value_t = 20.0)]
     pub rate_hz: f64,
     /// Worker threads (one candidate each at a time).
@@ -73,6 +90,8 @@ pub struct CandidateScore {
     pub phase_successes: Vec<usize>,
     /// The planned phase's median `others_moved_m`, m.
     pub knocked_m: f64,
+    /// Episodes completed on the validation scenes (finalists only).
+    pub validated: Option<usize>,
 }
 
 impl CandidateScore {
@@ -115,7 +134,13 @@ pub struct PlanAimsReport {
     pub phase: String,
     pub phases: Vec<String>,
     pub scene_seeds: [u64; 2],
+    /// The validation scenes (none without validation).
+    pub validate_seeds: Option<[u64; 2]>,
+    /// Training ranking, best first.
     pub ranked: Vec<CandidateScore>,
+    /// The aim to ship: the finalist best on the validation scenes (the
+    /// training ranking's first without validation).
+    pub best: Option<CandidateScore>,
 }
 
 /// The search space: gestures × rolls × the part's centre around the
@@ -209,10 +234,29 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
     aims.extend(search_space(args.seed));
     aims.truncate(args.candidates);
     let seeds = crate::cli::seed_range(args.scene_seed, args.episodes)?;
-    bar.set_length(aims.len() as u64);
-    let next = AtomicUsize::new(0);
+    let validate_seeds = (args.validate_episodes > 0 && args.finalists > 0)
+        .then(|| crate::cli::seed_range(args.validate_seed, args.validate_episodes))
+        .transpose()?;
+    if let Some(v) = &validate_seeds
+        && v.start() <= seeds.end()
+        && seeds.start() <= v.end()
+    {
+        bail!(
+            "the validation scenes {}–{} overlap the training scenes {}–{}",
+            v.start(),
+            v.end(),
+            seeds.start(),
+            seeds.end()
+        );
+    }
+    let finalists = if validate_seeds.is_some() {
+        args.finalists.min(aims.len())
+    } else {
+        0
+    };
+    bar.set_length((aims.len() + finalists) as u64);
     let lift = spec.phases[index].lift_while_closing_m(&hand.name);
-    let run_one = |aim: &GraspAim| -> Result<CandidateScore> {
+    let run_one = |aim: &GraspAim, seeds: &std::ops::RangeInclusive<u64>| -> Result<CandidateScore> {
         let mut s = spec.clone();
         let phase = &mut s.phases[index];
         phase.aim.retain(|a| a.hand.get_ref() != &hand.name);
@@ -228,8 +272,9 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
             successes: 0,
             phase_successes: vec![0; s.phases.len()],
             knocked_m: 0.0,
+            validated: None,
         };
-        let mut knocked = Vec::with_capacity(args.episodes);
+        let mut knocked = Vec::with_capacity(seeds.clone().count());
         for scene_seed in seeds.clone() {
             let config = EpisodeConfig::scripted(scene_seed, args.rate_hz);
             let run = run_episode(&s, &hand, &config)
@@ -241,18 +286,64 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
             knocked.push(run.phases[index].measured.others_moved_m);
         }
         knocked.sort_by(f64::total_cmp);
-        score.knocked_m = knocked[knocked.len() / 2];
+        score.knocked_m = knocked.get(knocked.len() / 2).copied().unwrap_or(0.0);
         Ok(score)
     };
+    let all: Vec<usize> = (0..aims.len()).collect();
+    let mut scored = score_in_parallel(args.threads, &all, bar, |i| run_one(&aims[i], &seeds))?;
+    // Best first; ties in candidate order.
+    scored.sort_by(|(i, a), (j, b)| b.rank_key().cmp(&a.rank_key()).then(i.cmp(j)));
+    let best = match &validate_seeds {
+        Some(v) => {
+            let top: Vec<usize> = scored.iter().take(finalists).map(|(i, _)| *i).collect();
+            let checked = score_in_parallel(args.threads, &top, bar, |i| run_one(&aims[i], v))?;
+            for (i, c) in checked {
+                if let Some((_, s)) = scored.iter_mut().find(|(j, _)| *j == i) {
+                    s.validated = Some(c.successes);
+                }
+            }
+            // The most validation episodes; ties by the training rank
+            // (the first of the finalists in `scored` order wins).
+            let mut best: Option<&CandidateScore> = None;
+            for (_, s) in scored.iter().take(finalists) {
+                if best.is_none_or(|b| s.validated > b.validated) {
+                    best = Some(s);
+                }
+            }
+            best.cloned()
+        }
+        None => scored.first().map(|(_, s)| s.clone()),
+    };
+    Ok(PlanAimsReport {
+        task: spec.name.clone(),
+        hand: hand.name.clone(),
+        phase: args.phase.clone(),
+        phases: spec.phases.iter().map(|p| p.name.clone()).collect(),
+        scene_seeds: [*seeds.start(), *seeds.end()],
+        validate_seeds: validate_seeds.map(|v| [*v.start(), *v.end()]),
+        ranked: scored.into_iter().map(|(_, s)| s).collect(),
+        best,
+    })
+}
+
+/// `score` for each of `items` on `threads` workers, one item each at a
+/// time; each result with its item, in no particular order.
+fn score_in_parallel(
+    threads: usize,
+    items: &[usize],
+    bar: &ProgressBar,
+    score: impl Fn(usize) -> Result<CandidateScore> + Sync,
+) -> Result<Vec<(usize, CandidateScore)>> {
+    let next = AtomicUsize::new(0);
     let results: Vec<Result<(usize, CandidateScore)>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..args.threads.min(aims.len()))
+        let workers: Vec<_> = (0..threads.min(items.len()))
             .map(|_| {
                 scope.spawn(|| {
                     let mut mine = Vec::new();
                     loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(aim) = aims.get(i) else { break };
-                        mine.push(run_one(aim).map(|s| (i, s)));
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&i) = items.get(k) else { break };
+                        mine.push(score(i).map(|s| (i, s)));
                         bar.inc(1);
                     }
                     mine
@@ -268,19 +359,10 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
     for r in results {
         scored.push(r?);
     }
-    if scored.len() != aims.len() {
+    if scored.len() != items.len() {
         bail!("a worker thread panicked");
     }
-    // Best first; ties in candidate order.
-    scored.sort_by(|(i, a), (j, b)| b.rank_key().cmp(&a.rank_key()).then(i.cmp(j)));
-    Ok(PlanAimsReport {
-        task: spec.name.clone(),
-        hand: hand.name.clone(),
-        phase: args.phase.clone(),
-        phases: spec.phases.iter().map(|p| p.name.clone()).collect(),
-        scene_seeds: [*seeds.start(), *seeds.end()],
-        ranked: scored.into_iter().map(|(_, s)| s).collect(),
-    })
+    Ok(scored)
 }
 
 pub fn run(args: &PlanAimsArgs) -> Result<()> {
@@ -310,10 +392,26 @@ pub fn run(args: &PlanAimsArgs) -> Result<()> {
         report.scene_seeds[1],
         report.phases.join(", ")
     );
-    println!("rank  done  per phase               knocked  aim");
+    let valid_head = match report.validate_seeds {
+        Some([a, b]) => {
+            let n = report.ranked.iter().filter(|c| c.validated.is_some()).count();
+            println!(
+                "validation: the first {n} on scenes {a}–{b} ({} each)",
+                b.saturating_sub(a).saturating_add(1)
+            );
+            "  valid"
+        }
+        None => "",
+    };
+    println!("rank  done  per phase               knocked{valid_head}  aim");
     for (k, c) in report.ranked.iter().take(8).enumerate() {
+        let valid = match (report.validate_seeds, c.validated) {
+            (None, _) => String::new(),
+            (Some(_), Some(v)) => format!("  {v:>5}"),
+            (Some(_), None) => "      –".to_owned(),
+        };
         println!(
-            "{:>4}  {:>4}  {:<22}  {:>5.0} mm  {}",
+            "{:>4}  {:>4}  {:<22}  {:>5.0} mm{valid}  {}",
             k + 1,
             c.successes,
             format!("{:?}", c.phase_successes),
@@ -321,9 +419,14 @@ pub fn run(args: &PlanAimsArgs) -> Result<()> {
             crate::cli::aim_text(c.gesture, c.roll_deg, c.offset_m, c.squeeze, c.force_n)
         );
     }
-    if let Some(best) = report.ranked.first() {
+    if let Some(best) = &report.best {
+        let why = if report.validate_seeds.is_some() {
+            "the finalist best on the validation scenes"
+        } else {
+            "the training ranking's first"
+        };
         println!(
-            "\nthe best, for the phase {:?} in the task file:\n{}",
+            "\nthe best ({why}), for the phase {:?} in the task file:\n{}",
             report.phase,
             best.toml_block(&report.hand)
         );
@@ -346,6 +449,9 @@ mod tests {
             episodes: 1,
             scene_seed: 100,
             seed: 7,
+            finalists: 2,
+            validate_episodes: 1,
+            validate_seed: 200_000,
             rate_hz: 20.0,
             threads: 2,
             json: false,
@@ -364,6 +470,13 @@ mod tests {
         for w in r.ranked.windows(2) {
             assert!(w[0].rank_key() >= w[1].rank_key());
         }
+        // The two finalists ran on the validation scene, the third did
+        // not; the best is the finalist that completed most there.
+        assert_eq!(r.validate_seeds, Some([200_000, 200_000]));
+        let validated: Vec<Option<usize>> = r.ranked.iter().map(|c| c.validated).collect();
+        assert!(validated[0].is_some() && validated[1].is_some() && validated[2].is_none());
+        let best = r.best.as_ref().unwrap();
+        assert_eq!(best.validated, validated.iter().copied().max().flatten());
         // Re-run the best through `task run`'s path: the same verdicts.
         let best = &r.ranked[0];
         let mut spec = TaskSpec::load(&a.task).unwrap();
@@ -385,6 +498,17 @@ mod tests {
         let run = run_episode(&spec, &hand, &EpisodeConfig::scripted(100, 20.0)).unwrap();
         let per_phase: Vec<usize> = run.phases.iter().map(|p| usize::from(p.success)).collect();
         assert_eq!(per_phase, best.phase_successes);
+    }
+
+    #[test]
+    fn validation_scenes_must_be_apart_from_the_training_ones() {
+        let mut a = args();
+        a.episodes = 4;
+        a.validate_seed = 103;
+        let e = plan_aims(&a, &ProgressBar::hidden())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("overlap the training scenes 100–103"), "{e}");
     }
 
     #[test]
