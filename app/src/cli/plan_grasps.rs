@@ -77,6 +77,10 @@ pub struct PlanArgs {
     /// Start after this many candidates (a second pass over the rest).
     #[arg(long, default_value_t = 0)]
     pub skip_candidates: usize,
+    /// Shift every training scene (and its operator) by this many: a
+    /// re-plan on scenes the incumbents were not chosen on.
+    #[arg(long, default_value_t = 0)]
+    pub scene_offset: usize,
     /// Replace an aim in `--out` even when its planned success was higher.
     #[arg(long)]
     pub replace: bool,
@@ -235,12 +239,13 @@ pub fn plan_object(
     let mut tried = 0;
     let mut confirmed = 0;
     let accept = (args.accept * args.confirm_scenes as f64).ceil() as usize;
+    let o = args.scene_offset;
     let mut search = true;
     let mut incumbent_scores = (0, 0);
     if let Some(aim) = incumbent {
         // Every scene, whatever the screen gives: the incumbent is measured,
         // not searched for.
-        let scenes: Vec<usize> = (0..args.scenes + args.confirm_scenes).collect();
+        let scenes: Vec<usize> = (o..o + args.scenes + args.confirm_scenes).collect();
         let results = parallel(&scenes, |k| {
             trial(&args.hand, object, aim, *k, args.rate_hz)
         });
@@ -249,7 +254,7 @@ pub fn plan_object(
         let mut held_up = 0;
         for (k, r) in scenes.iter().zip(results) {
             let ok = usize::from(r?);
-            if *k < args.scenes {
+            if *k < o + args.scenes {
                 won += ok;
             } else {
                 held_up += ok;
@@ -265,7 +270,7 @@ pub fn plan_object(
     }
     'search: for batch in candidates.chunks(threads).take_while(|_| search) {
         let scores: Vec<Result<(usize, usize)>> = parallel(batch, |aim| {
-            score(&args.hand, object, *aim, 0..args.scenes, args.rate_hz)
+            score(&args.hand, object, *aim, o..o + args.scenes, args.rate_hz)
         });
         for (i, (aim, scored)) in batch.iter().zip(scores).enumerate() {
             let (won, ran) = scored?;
@@ -274,7 +279,7 @@ pub fn plan_object(
             let mut held_up = 0;
             if won == args.scenes && args.confirm_scenes > 0 {
                 // Passed the screen: every confirmation scene, in parallel.
-                let first = args.scenes;
+                let first = o + args.scenes;
                 let scenes: Vec<usize> = (first..first + args.confirm_scenes).collect();
                 let results = parallel(&scenes, |k| {
                     trial(&args.hand, object, *aim, *k, args.rate_hz)
@@ -312,7 +317,7 @@ pub fn plan_object(
     {
         // Fresh scenes, after the screening and confirmation ones: both
         // aims on each, the candidate kept only if it wins more.
-        let first = args.scenes + args.confirm_scenes;
+        let first = o + args.scenes + args.confirm_scenes;
         let scenes: Vec<usize> = (first..first + args.playoff_scenes).collect();
         let pairs: Vec<(usize, GraspAim)> =
             scenes.iter().flat_map(|&k| [(k, aim), (k, old)]).collect();
@@ -477,6 +482,7 @@ mod tests {
             max_confirmed: 2,
             max_candidates: 4,
             skip_candidates: 0,
+            scene_offset: 0,
             playoff_scenes: 0,
             replace: true,
             rate_hz: 20.0,
@@ -504,6 +510,17 @@ mod tests {
                 .filter(|k| trial("inspire", ObjectKind::Guava, p.aim, *k, 20.0).unwrap())
                 .count();
             assert_eq!(confirmed, p.confirmed);
+        }
+        // `--scene-offset` measures the incumbent on shifted scenes.
+        let shifted = PlanArgs {
+            scene_offset: 40,
+            max_candidates: 1,
+            ..args(None)
+        };
+        let q = plan_object(&shifted, ObjectKind::Guava, Some(p.aim), &bar).unwrap();
+        let on = |k: usize| usize::from(trial("inspire", ObjectKind::Guava, p.aim, k, 20.0).unwrap());
+        if q.incumbent {
+            assert_eq!((q.screened, q.confirmed), (on(40), on(41) + on(42)));
         }
 
         let dir = std::env::temp_dir().join(format!("dexstudio-plan-{}", std::process::id()));
