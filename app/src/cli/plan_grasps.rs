@@ -81,6 +81,13 @@ pub struct PlanArgs {
     /// re-plan on scenes the incumbents were not chosen on.
     #[arg(long, default_value_t = 0)]
     pub scene_offset: usize,
+    /// Draw the candidates from the wider space `task plan-aims` searches
+    /// (`devices::sim::aims::search_space`: rolls to ±30°, the part's
+    /// centre 4 cm behind to 2 cm past the pinch point and up to 3 cm
+    /// across, squeezes 0.8–1.3, f_d 2 / 3.5 / 6 N, in a seeded order)
+    /// instead of the operator's own order, less the aims that order has.
+    #[arg(long)]
+    pub wide: bool,
     /// Replace an aim in `--out` even when its planned success was higher.
     #[arg(long)]
     pub replace: bool,
@@ -209,7 +216,7 @@ fn parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) -
 /// each f_d option, after `--skip-candidates`, at most `--max-candidates`.
 fn candidates(args: &PlanArgs, object: ObjectKind) -> Vec<GraspAim> {
     let forces = force_options(object);
-    devices::sim::aims::candidate_aims(object)
+    let ordered: Vec<GraspAim> = devices::sim::aims::candidate_aims(object)
         .into_iter()
         .flat_map(|aim| {
             forces.iter().map(move |&force| GraspAim {
@@ -217,10 +224,30 @@ fn candidates(args: &PlanArgs, object: ObjectKind) -> Vec<GraspAim> {
                 ..aim
             })
         })
+        .collect();
+    let all = if args.wide {
+        let near = |a: &GraspAim, b: &GraspAim| {
+            a.gesture == b.gesture
+                && (a.roll_rad - b.roll_rad).abs() < 1e-9
+                && (a.offset_in_root_m - b.offset_in_root_m).norm() < 1e-9
+                && (a.squeeze - b.squeeze).abs() < 1e-9
+                && a.force_target_n == b.force_target_n
+        };
+        devices::sim::aims::search_space(WIDE_SEED)
+            .into_iter()
+            .filter(|a| !ordered.iter().any(|o| near(a, o)))
+            .collect()
+    } else {
+        ordered
+    };
+    all.into_iter()
         .skip(args.skip_candidates)
         .take(args.max_candidates.max(1))
         .collect()
 }
+
+/// The order `--wide` draws its candidates in (`task plan-aims`' default).
+const WIDE_SEED: u64 = 7;
 
 /// Plans the aim of `hand` for `object`, starting from `incumbent`.
 pub fn plan_object(
@@ -483,6 +510,7 @@ mod tests {
             max_candidates: 4,
             skip_candidates: 0,
             scene_offset: 0,
+            wide: false,
             playoff_scenes: 0,
             replace: true,
             rate_hz: 20.0,
@@ -582,6 +610,30 @@ mod tests {
         }
         let kept = if p.incumbent { incumbent } else { candidate };
         assert_eq!(p.aim.planned_success, kept as f64 / 2.0);
+    }
+
+    /// `--wide` draws from the wider space, none of them an aim of the
+    /// operator's own order, and honours the skip and the cap.
+    #[test]
+    fn the_wide_space_adds_aims_the_ordered_one_lacks() {
+        let ordered = candidates(
+            &PlanArgs {
+                max_candidates: 100_000,
+                ..args(None)
+            },
+            ObjectKind::Marker,
+        );
+        let wide = PlanArgs {
+            wide: true,
+            max_candidates: 50,
+            skip_candidates: 10,
+            ..args(None)
+        };
+        let w = candidates(&wide, ObjectKind::Marker);
+        assert_eq!(w.len(), 50);
+        assert!(w.iter().all(|a| !ordered.contains(a)));
+        let all = devices::sim::aims::search_space(WIDE_SEED);
+        assert!(w.iter().all(|a| all.contains(a)));
     }
 
     #[test]

@@ -19,8 +19,6 @@ use clap::Args;
 use devices::sim::GraspAim;
 use devices::sim::aims::gesture_name;
 use indicatif::{ProgressBar, ProgressStyle};
-use retarget::FingerName;
-use retarget::human::Gesture;
 use serde::Serialize;
 use toml::Spanned;
 
@@ -143,45 +141,6 @@ pub struct PlanAimsReport {
     pub best: Option<CandidateScore>,
 }
 
-/// The search space: gestures × rolls × the part's centre around the
-/// pinch point (along the palm normal from 4 cm behind to 2 cm past it) ×
-/// squeezes × force targets, in a seeded order.
-pub fn search_space(seed: u64) -> Vec<GraspAim> {
-    let mut out = Vec::new();
-    for gesture in [
-        Gesture::Tripod,
-        Gesture::Pinch(FingerName::Index),
-        Gesture::PowerGrasp,
-    ] {
-        for roll_deg in [-30.0_f64, -15.0, 0.0, 15.0, 30.0] {
-            for x in [-0.04, -0.03, -0.02, -0.01, 0.0, 0.01, 0.02] {
-                for y in [0.0, 0.015, 0.03] {
-                    for z in [0.015, 0.03, 0.045] {
-                        for squeeze in [0.8, 1.0, 1.3] {
-                            for force in [2.0, 3.5, 6.0] {
-                                out.push(GraspAim {
-                                    gesture,
-                                    roll_rad: roll_deg.to_radians(),
-                                    offset_in_root_m: nalgebra::Vector3::new(x, y, z),
-                                    squeeze,
-                                    force_target_n: Some(force),
-                                    planned_success: 0.0,
-                                });
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    // Fisher-Yates on the project's seeded generator.
-    let mut rng = retarget::rng::Rng::new(seed);
-    for i in (1..out.len()).rev() {
-        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-        out.swap(i, j);
-    }
-    out
-}
 
 fn aim_spec(hand: &str, aim: &GraspAim, lift_while_closing_m: f64) -> AimSpec {
     let v = aim.offset_in_root_m;
@@ -231,7 +190,7 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
     if let Some(present) = spec.phases[index].aim_for(&hand.name) {
         aims.push(present);
     }
-    aims.extend(search_space(args.seed));
+    aims.extend(devices::sim::aims::search_space(args.seed));
     aims.truncate(args.candidates);
     let seeds = crate::cli::seed_range(args.scene_seed, args.episodes)?;
     let validate_seeds = (args.validate_episodes > 0 && args.finalists > 0)
@@ -526,18 +485,6 @@ mod tests {
         assert!(
             e.contains("no phase \"nope\"") && e.contains("reach_lift, transport, place"),
             "{e}"
-        );
-    }
-
-    #[test]
-    fn the_search_space_is_a_seeded_order_of_valid_aims() {
-        let a = search_space(7);
-        assert_eq!(a.len(), 3 * 5 * 7 * 3 * 3 * 3 * 3);
-        assert_eq!(a, search_space(7));
-        assert_ne!(a[..10], search_space(8)[..10]);
-        assert!(
-            a.iter()
-                .all(|g| g.offset_in_root_m.iter().all(|v| v.abs() <= 0.1))
         );
     }
 }
