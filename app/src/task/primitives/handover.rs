@@ -85,11 +85,6 @@ impl Handover {
         }
     }
 
-    /// The largest horizontal pull felt before the grasp was gone, N.
-    pub fn pull_peak_n(&self) -> f64 {
-        self.pull_peak_n
-    }
-
     /// The baseline-corrected wrist force of the last poll, world, N.
     pub fn force_n(&self) -> Vector3<f64> {
         self.force_n
