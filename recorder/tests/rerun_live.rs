@@ -159,7 +159,11 @@ fn viewer_binary(py: &str) -> PathBuf {
         .filter(|p| p.exists());
     found.unwrap_or_else(|| {
         let script = PathBuf::from(py).with_file_name("rerun");
-        if script.exists() { script } else { "rerun".into() }
+        if script.exists() {
+            script
+        } else {
+            "rerun".into()
+        }
     })
 }
 

@@ -546,7 +546,8 @@ mod tests {
             ..args(None)
         };
         let q = plan_object(&shifted, ObjectKind::Guava, Some(p.aim), &bar).unwrap();
-        let on = |k: usize| usize::from(trial("inspire", ObjectKind::Guava, p.aim, k, 20.0).unwrap());
+        let on =
+            |k: usize| usize::from(trial("inspire", ObjectKind::Guava, p.aim, k, 20.0).unwrap());
         if q.incumbent {
             assert_eq!((q.screened, q.confirmed), (on(40), on(41) + on(42)));
         }

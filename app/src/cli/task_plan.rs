@@ -141,7 +141,6 @@ pub struct PlanAimsReport {
     pub best: Option<CandidateScore>,
 }
 
-
 fn aim_spec(hand: &str, aim: &GraspAim, lift_while_closing_m: f64) -> AimSpec {
     let v = aim.offset_in_root_m;
     AimSpec {
@@ -215,39 +214,40 @@ pub fn plan_aims(args: &PlanAimsArgs, bar: &ProgressBar) -> Result<PlanAimsRepor
     };
     bar.set_length((aims.len() + finalists) as u64);
     let lift = spec.phases[index].lift_while_closing_m(&hand.name);
-    let run_one = |aim: &GraspAim, seeds: &std::ops::RangeInclusive<u64>| -> Result<CandidateScore> {
-        let mut s = spec.clone();
-        let phase = &mut s.phases[index];
-        phase.aim.retain(|a| a.hand.get_ref() != &hand.name);
-        phase.aim.push(aim_spec(&hand.name, aim, lift));
-        let mut score = CandidateScore {
-            gesture: gesture_name(aim.gesture),
-            // Degrees back from radians, to the µ° a file writes.
-            roll_deg: (aim.roll_rad.to_degrees() * 1e6).round() / 1e6,
-            offset_m: aim.offset_in_root_m.into(),
-            squeeze: aim.squeeze,
-            force_n: aim.force_target_n,
-            lift_while_closing_m: lift,
-            successes: 0,
-            phase_successes: vec![0; s.phases.len()],
-            knocked_m: 0.0,
-            validated: None,
-        };
-        let mut knocked = Vec::with_capacity(seeds.clone().count());
-        for scene_seed in seeds.clone() {
-            let config = EpisodeConfig::scripted(scene_seed, args.rate_hz);
-            let run = run_episode(&s, &hand, &config)
-                .with_context(|| format!("{} on scene {scene_seed}", s.name))?;
-            score.successes += usize::from(run.success);
-            for (k, p) in run.phases.iter().enumerate() {
-                score.phase_successes[k] += usize::from(p.success);
+    let run_one =
+        |aim: &GraspAim, seeds: &std::ops::RangeInclusive<u64>| -> Result<CandidateScore> {
+            let mut s = spec.clone();
+            let phase = &mut s.phases[index];
+            phase.aim.retain(|a| a.hand.get_ref() != &hand.name);
+            phase.aim.push(aim_spec(&hand.name, aim, lift));
+            let mut score = CandidateScore {
+                gesture: gesture_name(aim.gesture),
+                // Degrees back from radians, to the µ° a file writes.
+                roll_deg: (aim.roll_rad.to_degrees() * 1e6).round() / 1e6,
+                offset_m: aim.offset_in_root_m.into(),
+                squeeze: aim.squeeze,
+                force_n: aim.force_target_n,
+                lift_while_closing_m: lift,
+                successes: 0,
+                phase_successes: vec![0; s.phases.len()],
+                knocked_m: 0.0,
+                validated: None,
+            };
+            let mut knocked = Vec::with_capacity(seeds.clone().count());
+            for scene_seed in seeds.clone() {
+                let config = EpisodeConfig::scripted(scene_seed, args.rate_hz);
+                let run = run_episode(&s, &hand, &config)
+                    .with_context(|| format!("{} on scene {scene_seed}", s.name))?;
+                score.successes += usize::from(run.success);
+                for (k, p) in run.phases.iter().enumerate() {
+                    score.phase_successes[k] += usize::from(p.success);
+                }
+                knocked.push(run.phases[index].measured.others_moved_m);
             }
-            knocked.push(run.phases[index].measured.others_moved_m);
-        }
-        knocked.sort_by(f64::total_cmp);
-        score.knocked_m = knocked.get(knocked.len() / 2).copied().unwrap_or(0.0);
-        Ok(score)
-    };
+            knocked.sort_by(f64::total_cmp);
+            score.knocked_m = knocked.get(knocked.len() / 2).copied().unwrap_or(0.0);
+            Ok(score)
+        };
     let all: Vec<usize> = (0..aims.len()).collect();
     let mut scored = score_in_parallel(args.threads, &all, bar, |i| run_one(&aims[i], &seeds))?;
     // Best first; ties in candidate order.
@@ -353,7 +353,11 @@ pub fn run(args: &PlanAimsArgs) -> Result<()> {
     );
     let valid_head = match report.validate_seeds {
         Some([a, b]) => {
-            let n = report.ranked.iter().filter(|c| c.validated.is_some()).count();
+            let n = report
+                .ranked
+                .iter()
+                .filter(|c| c.validated.is_some())
+                .count();
             println!(
                 "validation: the first {n} on scenes {a}–{b} ({} each)",
                 b.saturating_sub(a).saturating_add(1)

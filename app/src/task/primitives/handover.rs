@@ -415,9 +415,21 @@ mod tests {
         let mut q_last = Vec::new();
         for k in 1..=40_u64 {
             let t = k as f64 * 0.05;
-            let f = if t >= 0.6 { baseline + pull_world } else { baseline };
+            let f = if t >= 0.6 {
+                baseline + pull_world
+            } else {
+                baseline
+            };
             let held = t < 1.2;
-            let out = poll_with(&mut h, k * dt_ns, &ee, in_root(f), &q_g, false, &grasp(held));
+            let out = poll_with(
+                &mut h,
+                k * dt_ns,
+                &ee,
+                in_root(f),
+                &q_g,
+                false,
+                &grasp(held),
+            );
             if let Some(HandIntent::Joints(q)) = out.hand {
                 q_last = q.as_slice().to_vec();
             }
@@ -429,7 +441,15 @@ mod tests {
         let mut end = h.progress();
         for k in 41..=120_u64 {
             let at = h.target().expect("a target");
-            poll_with(&mut h, k * dt_ns, &at, in_root(baseline), &q_g, false, &grasp(false));
+            poll_with(
+                &mut h,
+                k * dt_ns,
+                &at,
+                in_root(baseline),
+                &q_g,
+                false,
+                &grasp(false),
+            );
             end = h.progress();
         }
         (after_clear, end, q_last, h.beta())
