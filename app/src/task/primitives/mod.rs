@@ -142,14 +142,53 @@ pub fn carried_centre_in_root(
     }
 }
 
+/// A fit of at least four points whose RMS distance from the surface
+/// exceeds this share of the radius is tried again without each point in
+/// turn.
+const REFIT_RMS_OF_RADIUS: f64 = 0.1;
+
 /// The centre of the circle of `radius_m` nearest to passing through
 /// `points` (horizontal, m), started a radius from their mean toward
-/// `wrist`; `None` for fewer than two points or a poor fit.
+/// `wrist`; `None` for fewer than two points or a poor fit. One point off
+/// the side surface — a thumb pressing under a cup's bottom in a power
+/// grasp, a tip past its rim — pulls the whole fit: of four or more points
+/// whose fit is poor, the one whose leaving-out puts the rest on a circle
+/// (RMS under half the full fit's) is left out. Allocates nothing.
 fn fit_circle_centre(
     points: &[Vector2<f64>],
     radius_m: f64,
     wrist: Vector2<f64>,
 ) -> Option<Vector2<f64>> {
+    let (mut centre, mut rms) = circle_through(points, radius_m, wrist)?;
+    if points.len() >= 4 && points.len() <= MAX_TIPS && rms > REFIT_RMS_OF_RADIUS * radius_m {
+        let full_rms = rms;
+        let mut rest = [Vector2::zeros(); MAX_TIPS];
+        for skip in 0..points.len() {
+            let mut n = 0;
+            for (i, p) in points.iter().enumerate() {
+                if i != skip {
+                    rest[n] = *p;
+                    n += 1;
+                }
+            }
+            if let Some((c, r)) = circle_through(&rest[..n], radius_m, wrist)
+                && r < rms
+                && r < 0.5 * full_rms
+            {
+                (centre, rms) = (c, r);
+            }
+        }
+    }
+    (rms <= FIT_RMS_OF_RADIUS * radius_m).then_some(centre)
+}
+
+/// Gauss-Newton for the centre of a circle of `radius_m` through `points`
+/// (see [`fit_circle_centre`]) and the fit's RMS distance from it.
+fn circle_through(
+    points: &[Vector2<f64>],
+    radius_m: f64,
+    wrist: Vector2<f64>,
+) -> Option<(Vector2<f64>, f64)> {
     if points.len() < 2 {
         return None;
     }
@@ -178,7 +217,7 @@ fn fit_circle_centre(
         .sum::<f64>()
         / points.len() as f64)
         .sqrt();
-    (c.iter().all(|v| v.is_finite()) && rms <= FIT_RMS_OF_RADIUS * radius_m).then_some(c)
+    (c.iter().all(|v| v.is_finite()) && rms.is_finite()).then_some((c, rms))
 }
 
 /// Whether any finger touches anything.
@@ -343,6 +382,40 @@ mod tests {
             prop_assert!((got.coords.xy() - centre.xy()).norm() < 1e-6, "{got} vs {centre}");
             prop_assert!((got.z - planned_w.z).abs() < 1e-9);
         }
+    }
+
+    /// A power grasp's thumb pressing under the cup's bottom, 14 mm from
+    /// its axis (as measured on the inspire pyramid, scene 500), beside four
+    /// fingertips on its side: the fit leaves the thumb out and finds the
+    /// centre; with it, the circle lands millimetres off.
+    #[test]
+    fn a_tip_off_the_side_surface_is_left_out_of_the_fit() {
+        let r = 0.034;
+        let root = root();
+        let centre = Vector3::new(0.03, -0.07, 0.12);
+        let away = (centre.xy() - root.translation.vector.xy()).normalize();
+        let a0 = away.y.atan2(away.x);
+        let world =
+            |a: f64, d: f64| Vector3::new(centre.x + d * a.cos(), centre.y + d * a.sin(), 0.12);
+        let mut tips_w = vec![world(a0 + 2.6, 0.014)];
+        tips_w.extend((0..4).map(|i| world(a0 - 0.6 + 0.4 * i as f64, r)));
+        let tips: Vec<Vector3<f64>> = tips_w
+            .iter()
+            .map(|w| root.inverse_transform_point(&(*w).into()).coords)
+            .collect();
+        let planned =
+            root.inverse_transform_point(&centre.into()).coords + Vector3::new(0.02, 0.0, 0.0);
+        let got = root * Point3::from(centre_with(&root, &contact(&tips, 2.0), planned, Some(r)));
+        assert!(
+            (got.coords.xy() - centre.xy()).norm() < 1e-6,
+            "{got} vs {centre}"
+        );
+        let flat: Vec<Vector2<f64>> = tips_w.iter().map(|w| w.xy()).collect();
+        let (all, _) = circle_through(&flat, r, root.translation.vector.xy()).unwrap();
+        assert!(
+            (all - centre.xy()).norm() > 0.003,
+            "the thumb pulls a plain fit"
+        );
     }
 
     #[test]
