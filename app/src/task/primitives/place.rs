@@ -1,7 +1,8 @@
 //! Place: lower the carried object to the goal (its bottom at the target),
-//! open the hand to its rest pose, retreat back and up. Opening waits until
-//! the contact channel shows the hand has let go (or a second has passed);
-//! done when the end effector is at the retreat pose.
+//! open the hand part of the way toward its rest pose, retreat back and up
+//! opening the rest of the way. Opening waits until the contact channel
+//! shows the hand has let go (or a second has passed); done when the end
+//! effector is at the retreat pose.
 
 use nalgebra::{Isometry3, Vector3};
 
@@ -14,6 +15,12 @@ use crate::session::source::{
 
 pub const LOWER_S: f64 = 1.2;
 pub const OPEN_S: f64 = 0.6;
+/// How far the hand opens toward its rest pose before the retreat (which
+/// opens the rest of the way). A power grasp opened in one go pushes the
+/// cup it lets go: its thumb, under the cup's bottom, swings out (the
+/// inspire pyramid's scene 600: 19 mm). Chosen on scenes 600–639 of
+/// 0.3 / 0.5 / 0.7 / 1 and checked on 700–739 (docs/tasks.md).
+pub const OPEN_FRACTION: f64 = 0.5;
 /// The longest wait for the contact to clear after opening, s.
 pub const RELEASE_WAIT_S: f64 = 1.0;
 pub const RETREAT_S: f64 = 0.9;
@@ -107,7 +114,7 @@ impl Source for Place {
                 if t >= OPEN_S && (!touching(cx.contact) || t >= OPEN_S + RELEASE_WAIT_S) {
                     self.next(Stage::Retreat, cx.now_ns);
                 }
-                (self.placed, u)
+                (self.placed, OPEN_FRACTION * u)
             }
             Stage::Retreat => {
                 if t >= RETREAT_S
@@ -115,9 +122,10 @@ impl Source for Place {
                 {
                     self.progress = Progress::Done("placed, released, retreated");
                 }
+                let u = min_jerk(t / RETREAT_S);
                 (
-                    interp(&self.placed, &self.away, min_jerk(t / RETREAT_S)),
-                    1.0,
+                    interp(&self.placed, &self.away, u),
+                    OPEN_FRACTION + (1.0 - OPEN_FRACTION) * u,
                 )
             }
         };
