@@ -56,11 +56,11 @@ pub struct HandoverParams {
     pub admittance_mass_kg: f64,
     pub admittance_damping_n_s_per_m: f64,
     /// Not in the paper: the handover also ends when the hand's grasp
-    /// clears (the contact channel, debounced) after the wrist felt a
-    /// horizontal pull of at least this — the person took the object
-    /// before β reached β* (a pull under F_d that slides it out of the
-    /// grip). Horizontal, so a dropped object (its weight leaving the
-    /// wrist, vertical) never reads as taken. N.
+    /// clears (the contact channel, debounced) within a second of the wrist
+    /// feeling a horizontal pull of at least this (or any above F_d) — the
+    /// person took the object before β reached β* (a pull under F_d can
+    /// slide it out of the grip). Horizontal, so that a dropped object's
+    /// weight leaving the wrist (vertical) does not read as a pull. N.
     pub taken_pull_n: f64,
 }
 

@@ -41,6 +41,8 @@ use crate::session::sim::{Cameras, InputSource, SimSetup, SimTask, object_named}
 pub const TRAIN_SCENE_SEED: u64 = 1_000_000;
 /// First operator seed of the training trials.
 pub const TRAIN_OPERATOR_SEED: u64 = 500;
+/// The largest `--scene-offset` (its scenes stay far from overflowing).
+pub const MAX_SCENE_OFFSET: usize = 1_000_000_000;
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -86,6 +88,8 @@ pub struct PlanArgs {
     /// centre 4 cm behind to 2 cm past the pinch point and up to 3 cm
     /// across, squeezes 0.8–1.3, f_d 2 / 3.5 / 6 N, in a seeded order)
     /// instead of the operator's own order, less the aims that order has.
+    /// Its squeezes and forces are the same for every object: firm for a
+    /// fragile one (the egg's screen drops most of them).
     #[arg(long)]
     pub wide: bool,
     /// Replace an aim in `--out` even when its planned success was higher.
@@ -267,6 +271,9 @@ pub fn plan_object(
     let mut confirmed = 0;
     let accept = (args.accept * args.confirm_scenes as f64).ceil() as usize;
     let o = args.scene_offset;
+    if o > MAX_SCENE_OFFSET {
+        bail!("--scene-offset {o} is past {MAX_SCENE_OFFSET}");
+    }
     let mut search = true;
     let mut incumbent_scores = (0, 0);
     if let Some(aim) = incumbent {

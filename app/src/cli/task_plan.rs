@@ -58,8 +58,9 @@ pub struct PlanAimsArgs {
     /// ranking's first is the best).
     #[arg(long, default_value_t = 40)]
     pub validate_episodes: usize,
-    /// Scene seed of the first validation episode (apart from the training
-    /// scenes and from the reported 0–9).
+    /// Scene seed of the first validation episode (refused if the range
+    /// overlaps the training scenes; keep it apart from the reported 0–9
+    /// too).
     #[arg(long, default_value_t = 200_000)]
     pub validate_seed: u64,
     #[arg(long, default_value_t = 20.0)]

@@ -2,11 +2,13 @@
 //! β integrated from the baseline-corrected wrist force F_Δ (deadband,
 //! grace period), the fingers released by β from the grasp pose toward
 //! q_open, the arm yielding along the pull (x_cmd = x₀ + x_e). Done when β
-//! has stayed above β* for T_d, or when the person took the object first
-//! (the grasp cleared after a horizontal pull of `taken_pull_n`: a pull
-//! under F_d can slide an object out of a light grip); the
-//! hand then opens to q_open, the arm retreats and the phase ends there. A
-//! grasp that clears without such a pull is a drop: the phase fails.
+//! has stayed above β* for T_d, or when the person took the object first:
+//! the grasp cleared within [`TAKEN_WINDOW_S`] of a pull — a horizontal
+//! one of `taken_pull_n` (a pull under F_d can slide an object out of a
+//! light grip) or any above F_d (the fingers β opened let it go). The hand
+//! then opens the rest of the way to q_open as the arm retreats, and the
+//! phase ends there. A grasp that clears without such a pull is a drop:
+//! the phase fails.
 
 use control::handover::{Handover as Progression, open_pose, release};
 use control::params::HandoverParams;
@@ -42,12 +44,19 @@ pub struct Handover {
     force_n: Vector3<f64>,
     /// The grasp gone from the contact channel (debounced).
     lost: Debounced,
-    /// The largest horizontal |F_Δ| until the grasp was gone (debounced;
-    /// the grace period included: a person may pull at once), N.
-    pull_peak_n: f64,
+    /// When the wrist last felt a pull (see the module docs; the grace
+    /// period included: a person may pull at once), ns.
+    last_pull_ns: Option<u64>,
+    /// The fingers when the phase was done (they open on to q_open over
+    /// the retreat).
+    q_done: [f64; MAX],
     done_cause: &'static str,
     progress: Progress,
 }
+
+/// A grasp that clears this long after the last pull was taken, s (the
+/// grasp's debounce and the object's way out of the fingers).
+pub const TAKEN_WINDOW_S: f64 = 1.0;
 
 /// The phase's end when β passed β*.
 pub const RELEASED: &str = "β above β* for T_d, released, retreated";
@@ -79,7 +88,8 @@ impl Handover {
             tolerance_m,
             force_n: Vector3::zeros(),
             lost: Debounced::default(),
-            pull_peak_n: 0.0,
+            last_pull_ns: None,
+            q_done: [0.0; MAX],
             done_cause: RELEASED,
             progress: Progress::Running,
         }
@@ -115,7 +125,11 @@ impl Source for Handover {
         let n = self.n;
         if let Some((t_done, end)) = self.done_at {
             let t = since_s(cx.now_ns, t_done);
-            self.x_cmd = interp(&end, &self.away, min_jerk(t / RETREAT_S));
+            let u = min_jerk(t / RETREAT_S);
+            self.x_cmd = interp(&end, &self.away, u);
+            for j in 0..n {
+                self.q[j] = self.q_done[j] + u * (self.q_open[j] - self.q_done[j]);
+            }
             if t >= RETREAT_S
                 && cx
                     .arm
@@ -137,13 +151,18 @@ impl Source for Handover {
             );
             let held = grasping(cx.contact);
             self.lost.update(cx.now_ns, !held);
-            if !self.lost.held() {
-                self.pull_peak_n = self.pull_peak_n.max(self.force_n.xy().norm());
+            let pulled = self.force_n.xy().norm() >= self.params.taken_pull_n
+                || self.force_n.norm() > self.params.force_deadband_n;
+            if pulled && !self.lost.held() {
+                self.last_pull_ns = Some(cx.now_ns);
             }
-            let taken = self.lost.held() && self.pull_peak_n >= self.params.taken_pull_n;
+            let taken = self.lost.held()
+                && self
+                    .last_pull_ns
+                    .is_some_and(|t| since_s(cx.now_ns, t) <= TAKEN_WINDOW_S);
             if step.done || taken {
                 self.done_cause = if step.done { RELEASED } else { TAKEN };
-                self.q[..n].copy_from_slice(&self.q_open[..n]);
+                self.q_done[..n].copy_from_slice(&self.q[..n]);
                 self.done_at = Some((cx.now_ns, self.x_cmd));
                 self.away = retreat_from(&self.x_cmd);
             } else if self.lost.held() {
@@ -181,7 +200,7 @@ impl Primitive for Handover {
         self.done_at = None;
         self.force_n = Vector3::zeros();
         self.lost.reset();
-        self.pull_peak_n = 0.0;
+        self.last_pull_ns = None;
         self.done_cause = RELEASED;
         self.progress = Progress::Running;
         self.x0 = cx.arm.map_or(Isometry3::identity(), |a| a.ee_in_world);
@@ -357,20 +376,20 @@ mod tests {
             if t <= p.grace_s {
                 assert_eq!(beta, 0.0, "integrated in the grace period");
             }
-            // The fingers: q_f = (1 − β) q_g + β q_open; q_open once done.
+            // The fingers: q_f = (1 − β) q_g + β q_open; on to q_open once
+            // done.
             let Some(HandIntent::Joints(q)) = out.hand else {
                 panic!("no joint targets")
             };
             let retreating = done_at.is_some_and(|d| t > d + p.debounce_s);
             for ((&got, &g), &lo) in q.as_slice().iter().zip(&q_g).zip(&q_lower) {
                 let q_open = g - p.open_fraction * (g - lo);
-                let want = if retreating {
-                    q_open
-                } else {
-                    (1.0 - beta) * g + beta * q_open
-                };
-                if done_at.is_none() || retreating {
+                if done_at.is_none() {
+                    let want = (1.0 - beta) * g + beta * q_open;
                     assert!((got - want).abs() < 1e-12, "t {t}: {got} vs {want}");
+                } else if retreating {
+                    let left = (1.0 - p.beta_done) * (g - q_open).abs() + 1e-9;
+                    assert!((got - q_open).abs() <= left, "t {t}: {got} vs {q_open}");
                 }
             }
             // The arm yields along the pull (before the retreat).
@@ -394,11 +413,14 @@ mod tests {
         );
     }
 
-    /// Runs a handover of 2 s in which the wrist feels `pull_world` (on top
-    /// of its baseline) from 0.6 s and the grasp clears at 1.2 s; returns
-    /// how it stands after that and after the retreat, and the last
-    /// finger targets.
-    fn clears_under(pull_world: Vector3<f64>) -> (Progress, Progress, Vec<f64>, f64) {
+    /// Runs a handover in which the wrist feels `pull_world(t)` (on top of
+    /// its baseline) and the grasp clears at `clear_s`; returns how it
+    /// stands 0.35 s after that and after the retreat, the last finger
+    /// targets and β.
+    fn clears_under(
+        pull_world: impl Fn(f64) -> Vector3<f64>,
+        clear_s: f64,
+    ) -> (Progress, Progress, Vec<f64>, f64) {
         let p = params();
         let q_lower = [0.0, 0.1];
         let q_g = [0.9, 1.1];
@@ -413,18 +435,22 @@ mod tests {
         poll(&mut h, 0, &ee, in_root(baseline), &q_g, true);
         let mut after_clear = Progress::Running;
         let mut q_last = Vec::new();
-        for k in 1..=40_u64 {
+        let check_k = ((clear_s + 0.35) / 0.05).round() as u64;
+        for k in 1..=200_u64 {
             let t = k as f64 * 0.05;
-            let f = if t >= 0.6 {
-                baseline + pull_world
-            } else {
-                baseline
-            };
-            let held = t < 1.2;
+            let held = t < clear_s;
+            // The arm follows its target.
+            let at = h.target().expect("a target");
+            let f = baseline
+                + if held {
+                    pull_world(t)
+                } else {
+                    Vector3::zeros()
+                };
             let out = poll_with(
                 &mut h,
                 k * dt_ns,
-                &ee,
+                &at,
                 in_root(f),
                 &q_g,
                 false,
@@ -433,51 +459,79 @@ mod tests {
             if let Some(HandIntent::Joints(q)) = out.hand {
                 q_last = q.as_slice().to_vec();
             }
-            if k == 30 {
+            if k == check_k {
                 after_clear = h.progress();
             }
+            if h.progress() != Progress::Running && k >= check_k {
+                break;
+            }
         }
-        // The retreat: the arm follows its target.
-        let mut end = h.progress();
-        for k in 41..=120_u64 {
-            let at = h.target().expect("a target");
-            poll_with(
-                &mut h,
-                k * dt_ns,
-                &at,
-                in_root(baseline),
-                &q_g,
-                false,
-                &grasp(false),
-            );
-            end = h.progress();
-        }
-        (after_clear, end, q_last, h.beta())
+        (after_clear, h.progress(), q_last, h.beta())
+    }
+
+    fn q_open() -> Vec<f64> {
+        let p = params();
+        [(0.9, 0.0), (1.1, 0.1)]
+            .iter()
+            .map(|(g, lo)| g - p.open_fraction * (g - lo))
+            .collect()
     }
 
     /// A pull under F_d that slides the object out of the grip: β stays 0,
-    /// yet the person has it: the hand opens to q_open and retreats, the
+    /// yet the person has it: the hand opens to q_open as it retreats, the
     /// phase done as taken.
     #[test]
     fn a_grasp_that_clears_under_a_pull_was_taken() {
         let p = params();
-        let (after_clear, end, q, beta) = clears_under(Vector3::new(0.5, 4.0, 0.3));
+        let pull = |t: f64| {
+            if t >= 0.6 {
+                Vector3::new(0.5, 4.0, 0.3)
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let (after_clear, end, q, beta) = clears_under(pull, 1.2);
         assert_eq!(beta, 0.0, "4 N is under F_d = {} N", p.force_deadband_n);
         assert_eq!(after_clear, Progress::Running, "retreating");
         assert_eq!(end, Progress::Done(TAKEN));
-        let open: Vec<f64> = [(0.9, 0.0), (1.1, 0.1)]
-            .iter()
-            .map(|(g, lo)| g - p.open_fraction * (g - lo))
-            .collect();
-        assert_eq!(q, open, "the fingers at q_open");
+        for (got, want) in q.iter().zip(q_open()) {
+            assert!((got - want).abs() < 1e-9, "the fingers at q_open: {q:?}");
+        }
+    }
+
+    /// A pull above F_d straight up: β opens the fingers and the grasp
+    /// clears before β reaches β*: taken, not dropped.
+    #[test]
+    fn a_grasp_that_beta_opened_under_a_vertical_pull_was_taken() {
+        let p = params();
+        let pull = |t: f64| {
+            if t >= 0.6 {
+                Vector3::new(0.0, 0.0, 12.0)
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let (_, end, _, beta) = clears_under(pull, 1.6);
+        assert!(beta > 0.0 && beta < p.beta_done, "β {beta}");
+        assert_eq!(end, Progress::Done(TAKEN));
     }
 
     /// The grasp clears with only the weight leaving the wrist (vertical):
-    /// a drop, not a handover.
+    /// a drop, not a handover; and so does one that clears long after a
+    /// passing bump.
     #[test]
     fn a_grasp_that_clears_without_a_pull_is_a_drop() {
-        let (after_clear, end, _, _) = clears_under(Vector3::new(0.0, 0.0, 3.0));
+        let (after_clear, end, _, _) = clears_under(|_| Vector3::zeros(), 1.2);
         assert_eq!(after_clear, Progress::Failed(DROPPED));
+        assert_eq!(end, Progress::Failed(DROPPED));
+        let bump = |t: f64| {
+            if (0.6..0.7).contains(&t) {
+                Vector3::new(3.0, 0.0, 0.0)
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let (_, end, _, _) = clears_under(bump, 0.7 + TAKEN_WINDOW_S + 0.5);
         assert_eq!(end, Progress::Failed(DROPPED));
     }
 }

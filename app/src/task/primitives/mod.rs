@@ -146,6 +146,9 @@ pub fn carried_centre_in_root(
 /// exceeds this share of the radius is tried again without each point in
 /// turn.
 const REFIT_RMS_OF_RADIUS: f64 = 0.1;
+/// A point is left out only if it lies at least this share of the radius
+/// off the circle the others fit.
+const OUTLIER_OF_RADIUS: f64 = 0.25;
 
 /// The centre of the circle of `radius_m` nearest to passing through
 /// `points` (horizontal, m), started a radius from their mean toward
@@ -153,7 +156,8 @@ const REFIT_RMS_OF_RADIUS: f64 = 0.1;
 /// the side surface — a thumb pressing under a cup's bottom in a power
 /// grasp, a tip past its rim — pulls the whole fit: of four or more points
 /// whose fit is poor, the one whose leaving-out puts the rest on a circle
-/// (RMS under half the full fit's) is left out. Allocates nothing.
+/// (RMS under half the full fit's) that it lies well off is left out.
+/// Allocates nothing.
 fn fit_circle_centre(
     points: &[Vector2<f64>],
     radius_m: f64,
@@ -174,6 +178,7 @@ fn fit_circle_centre(
             if let Some((c, r)) = circle_through(&rest[..n], radius_m, wrist)
                 && r < rms
                 && r < 0.5 * full_rms
+                && ((c - points[skip]).norm() - radius_m).abs() > OUTLIER_OF_RADIUS * radius_m
             {
                 (centre, rms) = (c, r);
             }
