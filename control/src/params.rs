@@ -353,6 +353,9 @@ mod tests {
         let bad = WUJI_TOML.replace("tau_max_nm = 0.15", "tau_max_nm = 0.05");
         let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("range");
         assert!(e.to_string().contains("steady_grasp.tau_max_nm"), "{e}");
+        let bad = WUJI_TOML.replace("taken_pull_n = 1.0", "taken_pull_n = 0.0");
+        let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("range");
+        assert!(e.to_string().contains("handover.taken_pull_n"), "{e}");
         let bad = WUJI_TOML.replace("grace_s = 0.50", "grace_s = 0.50\nsurprise = 1");
         let e = ControlParams::from_toml_str(&bad, "x.toml").expect_err("unknown");
         assert!(e.to_string().contains("surprise"), "{e}");
