@@ -132,6 +132,8 @@ pub struct PlannedObject {
     /// candidate confirmed better than the incumbent.
     pub playoff: Option<(usize, usize)>,
     pub playoff_scenes: usize,
+    /// The `--scene-offset` its training scenes were shifted by.
+    pub scene_offset: usize,
     /// Candidates tried besides the incumbent.
     pub candidates_tried: usize,
     /// Trial episodes run (incl. those stopped early).
@@ -396,6 +398,7 @@ pub fn plan_object(
         incumbent: index.is_none(),
         playoff,
         playoff_scenes: args.playoff_scenes,
+        scene_offset: o,
         candidates_tried: tried,
         trials,
         wall_s: started.elapsed().as_secs_f64(),
@@ -555,6 +558,7 @@ mod tests {
         let q = plan_object(&shifted, ObjectKind::Guava, Some(p.aim), &bar).unwrap();
         let on =
             |k: usize| usize::from(trial("inspire", ObjectKind::Guava, p.aim, k, 20.0).unwrap());
+        assert_eq!(q.scene_offset, 40);
         if q.incumbent {
             assert_eq!((q.screened, q.confirmed), (on(40), on(41) + on(42)));
         }
