@@ -232,16 +232,11 @@ fn candidates(args: &PlanArgs, object: ObjectKind) -> Vec<GraspAim> {
         })
         .collect();
     let all = if args.wide {
-        let near = |a: &GraspAim, b: &GraspAim| {
-            a.gesture == b.gesture
-                && (a.roll_rad - b.roll_rad).abs() < 1e-9
-                && (a.offset_in_root_m - b.offset_in_root_m).norm() < 1e-9
-                && (a.squeeze - b.squeeze).abs() < 1e-9
-                && a.force_target_n == b.force_target_n
-        };
+        // Both spaces build their aims from the same literals: equal aims
+        // compare equal.
         devices::sim::aims::search_space(WIDE_SEED)
             .into_iter()
-            .filter(|a| !ordered.iter().any(|o| near(a, o)))
+            .filter(|a| !ordered.contains(a))
             .collect()
     } else {
         ordered

@@ -47,9 +47,6 @@ pub struct Handover {
     /// When the wrist last felt a pull (see the module docs; the grace
     /// period included: a person may pull at once), ns.
     last_pull_ns: Option<u64>,
-    /// The fingers when the phase was done (they open on to q_open over
-    /// the retreat).
-    q_done: [f64; MAX],
     done_cause: &'static str,
     progress: Progress,
 }
@@ -89,7 +86,6 @@ impl Handover {
             force_n: Vector3::zeros(),
             lost: Debounced::default(),
             last_pull_ns: None,
-            q_done: [0.0; MAX],
             done_cause: RELEASED,
             progress: Progress::Running,
         }
@@ -127,9 +123,15 @@ impl Source for Handover {
             let t = since_s(cx.now_ns, t_done);
             let u = min_jerk(t / RETREAT_S);
             self.x_cmd = interp(&end, &self.away, u);
-            for j in 0..n {
-                self.q[j] = self.q_done[j] + u * (self.q_open[j] - self.q_done[j]);
-            }
+            // β stands where the phase ended; the fingers open on from
+            // there to q_open over the retreat.
+            let beta = self.progression.beta();
+            release(
+                &self.q_g[..n],
+                &self.q_open[..n],
+                beta + u * (1.0 - beta),
+                &mut self.q[..n],
+            );
             if t >= RETREAT_S
                 && cx
                     .arm
@@ -162,7 +164,6 @@ impl Source for Handover {
                     .is_some_and(|t| since_s(cx.now_ns, t) <= TAKEN_WINDOW_S);
             if step.done || taken {
                 self.done_cause = if step.done { RELEASED } else { TAKEN };
-                self.q_done[..n].copy_from_slice(&self.q[..n]);
                 self.done_at = Some((cx.now_ns, self.x_cmd));
                 self.away = retreat_from(&self.x_cmd);
             } else if self.lost.held() {
@@ -240,12 +241,10 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use crate::session::stats::DeviceStatus;
-    use control::contact::TipForce;
     use control::params::ControlParams;
     use control::tick::FingerState;
     use devices::{ArmState, HandState, Wrench, WrenchSample};
     use nalgebra::UnitQuaternion;
-    use retarget::FingerName;
 
     fn params() -> HandoverParams {
         ControlParams::for_family(retarget::HandFamily::Wuji)
@@ -256,17 +255,12 @@ mod tests {
     /// A thumb and an index finger pressing (`true`) or nothing touching.
     fn grasp(held: bool) -> Vec<FingerState> {
         let f = if held { 1.0 } else { 0.0 };
-        [FingerName::Thumb, FingerName::Index]
-            .into_iter()
-            .map(|name| FingerState {
-                name: Some(name),
-                tip: TipForce {
-                    force_n: Vector3::new(f, 0.0, 0.0),
-                    rank_deficient: false,
-                },
-                ..FingerState::default()
-            })
-            .collect()
+        super::super::tests::contact(&[Vector3::zeros(); 2], f)
+    }
+
+    /// `f_world` from 0.6 s on, nothing before.
+    fn pull_from_0_6_s(f_world: Vector3<f64>) -> impl Fn(f64) -> Vector3<f64> {
+        move |t| if t >= 0.6 { f_world } else { Vector3::zeros() }
     }
 
     /// Polls the primitive once at `t_ns` with the hand at `ee`, the wrist
@@ -483,13 +477,7 @@ mod tests {
     #[test]
     fn a_grasp_that_clears_under_a_pull_was_taken() {
         let p = params();
-        let pull = |t: f64| {
-            if t >= 0.6 {
-                Vector3::new(0.5, 4.0, 0.3)
-            } else {
-                Vector3::zeros()
-            }
-        };
+        let pull = pull_from_0_6_s(Vector3::new(0.5, 4.0, 0.3));
         let (after_clear, end, q, beta) = clears_under(pull, 1.2);
         assert_eq!(beta, 0.0, "4 N is under F_d = {} N", p.force_deadband_n);
         assert_eq!(after_clear, Progress::Running, "retreating");
@@ -504,13 +492,7 @@ mod tests {
     #[test]
     fn a_grasp_that_beta_opened_under_a_vertical_pull_was_taken() {
         let p = params();
-        let pull = |t: f64| {
-            if t >= 0.6 {
-                Vector3::new(0.0, 0.0, 12.0)
-            } else {
-                Vector3::zeros()
-            }
-        };
+        let pull = pull_from_0_6_s(Vector3::new(0.0, 0.0, 12.0));
         let (_, end, _, beta) = clears_under(pull, 1.6);
         assert!(beta > 0.0 && beta < p.beta_done, "β {beta}");
         assert_eq!(end, Progress::Done(TAKEN));

@@ -307,7 +307,7 @@ mod tests {
     use super::*;
 
     /// Fingertips pressing at `tips_in_root` (the first is the thumb).
-    fn contact(tips_in_root: &[Vector3<f64>], force_n: f64) -> Vec<FingerState> {
+    pub(super) fn contact(tips_in_root: &[Vector3<f64>], force_n: f64) -> Vec<FingerState> {
         tips_in_root
             .iter()
             .zip(FingerName::ALL)
